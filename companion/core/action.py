@@ -1,0 +1,48 @@
+"""Action mapping and goal guidance (SPEC §6), heading frame throughout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.core.spec import ACTION, ActionParams
+
+
+def clip_action(action: np.ndarray) -> np.ndarray:
+    """Clip a raw policy output to [-1, 1]^3; NaN becomes 0 (no motion)."""
+    a = np.array(action, dtype=np.float64).reshape(3)
+    a[np.isnan(a)] = 0.0
+    return np.minimum(np.maximum(a, -1.0), 1.0)
+
+
+def action_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
+    """ṽ = v_max·(a_x, a_y, s_z·a_z), scaled down to v_max if longer. Returns m/s (3,)."""
+    a = clip_action(action)
+    v = params.v_max_m_s * np.array([a[0], a[1], params.vertical_scale * a[2]])
+    speed = math.sqrt(float(v @ v))
+    if speed > params.v_max_m_s:
+        v *= params.v_max_m_s / speed
+    return v
+
+
+def guidance_velocity(goal_rel_m: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
+    """v_g = k_g·v_max·p_rel / (‖p_rel‖ + ε_g), m/s (3,)."""
+    g = np.asarray(goal_rel_m, dtype=np.float64)
+    e = g / (math.sqrt(float(g @ g)) + params.guidance_eps_m)
+    return params.guidance_gain * params.v_max_m_s * e
+
+
+def fuse_guidance(
+    policy_velocity_m_s: np.ndarray,
+    goal_rel_m: np.ndarray,
+    beta: float,
+    params: ActionParams = ACTION,
+) -> np.ndarray:
+    """v⁰ = β·v_π + (1 − β)·v_g. With β = 1 (test and flight) v⁰ is v_π exactly."""
+    if not 0.0 <= beta <= 1.0:
+        raise ValueError(f"guidance beta must lie in [0, 1], got {beta}")
+    v_pi = np.asarray(policy_velocity_m_s, dtype=np.float64)
+    if beta == 1.0:
+        return v_pi.copy()
+    return beta * v_pi + (1.0 - beta) * guidance_velocity(goal_rel_m, params)

@@ -1,0 +1,27 @@
+"""The root errors, shared by every package (pure Python, no dependencies)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class CompanionError(Exception):
+    """Base of every error this project raises on purpose."""
+
+
+class ConfigError(CompanionError, ValueError):
+    """A configuration value is missing, unknown or out of bounds; the message names it."""
+
+    @classmethod
+    def from_validation(cls, exc: Any, root: str) -> ConfigError:
+        """Turn a pydantic ``ValidationError`` into one line per bad field, e.g.
+        ``env.guidance_beta: Input should be less than or equal to 1``."""
+        lines = []
+        for err in exc.errors():
+            loc = ".".join(str(p) for p in err.get("loc", ()))
+            where = f"{root}.{loc}" if loc else root
+            msg = err.get("msg", "invalid")
+            if err.get("type") == "extra_forbidden":
+                msg = "unknown key"
+            lines.append(f"{where}: {msg}")
+        return cls("; ".join(lines) or f"{root}: invalid configuration")

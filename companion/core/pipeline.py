@@ -1,0 +1,77 @@
+"""One decision, as both the env and the flight service run it.
+
+``observe`` turns a raw scan and vehicle state into o_t; ``command`` turns the policy's
+action into the shielded heading-frame velocity and remembers (L_t, a_t) for o_{t+1}.
+Keeping this sequence in one class is what makes training and flight agree bit for bit
+on the same recorded inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.core import action as action_mod
+from companion.core.lidar import pool_sectors
+from companion.core.observation import Observation, ObservationBuilder
+from companion.core.shield import Shield
+from companion.core.spec import ACTION, LIDAR, OBSERVATION, SHIELD, ActionParams, LidarGeometry, ObservationSpec, ShieldParams
+from companion.core.types import VehicleState, VelocityCommand
+
+
+@dataclass(frozen=True)
+class DecisionInput:
+    """What :meth:`DecisionCore.observe` derived, kept for the command and the reward."""
+
+    pooled_m: np.ndarray  # (layers, sectors)
+    goal_rel_m: np.ndarray  # (3,) heading frame
+    velocity_m_s: np.ndarray  # (3,) heading frame
+    goal_distance_m: float
+
+
+class DecisionCore:
+    """Observation → action → shielded velocity, for one vehicle."""
+
+    def __init__(
+        self,
+        frame_stack: bool = True,
+        shield: bool = True,
+        geometry: LidarGeometry = LIDAR,
+        spec: ObservationSpec = OBSERVATION,
+        action_params: ActionParams = ACTION,
+        shield_params: ShieldParams = SHIELD,
+    ) -> None:
+        self.geometry = geometry
+        self.action_params = action_params
+        self.builder = ObservationBuilder(frame_stack, geometry, spec)
+        self.shield = Shield(geometry, shield_params) if shield else None
+        self.last: DecisionInput | None = None
+
+    def reset(self) -> None:
+        self.builder.reset()
+        self.last = None
+
+    def observe(self, ranges_m: np.ndarray, state: VehicleState, goal_ned_m: np.ndarray) -> Observation:
+        """o_t from a sanitised scan (layers, rays, metres, heading frame) and the state."""
+        pooled = pool_sectors(ranges_m, self.geometry)
+        goal_rel = state.goal_rel_heading(goal_ned_m)
+        vel = state.velocity_heading()
+        self.last = DecisionInput(pooled, goal_rel, vel, math.sqrt(float(goal_rel @ goal_rel)))
+        return self.builder.build(pooled, goal_rel, vel)
+
+    def command(self, action: np.ndarray, guidance_beta: float = 1.0) -> tuple[np.ndarray, VelocityCommand]:
+        """Map, fuse, shield. Returns (clipped action, command in the heading frame)."""
+        if self.last is None:
+            raise RuntimeError("command() called before observe()")
+        a = action_mod.clip_action(action)
+        v_pi = action_mod.action_to_velocity(a, self.action_params)
+        v0 = action_mod.fuse_guidance(v_pi, self.last.goal_rel_m, guidance_beta, self.action_params)
+        if self.shield is None:
+            cmd = VelocityCommand(v0, v0, 0.0, 0)
+        else:
+            res = self.shield.apply(v0, self.last.pooled_m)
+            cmd = VelocityCommand(res.velocity_m_s, v0, res.correction_m_s, res.sectors)
+        self.builder.commit(self.last.pooled_m, a)
+        return a, cmd

@@ -1,0 +1,128 @@
+"""Reward terms of SPEC §8 (the paper's §3.7), each a pure function.
+
+Signs are included: every penalty returns a value ≤ 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.core.spec import REWARD, RewardParams
+
+
+def progress(prev_distance_m: float, distance_m: float, p: RewardParams = REWARD) -> float:
+    """r_prog = k_p·(d_{t−1} − d_t)."""
+    return p.progress_gain * (prev_distance_m - distance_m)
+
+
+def effective_clearance_m(
+    sector_ranges_m: np.ndarray, prev_sector_ranges_m: np.ndarray, p: RewardParams = REWARD
+) -> float:
+    """c_t = min_j min(l_j, l_j + min(l̇_j, 0)·τ) with l̇ = (l_t − l_{t−1}) / Δt."""
+    l = np.asarray(sector_ranges_m, dtype=np.float64)
+    lp = np.asarray(prev_sector_ranges_m, dtype=np.float64)
+    rate = (l - lp) / p.decision_period_s
+    predicted = l + np.minimum(rate, 0.0) * p.prediction_horizon_s
+    return float(predicted.min())  # predicted ≤ l sector by sector
+
+
+def obstacle(clearance_m: float, p: RewardParams = REWARD) -> float:
+    """r_obs = k_o·log(clip(c_t / D_obs, ε_s, 1))."""
+    ratio = min(max(clearance_m / p.obstacle_distance_m, p.obstacle_eps), 1.0)
+    return p.obstacle_gain * math.log(ratio)
+
+
+def stability(velocity_m_s: np.ndarray, prev_velocity_m_s: np.ndarray, p: RewardParams = REWARD) -> float:
+    """r_stab = −k_s·(‖Δv_xy‖ + w_z·|Δv_z|)."""
+    dv = np.asarray(velocity_m_s, dtype=np.float64) - np.asarray(prev_velocity_m_s, dtype=np.float64)
+    return -p.stability_gain * (math.hypot(dv[0], dv[1]) + p.stability_vertical_weight * abs(dv[2]))
+
+
+def shield(correction_m_s: float, p: RewardParams = REWARD) -> float:
+    """r_shield = −k_sh·M_sh."""
+    return -p.shield_gain * correction_m_s
+
+
+def action_smoothness(action: np.ndarray, prev_action: np.ndarray, p: RewardParams = REWARD) -> float:
+    """r_act = −(k_Δa·max(0, ‖Δa‖ − δ_a) + k_rev·max(0, −cos(a_t, a_{t−1})))."""
+    a = np.asarray(action, dtype=np.float64)
+    b = np.asarray(prev_action, dtype=np.float64)
+    d = a - b
+    jump = max(0.0, math.sqrt(float(d @ d)) - p.action_dead_zone)
+    cos = float(a @ b) / (math.sqrt(float(a @ a)) * math.sqrt(float(b @ b)) + p.action_eps)
+    return -(p.action_change_gain * jump + p.action_reverse_gain * max(0.0, -cos))
+
+
+def time_and_stagnation(distance_m: float, speed_m_s: float, p: RewardParams = REWARD) -> float:
+    """r_time = −k_time − (k_hover if d > D_near and ‖v‖ < v_hover)."""
+    hover = p.hover_penalty if (distance_m > p.near_goal_m and speed_m_s < p.hover_speed_m_s) else 0.0
+    return -p.time_penalty - hover
+
+
+def terminal(outcome: str | None, p: RewardParams = REWARD) -> float:
+    """+R_goal on "goal", R_col (negative) on "collision", else 0."""
+    if outcome == "goal":
+        return p.goal_reward
+    if outcome == "collision":
+        return p.collision_reward
+    return 0.0
+
+
+@dataclass(frozen=True)
+class RewardTerms:
+    progress: float
+    obstacle: float
+    stability: float
+    shield: float
+    action: float
+    time: float
+    terminal: float
+
+    @property
+    def total(self) -> float:
+        return (
+            self.progress + self.obstacle + self.stability + self.shield + self.action
+            + self.time + self.terminal
+        )
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "progress": self.progress,
+            "obstacle": self.obstacle,
+            "stability": self.stability,
+            "shield": self.shield,
+            "action": self.action,
+            "time": self.time,
+            "terminal": self.terminal,
+        }
+
+
+def step_reward(
+    *,
+    prev_distance_m: float,
+    distance_m: float,
+    sector_ranges_m: np.ndarray,
+    prev_sector_ranges_m: np.ndarray,
+    velocity_m_s: np.ndarray,
+    prev_velocity_m_s: np.ndarray,
+    shield_correction_m_s: float,
+    action: np.ndarray,
+    prev_action: np.ndarray,
+    outcome: str | None,
+    p: RewardParams = REWARD,
+) -> RewardTerms:
+    """All terms of one decision step."""
+    v = np.asarray(velocity_m_s, dtype=np.float64)
+    speed = math.sqrt(float(v @ v))
+    return RewardTerms(
+        progress=progress(prev_distance_m, distance_m, p),
+        obstacle=obstacle(effective_clearance_m(sector_ranges_m, prev_sector_ranges_m, p), p),
+        stability=stability(velocity_m_s, prev_velocity_m_s, p),
+        shield=shield(shield_correction_m_s, p),
+        action=action_smoothness(action, prev_action, p),
+        time=time_and_stagnation(distance_m, speed, p),
+        terminal=terminal(outcome, p),
+    )

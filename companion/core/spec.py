@@ -1,0 +1,130 @@
+"""Fixed geometry and coefficients of the method (SPEC §5–§8).
+
+Everything the observation, action mapping, shield and reward depend on lives here
+as frozen dataclasses, so that the env, the service and the weights' metadata agree
+on one definition. ``OBSERVATION.version`` is written into shipped weights and
+checked when they are loaded.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LidarGeometry:
+    """A 5-layer 360° LiDAR in the heading frame (x forward, y left, z up).
+
+    Ray ``j`` of a layer points at azimuth ``j * 360 / rays_per_layer`` degrees,
+    counter-clockwise from forward; layer ``i`` is pitched ``layer_pitch_deg[i]``.
+    """
+
+    layer_pitch_deg: tuple[float, ...] = (-15.0, -7.5, 0.0, 7.5, 15.0)
+    rays_per_layer: int = 216
+    sectors_per_layer: int = 72
+    min_range_m: float = 0.05
+    max_range_m: float = 5.0
+
+    @property
+    def n_layers(self) -> int:
+        return len(self.layer_pitch_deg)
+
+    @property
+    def rays_per_sector(self) -> int:
+        return self.rays_per_layer // self.sectors_per_layer
+
+    @property
+    def middle_layer(self) -> int:
+        return self.layer_pitch_deg.index(0.0)
+
+    @property
+    def azimuth_step_rad(self) -> float:
+        return 2.0 * math.pi / self.rays_per_layer
+
+    def ray_azimuths_rad(self) -> np.ndarray:
+        """Azimuth of each ray, shape (rays_per_layer,), radians CCW from forward."""
+        return np.arange(self.rays_per_layer, dtype=np.float64) * self.azimuth_step_rad
+
+    def sector_azimuths_rad(self) -> np.ndarray:
+        """Centre azimuth of each sector (its middle ray), shape (sectors_per_layer,)."""
+        k = self.rays_per_sector
+        centre_ray = np.arange(self.sectors_per_layer, dtype=np.float64) * k + (k - 1) / 2.0
+        return centre_ray * self.azimuth_step_rad
+
+    def layer_pitches_rad(self) -> np.ndarray:
+        return np.deg2rad(np.asarray(self.layer_pitch_deg, dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """Observation layout: ``lidar`` (frames, 5, 72) in [0, 1] and ``state`` (15,).
+
+    ``state`` = [goal_rel (3) / goal_scale_m, velocity (3) / v_max, previous action (3),
+    aux (6)], all in the heading frame. The aux features are defined in
+    :func:`companion.core.observation.aux_features`.
+    """
+
+    version: str = "obs-v1"
+    frames: int = 2
+    state_dim: int = 15
+    goal_scale_m: float = 5.0
+    velocity_scale_m_s: float = 0.6
+    goal_cone_deg: float = 15.0
+    side_min_deg: float = 30.0
+    side_max_deg: float = 90.0
+    blocked_distance_m: float = 1.0
+    vertical_layers: tuple[int, ...] = (0, 4)
+
+
+@dataclass(frozen=True)
+class ActionParams:
+    """Action → velocity mapping and goal guidance (SPEC §6)."""
+
+    v_max_m_s: float = 0.6
+    vertical_scale: float = 0.3
+    guidance_gain: float = 0.45
+    guidance_eps_m: float = 1e-6
+
+
+@dataclass(frozen=True)
+class ShieldParams:
+    """Velocity-projection shield (SPEC §7)."""
+
+    base_distance_m: float = 0.16
+    speed_gain_s: float = 0.12
+    projection_gain: float = 1.8
+
+
+@dataclass(frozen=True)
+class RewardParams:
+    """Reward coefficients (SPEC §8, the paper's §3.7)."""
+
+    progress_gain: float = 120.0
+    obstacle_gain: float = 0.8
+    obstacle_distance_m: float = 0.7
+    prediction_horizon_s: float = 0.45
+    obstacle_eps: float = 0.05
+    stability_gain: float = 0.12
+    stability_vertical_weight: float = 1.2
+    shield_gain: float = 0.35
+    action_change_gain: float = 0.08
+    action_reverse_gain: float = 0.06
+    action_dead_zone: float = 0.05
+    action_eps: float = 1e-8
+    time_penalty: float = 0.1
+    hover_penalty: float = 0.1
+    near_goal_m: float = 0.45
+    hover_speed_m_s: float = 0.12
+    goal_reward: float = 200.0
+    collision_reward: float = -150.0
+    decision_period_s: float = 1.0 / 30.0
+
+
+LIDAR = LidarGeometry()
+OBSERVATION = ObservationSpec()
+ACTION = ActionParams()
+SHIELD = ShieldParams()
+REWARD = RewardParams()

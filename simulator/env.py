@@ -1,0 +1,241 @@
+"""``UAVNav-v0``: the in-process gymnasium env on the same world as ``uav-sim``.
+
+Observation ``Dict(lidar=Box(0, 1, (frames, 5, 72)), state=Box(-inf, inf, (15,)))``,
+action ``Box(-1, 1, (3,))`` (heading-frame velocity, see :mod:`companion.core.action`).
+One step = one 30 Hz decision = 8 physics ticks at 240 Hz. ``terminated`` on goal or
+collision, ``truncated`` at ``max_steps`` decisions. The decision itself (observation,
+action mapping, goal guidance, shield) is :class:`companion.core.pipeline.DecisionCore`,
+the same code the flight service runs.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from companion.core import frames
+from companion.core import reward as rw
+from companion.core.errors import ConfigError
+from companion.core.lidar import quantize_mm
+from companion.core.pipeline import DecisionCore
+from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
+from simulator.lidar import AnalyticLidar
+from simulator.scenarios import (
+    Episode,
+    MixtureConfig,
+    ScenarioConfig,
+    StaticLayout,
+    resolve,
+    sample_episode,
+    sample_layout,
+)
+from simulator.world import World
+
+Outcome = Literal["goal", "collision", "timeout"]
+
+
+class EnvConfig(BaseModel):
+    """Keyword arguments of ``UAVNav-v0``; unknown keys and bad values fail at construction."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", arbitrary_types_allowed=True)
+
+    scenario: str | ScenarioConfig | MixtureConfig = "c"
+    instance: int | None = Field(0, ge=0, description="layout instance; None draws one per episode")
+    split: Literal["train", "validation", "test"] = "train"
+    shield: bool = True
+    shield_reward: bool = True
+    frame_stack: bool = True
+    guidance_beta: float = Field(1.0, ge=0.0, le=1.0)
+    max_steps: int = Field(1000, gt=0)
+    physics_hz: int = Field(240, gt=0)
+    decision_hz: int = Field(30, gt=0)
+    gui: bool = False
+    mirror_obstacles: bool = False
+    reward_terms_in_info: bool = False
+    random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
+
+
+class UAVNavEnv(gym.Env):
+    """Fly from start to goal through the scenario's cylinders (see module docstring)."""
+
+    metadata = {"render_modes": [], "render_fps": 30}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        try:
+            self.config = EnvConfig(**kwargs)
+        except ValidationError as exc:
+            raise ConfigError.from_validation(exc, "env") from exc
+        cfg = self.config
+        if cfg.physics_hz % cfg.decision_hz:
+            raise ConfigError("env.decision_hz: must divide physics_hz")
+        self.render_mode = render_mode
+        self.substeps = cfg.physics_hz // cfg.decision_hz
+        self._scenario = resolve(cfg.scenario)
+        self._instance = cfg.instance
+        self.guidance_beta = cfg.guidance_beta
+        self.reward_params: RewardParams = REWARD
+        arena = self._arena()
+        gui = cfg.gui
+        self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
+                           mirror_obstacles=cfg.mirror_obstacles or gui)
+        self.lidar = AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m)
+        self.core = DecisionCore(frame_stack=cfg.frame_stack, shield=cfg.shield)
+        frames_n = 2 if cfg.frame_stack else 1
+        self.observation_space = spaces.Dict(
+            {
+                "lidar": spaces.Box(0.0, 1.0, (frames_n, LIDAR.n_layers, LIDAR.sectors_per_layer), np.float32),
+                "state": spaces.Box(-np.inf, np.inf, (OBSERVATION.state_dim,), np.float32),
+            }
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self._layouts: dict[tuple[str, int], StaticLayout] = {}
+        self.episode: Episode | None = None
+        self._reset_counters()
+
+    # -- configuration --------------------------------------------------------------
+    def _arena(self):
+        s = self._scenario
+        if isinstance(s, MixtureConfig):
+            return resolve(s.components[0]).arena
+        return s.arena
+
+    def set_scenario(self, scenario: str | ScenarioConfig | MixtureConfig, instance: int | None = -1) -> None:
+        """Switch scenario (and instance, unless -1) from the next reset: the curriculum hook."""
+        self._scenario = resolve(scenario)
+        if instance is None or instance >= 0:
+            self._instance = instance
+
+    def set_guidance_beta(self, beta: float) -> None:
+        if not 0.0 <= beta <= 1.0:
+            raise ConfigError(f"env.guidance_beta: must lie in [0, 1], got {beta}")
+        self.guidance_beta = float(beta)
+
+    # -- episode --------------------------------------------------------------------
+    def _reset_counters(self) -> None:
+        self.steps = 0
+        self.path_length_m = 0.0
+        self.shield_activations = 0
+        self.shield_correction_total = 0.0
+        self.outcome: Outcome | None = None
+
+    def _pick(self, rng: np.random.Generator) -> tuple[ScenarioConfig, int]:
+        s = self._scenario
+        if isinstance(s, MixtureConfig):
+            s = resolve(s.components[int(rng.choice(len(s.components), p=s.probabilities()))])
+        inst = self._instance
+        if inst is None:
+            inst = int(rng.integers(self.config.random_instances))
+        return s, inst
+
+    def _layout(self, cfg: ScenarioConfig, instance: int) -> StaticLayout:
+        key = (cfg.name, instance if cfg.fixed_instance is None else -1)
+        lay = self._layouts.get(key)
+        if lay is None:
+            if len(self._layouts) > 512:
+                self._layouts.clear()
+            lay = sample_layout(cfg, instance, self.config.split)
+            self._layouts[key] = lay
+        return lay
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        rng = self.np_random
+        cfg, instance = self._pick(rng)
+        if "instance" in options:
+            instance = int(options["instance"])
+        episode_seed = int(options["episode_seed"]) if "episode_seed" in options else int(rng.integers(2**31 - 1))
+        layout = self._layout(cfg, instance)
+        self.episode = sample_episode(cfg, layout, instance, episode_seed, self.config.split)
+        ep = self.episode
+        self.world.set_obstacles(ep.obstacles)
+        self.world.reset_vehicle(ep.start_enu_m, ep.start_yaw_enu_rad)
+        self._goal_ned = frames.enu_to_ned(ep.goal_enu_m)
+        arena = cfg.arena
+        self._band = (arena.altitude_band_min_m, arena.altitude_band_max_m)
+        self._goal_radius = arena.goal_radius_m
+        self._reset_counters()
+        self.core.reset()
+        self._prev_action = np.zeros(3)
+        obs = self._observe()
+        info = {"scenario": cfg.name, "instance": instance, "episode_seed": episode_seed}
+        return obs, info
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        snap = self.world.snapshot()
+        self._position = snap.position_enu_m
+        ranges = quantize_mm(self.lidar.scan(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles))
+        self.last_ranges_m = ranges
+        state = snap.to_vehicle_state(self.world.time_s)
+        self._yaw_enu = snap.yaw_enu_rad
+        return self.core.observe(ranges, state, self._goal_ned).as_dict()
+
+    def step(self, action: np.ndarray):
+        if self.episode is None:
+            raise RuntimeError("step() before reset()")
+        if self.outcome is not None:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        prev = self.core.last
+        prev_action = self._prev_action
+        a, cmd = self.core.command(action, self.guidance_beta)
+        if cmd.shield_sectors:
+            self.shield_activations += 1
+            self.shield_correction_total += cmd.shield_correction_m_s
+        v_enu = frames.heading_to_enu(cmd.velocity_heading_m_s, self._yaw_enu)
+        pos_before = self._position
+        hit = self.world.step(v_enu, self.substeps, altitude_band=self._band)
+        obs = self._observe()
+        cur = self.core.last
+        self.steps += 1
+        self.path_length_m += float(np.linalg.norm(self._position - pos_before))
+        outcome: Outcome | None = None
+        if hit is not None:
+            outcome = "collision"
+        elif cur.goal_distance_m < self._goal_radius:
+            outcome = "goal"
+        terminated = outcome is not None
+        truncated = not terminated and self.steps >= self.config.max_steps
+        if truncated:
+            outcome = "timeout"
+        terms = rw.step_reward(
+            prev_distance_m=prev.goal_distance_m,
+            distance_m=cur.goal_distance_m,
+            sector_ranges_m=cur.pooled_m,
+            prev_sector_ranges_m=prev.pooled_m,
+            velocity_m_s=cur.velocity_m_s,
+            prev_velocity_m_s=prev.velocity_m_s,
+            shield_correction_m_s=cmd.shield_correction_m_s if self.config.shield_reward else 0.0,
+            action=a,
+            prev_action=prev_action,
+            outcome=outcome if terminated else None,
+            p=self.reward_params,
+        )
+        self._prev_action = a
+        info: dict[str, Any] = {
+            "shield_correction": cmd.shield_correction_m_s,
+            "shield_sectors": cmd.shield_sectors,
+        }
+        if self.config.reward_terms_in_info:
+            info["reward_terms"] = terms.as_dict()
+        if outcome is not None:
+            self.outcome = outcome
+            info.update(
+                outcome=outcome,
+                collision_kind=hit,
+                is_success=outcome == "goal",
+                path_length_m=self.path_length_m,
+                steps=self.steps,
+                shield_activations=self.shield_activations,
+                shield_correction_total=self.shield_correction_total,
+            )
+        return obs, float(terms.total), terminated, truncated, info
+
+    def render(self) -> None:  # GUI mode renders continuously
+        return None
+
+    def close(self) -> None:
+        self.world.close()
