@@ -10,6 +10,7 @@ the same code the flight service runs.
 
 from __future__ import annotations
 
+from time import perf_counter
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -56,6 +57,7 @@ class EnvConfig(BaseModel):
     gui: bool = False
     mirror_obstacles: bool = False
     reward_terms_in_info: bool = False
+    timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
 
 
@@ -93,6 +95,7 @@ class UAVNavEnv(gym.Env):
         )
         self.action_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
         self._layouts: dict[tuple[str, int], StaticLayout] = {}
+        self.timings: dict[str, float] = dict.fromkeys(("physics", "lidar", "observation", "shield", "reward"), 0.0)
         self.episode: Episode | None = None
         self._reset_counters()
 
@@ -166,29 +169,46 @@ class UAVNavEnv(gym.Env):
         return obs, info
 
     def _observe(self) -> dict[str, np.ndarray]:
+        t0 = perf_counter() if self.config.timing else 0.0
         snap = self.world.snapshot()
         self._position = snap.position_enu_m
         ranges = quantize_mm(self.lidar.scan(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles))
+        if self.config.timing:
+            t1 = perf_counter()
+            self.timings["lidar"] += t1 - t0
+            t0 = t1
         self.last_ranges_m = ranges
         state = snap.to_vehicle_state(self.world.time_s)
         self._yaw_enu = snap.yaw_enu_rad
-        return self.core.observe(ranges, state, self._goal_ned).as_dict()
+        obs = self.core.observe(ranges, state, self._goal_ned).as_dict()
+        if self.config.timing:
+            self.timings["observation"] += perf_counter() - t0
+        return obs
 
     def step(self, action: np.ndarray):
         if self.episode is None:
             raise RuntimeError("step() before reset()")
         if self.outcome is not None:
             raise RuntimeError("step() after the episode ended; call reset()")
+        timing = self.config.timing
         prev = self.core.last
         prev_action = self._prev_action
+        t0 = perf_counter() if timing else 0.0
         a, cmd = self.core.command(action, self.guidance_beta)
+        if timing:
+            t1 = perf_counter()
+            self.timings["shield"] += t1 - t0
+            t0 = t1
         if cmd.shield_sectors:
             self.shield_activations += 1
             self.shield_correction_total += cmd.shield_correction_m_s
         v_enu = frames.heading_to_enu(cmd.velocity_heading_m_s, self._yaw_enu)
         pos_before = self._position
         hit = self.world.step(v_enu, self.substeps, altitude_band=self._band)
+        if timing:
+            self.timings["physics"] += perf_counter() - t0
         obs = self._observe()
+        t0 = perf_counter() if timing else 0.0
         cur = self.core.last
         self.steps += 1
         self.path_length_m += float(np.linalg.norm(self._position - pos_before))
@@ -215,6 +235,8 @@ class UAVNavEnv(gym.Env):
             p=self.reward_params,
         )
         self._prev_action = a
+        if timing:
+            self.timings["reward"] += perf_counter() - t0
         info: dict[str, Any] = {
             "shield_correction": cmd.shield_correction_m_s,
             "shield_sectors": cmd.shield_sectors,

@@ -119,6 +119,7 @@ class World:
             self.quad_id = p.loadURDF(str(path), [0, 0, 0.1], physicsClientId=c)
         p.changeDynamics(self.quad_id, -1, linearDamping=0.0, angularDamping=0.0,
                          physicsClientId=c)
+        p.setCollisionFilterGroupMask(self.quad_id, -1, 1, 1, physicsClientId=c)
         self.obstacles = ObstacleField.empty()
         self._bodies: list[int] = []
         self.time_s = 0.0
@@ -148,9 +149,18 @@ class World:
                 vis = p.createVisualShape(p.GEOM_BOX, halfExtents=ext, rgbaColor=[0.8, 0.8, 0.8, 0.3],
                                           physicsClientId=c)
             body = p.createMultiBody(0, s, vis, pos, physicsClientId=c)
-            # Fence contact is decided analytically (any touch ends the flight).
-            p.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=c)
+            self._mirror_filter(body)
             self.fence_ids.append(body)
+
+    def _mirror_filter(self, body: int) -> None:
+        """Keep fence and obstacle bodies out of the quad's contacts (decided analytically).
+
+        Mirrored, they sit in group 2 with mask 1: the quad (group 1, mask 1) never pairs
+        with them, while PyBullet's rays (group 1, mask all) still hit them. Otherwise
+        group 0 takes them out of the broad phase altogether.
+        """
+        group, mask = (2, 1) if self.mirror_obstacles else (0, 0)
+        p.setCollisionFilterGroupMask(body, -1, group, mask, physicsClientId=self.client)
 
     def set_obstacles(self, obstacles: ObstacleField) -> None:
         """Adopt an obstacle field (the world moves it); mirror it into PyBullet if enabled."""
@@ -171,8 +181,7 @@ class World:
                                           length=obstacles.height_m, rgbaColor=rgba, physicsClientId=c)
             x, y = obstacles.centres_m[i]
             b = p.createMultiBody(0, col, vis, [x, y, obstacles.height_m / 2.0], physicsClientId=c)
-            # Contacts are decided analytically; keep the solver out of it.
-            p.setCollisionFilterGroupMask(b, -1, 0, 0, physicsClientId=c)
+            self._mirror_filter(b)
             self._bodies.append(b)
 
     def sync_mirror(self) -> None:

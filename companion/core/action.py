@@ -9,21 +9,28 @@ import numpy as np
 from companion.core.spec import ACTION, ActionParams
 
 
+def _clip_unit(x: float) -> float:
+    if x != x:  # NaN: no motion on this axis
+        return 0.0
+    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+
+
 def clip_action(action: np.ndarray) -> np.ndarray:
     """Clip a raw policy output to [-1, 1]^3; NaN becomes 0 (no motion)."""
-    a = np.array(action, dtype=np.float64).reshape(3)
-    a[np.isnan(a)] = 0.0
-    return np.minimum(np.maximum(a, -1.0), 1.0)
+    ax, ay, az = np.asarray(action, dtype=np.float64).reshape(3).tolist()
+    return np.array([_clip_unit(ax), _clip_unit(ay), _clip_unit(az)])
 
 
 def action_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
     """ṽ = v_max·(a_x, a_y, s_z·a_z), scaled down to v_max if longer. Returns m/s (3,)."""
-    a = clip_action(action)
-    v = params.v_max_m_s * np.array([a[0], a[1], params.vertical_scale * a[2]])
-    speed = math.sqrt(float(v @ v))
-    if speed > params.v_max_m_s:
-        v *= params.v_max_m_s / speed
-    return v
+    ax, ay, az = clip_action(action).tolist()
+    vm = params.v_max_m_s
+    vx, vy, vz = vm * ax, vm * ay, vm * params.vertical_scale * az
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if speed > vm:
+        k = vm / speed
+        vx, vy, vz = vx * k, vy * k, vz * k
+    return np.array([vx, vy, vz])
 
 
 def guidance_velocity(goal_rel_m: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:

@@ -25,6 +25,9 @@ def wrap_angle(angle_rad: float | np.ndarray) -> float | np.ndarray:
 def enu_to_ned(vec_enu: np.ndarray) -> np.ndarray:
     """(x, y, z) ENU → (y, x, -z) NED; works on (..., 3)."""
     v = np.asarray(vec_enu, dtype=np.float64)
+    if v.shape == (3,):  # the per-decision case: scalar math beats three slice writes
+        x, y, z = v.tolist()
+        return np.array([y, x, -z])
     out = np.empty(v.shape)
     out[..., 0] = v[..., 1]
     out[..., 1] = v[..., 0]
@@ -63,6 +66,9 @@ def ned_to_heading(vec_ned: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
     """NED vector → heading frame (forward, left, up) for a vehicle with NED yaw."""
     v = np.asarray(vec_ned, dtype=np.float64)
     c, s = math.cos(yaw_ned_rad), math.sin(yaw_ned_rad)
+    if v.shape == (3,):
+        n, e, d = v.tolist()
+        return np.array([c * n + s * e, s * n - c * e, -d])
     out = np.empty(v.shape)
     out[..., 0] = c * v[..., 0] + s * v[..., 1]
     out[..., 1] = s * v[..., 0] - c * v[..., 1]  # left = -right
@@ -74,6 +80,9 @@ def heading_to_ned(vec_heading: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
     """Heading frame (forward, left, up) → NED; inverse of :func:`ned_to_heading`."""
     v = np.asarray(vec_heading, dtype=np.float64)
     c, s = math.cos(yaw_ned_rad), math.sin(yaw_ned_rad)
+    if v.shape == (3,):
+        f, left, u = v.tolist()
+        return np.array([c * f + s * left, s * f - c * left, -u])
     forward, right = v[..., 0], -v[..., 1]
     out = np.empty(v.shape)
     out[..., 0] = c * forward - s * right
@@ -86,6 +95,9 @@ def enu_to_heading(vec_enu: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
     """ENU vector → heading frame for a vehicle with ENU yaw (simulator side)."""
     v = np.asarray(vec_enu, dtype=np.float64)
     c, s = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
+    if v.shape == (3,):
+        x, y, z = v.tolist()
+        return np.array([c * x + s * y, -s * x + c * y, z])
     out = np.empty(v.shape)
     out[..., 0] = c * v[..., 0] + s * v[..., 1]
     out[..., 1] = -s * v[..., 0] + c * v[..., 1]
@@ -96,6 +108,9 @@ def enu_to_heading(vec_enu: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
 def heading_to_enu(vec_heading: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
     v = np.asarray(vec_heading, dtype=np.float64)
     c, s = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
+    if v.shape == (3,):
+        f, left, u = v.tolist()
+        return np.array([c * f - s * left, s * f + c * left, u])
     out = np.empty(v.shape)
     out[..., 0] = c * v[..., 0] - s * v[..., 1]
     out[..., 1] = s * v[..., 0] + c * v[..., 1]

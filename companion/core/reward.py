@@ -24,9 +24,11 @@ def effective_clearance_m(
     """c_t = min_j min(l_j, l_j + min(l̇_j, 0)·τ) with l̇ = (l_t − l_{t−1}) / Δt."""
     l = np.asarray(sector_ranges_m, dtype=np.float64)
     lp = np.asarray(prev_sector_ranges_m, dtype=np.float64)
-    rate = (l - lp) / p.decision_period_s
-    predicted = l + np.minimum(rate, 0.0) * p.prediction_horizon_s
-    return float(predicted.min())  # predicted ≤ l sector by sector
+    # l + min(l̇, 0)·τ with l̇ = Δl/Δt, i.e. l + min(Δl, 0)·(τ/Δt); it is ≤ l sector by sector
+    closing = np.minimum(l - lp, 0.0)
+    closing *= p.prediction_horizon_s / p.decision_period_s
+    closing += l
+    return float(closing.min())
 
 
 def obstacle(clearance_m: float, p: RewardParams = REWARD) -> float:
@@ -37,8 +39,9 @@ def obstacle(clearance_m: float, p: RewardParams = REWARD) -> float:
 
 def stability(velocity_m_s: np.ndarray, prev_velocity_m_s: np.ndarray, p: RewardParams = REWARD) -> float:
     """r_stab = −k_s·(‖Δv_xy‖ + w_z·|Δv_z|)."""
-    dv = np.asarray(velocity_m_s, dtype=np.float64) - np.asarray(prev_velocity_m_s, dtype=np.float64)
-    return -p.stability_gain * (math.hypot(dv[0], dv[1]) + p.stability_vertical_weight * abs(dv[2]))
+    vx, vy, vz = np.asarray(velocity_m_s, dtype=np.float64).reshape(3).tolist()
+    px, py, pz = np.asarray(prev_velocity_m_s, dtype=np.float64).reshape(3).tolist()
+    return -p.stability_gain * (math.hypot(vx - px, vy - py) + p.stability_vertical_weight * abs(vz - pz))
 
 
 def shield(correction_m_s: float, p: RewardParams = REWARD) -> float:
@@ -48,11 +51,11 @@ def shield(correction_m_s: float, p: RewardParams = REWARD) -> float:
 
 def action_smoothness(action: np.ndarray, prev_action: np.ndarray, p: RewardParams = REWARD) -> float:
     """r_act = −(k_Δa·max(0, ‖Δa‖ − δ_a) + k_rev·max(0, −cos(a_t, a_{t−1})))."""
-    a = np.asarray(action, dtype=np.float64)
-    b = np.asarray(prev_action, dtype=np.float64)
-    d = a - b
-    jump = max(0.0, math.sqrt(float(d @ d)) - p.action_dead_zone)
-    cos = float(a @ b) / (math.sqrt(float(a @ a)) * math.sqrt(float(b @ b)) + p.action_eps)
+    a = np.asarray(action, dtype=np.float64).reshape(3).tolist()
+    b = np.asarray(prev_action, dtype=np.float64).reshape(3).tolist()
+    jump = max(0.0, math.dist(a, b) - p.action_dead_zone)
+    dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    cos = dot / (math.hypot(*a) * math.hypot(*b) + p.action_eps)
     return -(p.action_change_gain * jump + p.action_reverse_gain * max(0.0, -cos))
 
 
@@ -115,8 +118,7 @@ def step_reward(
     p: RewardParams = REWARD,
 ) -> RewardTerms:
     """All terms of one decision step."""
-    v = np.asarray(velocity_m_s, dtype=np.float64)
-    speed = math.sqrt(float(v @ v))
+    speed = math.hypot(*np.asarray(velocity_m_s, dtype=np.float64).reshape(3).tolist())
     return RewardTerms(
         progress=progress(prev_distance_m, distance_m, p),
         obstacle=obstacle(effective_clearance_m(sector_ranges_m, prev_sector_ranges_m, p), p),

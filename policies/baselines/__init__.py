@@ -1,0 +1,1 @@
+"""Baselines behind the same policy interface as the learned policy."""

@@ -1,0 +1,89 @@
+"""Running policies on the in-process env: one episode, or a fixed seed set.
+
+A *policy* here is anything with ``reset()`` and ``act(obs) -> action (3,)``: the learned
+runner, the scripted baselines. Every method evaluated on a (split, scenario, instance,
+episode seed) sees the same start, goal and obstacle motion.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from typing import Protocol
+
+import numpy as np
+
+from simulator.env import UAVNavEnv
+
+
+class Policy(Protocol):
+    name: str
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    method: str
+    scenario: str
+    instance: int
+    episode_seed: int
+    outcome: str
+    path_length_m: float
+    steps: int
+    shield_activations: int
+    shield_correction_total: float
+    decision_ms_mean: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int) -> EpisodeResult:
+    """Run one fixed episode to its end; ``decision_ms_mean`` times ``policy.act`` only."""
+    obs, info = env.reset(options={"instance": instance, "episode_seed": episode_seed})
+    policy.reset()
+    spent = 0.0
+    while True:
+        t0 = time.perf_counter()
+        action = policy.act(obs)
+        spent += time.perf_counter() - t0
+        obs, _reward, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    steps = int(info["steps"])
+    return EpisodeResult(
+        method=policy.name,
+        scenario=str(env.episode.scenario),
+        instance=instance,
+        episode_seed=episode_seed,
+        outcome=str(info["outcome"]),
+        path_length_m=float(info["path_length_m"]),
+        steps=steps,
+        shield_activations=int(info["shield_activations"]),
+        shield_correction_total=float(info["shield_correction_total"]),
+        decision_ms_mean=1e3 * spent / max(steps, 1),
+    )
+
+
+def episode_seeds(instances: int, episodes: int) -> list[tuple[int, int]]:
+    """The fixed (instance, episode seed) grid: instances 0..n-1 × episodes 0..m-1."""
+    return [(i, e) for i in range(instances) for e in range(episodes)]
+
+
+def summarize(results: Iterable[EpisodeResult]) -> dict[str, float]:
+    """Success / collision / timeout fractions and mean path length over successes."""
+    rs = list(results)
+    n = max(len(rs), 1)
+    ok = [r for r in rs if r.outcome == "goal"]
+    return {
+        "episodes": len(rs),
+        "success_rate": len(ok) / n,
+        "collision_rate": sum(r.outcome == "collision" for r in rs) / n,
+        "timeout_rate": sum(r.outcome == "timeout" for r in rs) / n,
+        "path_length_m": float(np.mean([r.path_length_m for r in ok])) if ok else float("nan"),
+        "decision_ms_mean": float(np.mean([r.decision_ms_mean for r in rs])) if rs else float("nan"),
+    }
