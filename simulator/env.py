@@ -11,7 +11,7 @@ the same code the flight service runs.
 from __future__ import annotations
 
 from time import perf_counter
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -64,7 +64,7 @@ class EnvConfig(BaseModel):
 class UAVNavEnv(gym.Env):
     """Fly from start to goal through the scenario's cylinders (see module docstring)."""
 
-    metadata = {"render_modes": [], "render_fps": 30}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "render_fps": 30}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         try:

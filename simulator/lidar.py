@@ -67,8 +67,8 @@ def _cast(ox, oy, oz, cos_az, sin_az, cos_p, sin_p, yaw, centres, radii, height,
             break
         bearing = math.atan2(dy, dx) - yaw
         half = math.asin(r / rho)
-        k0 = int(math.ceil((bearing - half) / step))
-        k1 = int(math.floor((bearing + half) / step))
+        k0 = int(math.ceil((bearing - half) / step))  # noqa: RUF046 - numba ceil is float
+        k1 = int(math.floor((bearing + half) / step))  # noqa: RUF046
         c = rho2 - r * r
         for kk in range(k0, k1 + 1):
             k = kk % n_rays

@@ -8,17 +8,17 @@ PyBullet world adds ~0.5 µs to each physics step even with collisions masked of
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from importlib import resources
 from typing import Literal
 
 import numpy as np
 import pybullet as p
+from numba import njit
 
 from companion.core import frames
 from companion.core.types import VehicleState
-from numba import njit
-
 from simulator.obstacles import ObstacleField, _advance, _first_contact
 from simulator.quad import CascadedPID, PIDGains, QuadParams, _pid_step
 from simulator.scenarios import ArenaConfig
@@ -290,15 +290,11 @@ class World:
 
     def close(self) -> None:
         if self.client >= 0:
-            try:
+            with contextlib.suppress(p.error):
                 p.disconnect(physicsClientId=self.client)
-            except p.error:
-                pass
             self.client = -1
 
     def __del__(self) -> None:  # pragma: no cover - interpreter teardown order varies
-        try:
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:
-            pass
 

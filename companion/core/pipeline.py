@@ -17,7 +17,16 @@ from companion.core import action as action_mod
 from companion.core.lidar import pool_sectors
 from companion.core.observation import Observation, ObservationBuilder
 from companion.core.shield import Shield
-from companion.core.spec import ACTION, LIDAR, OBSERVATION, SHIELD, ActionParams, LidarGeometry, ObservationSpec, ShieldParams
+from companion.core.spec import (
+    ACTION,
+    LIDAR,
+    OBSERVATION,
+    SHIELD,
+    ActionParams,
+    LidarGeometry,
+    ObservationSpec,
+    ShieldParams,
+)
 from companion.core.types import VehicleState, VelocityCommand
 
 

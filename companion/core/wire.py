@@ -1,0 +1,115 @@
+"""The LiDAR UDP datagram: one full scan per datagram (pure codec, no sockets).
+
+Layout, little-endian (``docs/protocol.md`` has the table):
+
+    offset size field
+    0      4    magic b"ULD1"
+    4      1    version (1)
+    5      1    layers L
+    6      2    rays per layer R
+    8      4    sequence (uint32, +1 per frame, wraps)
+    12     8    capture time, µs (uint64; simulation time for uav-sim)
+    20     2    min range, mm
+    22     2    max range, mm
+    24     4    vehicle yaw at capture, NED, radians (float32)
+    28     2·L  layer pitch, centidegrees (int16 each)
+    28+2L  2·L·R ranges, mm (uint16), layer-major, ray 0 forward, counter-clockwise,
+                heading frame; 0 = no return
+    end    4    CRC-32 of everything before it
+
+The encoder and the decoder live together here so that uav-sim and the companion cannot
+drift apart. The decoder never raises on bad bytes with anything but
+:class:`LidarDecodeError`.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.core.errors import CompanionError
+from companion.core.spec import LIDAR, LidarGeometry
+
+MAGIC = b"ULD1"
+VERSION = 1
+_HEADER = struct.Struct("<4sBBHIQHHf")
+NO_RETURN = 0
+
+
+class LidarDecodeError(CompanionError):
+    """A datagram that is not a valid LiDAR frame; the message says why."""
+
+
+@dataclass(frozen=True)
+class LidarFrame:
+    """A decoded frame: ``ranges_m`` (layers, rays) float64, NaN where there was no return."""
+
+    sequence: int
+    stamp_us: int
+    yaw_ned_rad: float
+    min_range_m: float
+    max_range_m: float
+    layer_pitch_deg: tuple[float, ...]
+    ranges_m: np.ndarray
+
+    def ranges_or_max(self) -> np.ndarray:
+        """Ranges with "no return" replaced by max range (the policy's convention)."""
+        r = self.ranges_m.copy()
+        r[np.isnan(r)] = self.max_range_m
+        return r
+
+
+def datagram_size(geometry: LidarGeometry = LIDAR) -> int:
+    return _HEADER.size + 2 * geometry.n_layers + 2 * geometry.n_layers * geometry.rays_per_layer + 4
+
+
+def encode(ranges_m: np.ndarray, sequence: int, stamp_us: int, yaw_ned_rad: float,
+           geometry: LidarGeometry = LIDAR) -> bytes:
+    """Pack one scan (layers, rays) in metres; values ≥ max range or non-finite → no return."""
+    r = np.asarray(ranges_m, dtype=np.float64)
+    shape = (geometry.n_layers, geometry.rays_per_layer)
+    if r.shape != shape:
+        raise ValueError(f"ranges_m has shape {r.shape}, expected {shape}")
+    mm = np.rint(np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0)
+    mm = np.clip(mm, 0, 65534).astype("<u2")
+    mm[~np.isfinite(r) | (r >= geometry.max_range_m)] = NO_RETURN
+    header = _HEADER.pack(MAGIC, VERSION, geometry.n_layers, geometry.rays_per_layer,
+                          sequence & 0xFFFFFFFF, int(stamp_us), round(geometry.min_range_m * 1000),
+                          round(geometry.max_range_m * 1000), float(yaw_ned_rad))
+    pitches = np.rint(np.asarray(geometry.layer_pitch_deg) * 100).astype("<i2").tobytes()
+    body = header + pitches + mm.tobytes()
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def decode(data: bytes, geometry: LidarGeometry | None = LIDAR) -> LidarFrame:
+    """Unpack and validate one datagram. With ``geometry`` given, its shape must match."""
+    if len(data) < _HEADER.size + 4:
+        raise LidarDecodeError(f"datagram too short: {len(data)} bytes")
+    magic, version, layers, rays, seq, stamp, rmin, rmax, yaw = _HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise LidarDecodeError(f"bad magic {magic!r}")
+    if version != VERSION:
+        raise LidarDecodeError(f"unsupported version {version}")
+    expected = _HEADER.size + 2 * layers + 2 * layers * rays + 4
+    if len(data) != expected:
+        raise LidarDecodeError(f"datagram is {len(data)} bytes, header says {expected}")
+    (crc,) = struct.unpack_from("<I", data, expected - 4)
+    if crc != zlib.crc32(data[: expected - 4]):
+        raise LidarDecodeError("CRC mismatch")
+    if geometry is not None and (layers, rays) != (geometry.n_layers, geometry.rays_per_layer):
+        raise LidarDecodeError(
+            f"frame is {layers}x{rays}, expected {geometry.n_layers}x{geometry.rays_per_layer}")
+    if not np.isfinite(yaw):
+        raise LidarDecodeError("yaw is not finite")
+    if rmax == 0 or rmin >= rmax:
+        raise LidarDecodeError(f"bad range limits {rmin}..{rmax} mm")
+    off = _HEADER.size
+    pitches = np.frombuffer(data, dtype="<i2", count=layers, offset=off) / 100.0
+    mm = np.frombuffer(data, dtype="<u2", count=layers * rays, offset=off + 2 * layers)
+    ranges = mm.astype(np.float64).reshape(layers, rays) / 1000.0
+    ranges[mm.reshape(layers, rays) == NO_RETURN] = np.nan
+    return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0,
+                      tuple(float(p) for p in pitches), ranges)
