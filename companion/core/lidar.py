@@ -52,6 +52,24 @@ def sanitize_ranges(
     return r, report
 
 
+def fill_invalid(ranges_m: np.ndarray, previous_m: np.ndarray | None,
+                 geometry: LidarGeometry = LIDAR) -> tuple[np.ndarray, int]:
+    """Replace NaN (invalid) rays with the previous scan's value for the same ray, or with
+    max range when there is none; +inf (no return) becomes max range.
+
+    Returns (ranges, number of invalid rays). Holding the last reading is what range
+    drivers commonly do for a single dropped return; callers decide what fraction of
+    invalid rays makes a scan unusable.
+    """
+    r = np.array(ranges_m, dtype=np.float64, copy=True)
+    bad = np.isnan(r)
+    n_bad = int(np.count_nonzero(bad))
+    if n_bad:
+        r[bad] = geometry.max_range_m if previous_m is None else np.asarray(previous_m)[bad]
+    r[np.isposinf(r)] = geometry.max_range_m
+    return r, n_bad
+
+
 def quantize_mm(ranges_m: np.ndarray) -> np.ndarray:
     """Round to whole millimetres, as the UDP stream carries them (uint16 mm)."""
     return np.rint(np.asarray(ranges_m, dtype=np.float64) * 1000.0) / 1000.0

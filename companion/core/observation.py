@@ -123,6 +123,11 @@ class ObservationBuilder:
         self._prev_pooled = None
         self._prev_action = np.zeros(3)
 
+    def forget_frame(self) -> None:
+        """Drop the stored previous frame (after a long sensor gap); the next build
+        stacks the current frame with itself. The previous action is kept."""
+        self._prev_pooled = None
+
     def build(
         self,
         pooled_m: np.ndarray,

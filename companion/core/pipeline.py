@@ -63,8 +63,14 @@ class DecisionCore:
         self.last = None
 
     def observe(self, ranges_m: np.ndarray, state: VehicleState, goal_ned_m: np.ndarray) -> Observation:
-        """o_t from a sanitised scan (layers, rays, metres, heading frame) and the state."""
+        """o_t from a sanitised scan (layers, rays, metres, heading frame) and the state.
+
+        Raises ValueError on a non-finite range: a NaN would silently switch the shield
+        off for its sector. Callers fill invalid rays first (:func:`~companion.core.lidar.fill_invalid`).
+        """
         pooled = pool_sectors(ranges_m, self.geometry)
+        if not np.isfinite(pooled).all():
+            raise ValueError("scan holds non-finite ranges; fill invalid rays before observe()")
         goal_rel = state.goal_rel_heading(goal_ned_m)
         vel = state.velocity_heading()
         self.last = DecisionInput(pooled, goal_rel, vel, math.sqrt(float(goal_rel @ goal_rel)))
@@ -78,7 +84,7 @@ class DecisionCore:
         v_pi = action_mod.action_to_velocity(a, self.action_params)
         v0 = action_mod.fuse_guidance(v_pi, self.last.goal_rel_m, guidance_beta, self.action_params)
         if self.shield is None:
-            cmd = VelocityCommand(v0, v0, 0.0, 0)
+            cmd = VelocityCommand(v0, v0.copy(), 0.0, 0)
         else:
             res = self.shield.apply(v0, self.last.pooled_m)
             cmd = VelocityCommand(res.velocity_m_s, v0, res.correction_m_s, res.sectors)

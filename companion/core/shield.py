@@ -21,6 +21,9 @@ from companion.core.lidar import sector_directions
 from companion.core.spec import LIDAR, SHIELD, LidarGeometry, ShieldParams
 
 
+_EPS = 1e-12
+
+
 @dataclass(frozen=True)
 class ShieldResult:
     """``velocity_m_s`` (3,) after correction; ``correction_m_s`` = M_sh;
@@ -74,8 +77,9 @@ class Shield:
         size = n.shape[0]
         while start < size:
             q = n[start:] @ v
-            # q_max >= 0, so q > q_max already implies q > 0
-            over = q > q_max[start:]
+            # q_max >= 0, so q > q_max already implies q > 0; the 1e-12 keeps rounding
+            # noise (q and q_max equal to the last bit) from counting as a correction
+            over = q > q_max[start:] + _EPS
             if not over.any():
                 break
             h = int(over.argmax())

@@ -14,7 +14,7 @@ Layout, little-endian (``docs/protocol.md`` has the table):
     24     4    vehicle yaw at capture, NED, radians (float32)
     28     2·L  layer pitch, centidegrees (int16 each)
     28+2L  2·L·R ranges, mm (uint16), layer-major, ray 0 forward, counter-clockwise,
-                heading frame; 0 = no return
+                heading frame; 0 = no return, 65535 = invalid (sensor error)
     end    4    CRC-32 of everything before it
 
 The encoder and the decoder live together here so that uav-sim and the companion cannot
@@ -37,6 +37,7 @@ MAGIC = b"ULD1"
 VERSION = 1
 _HEADER = struct.Struct("<4sBBHIQHHf")
 NO_RETURN = 0
+INVALID = 0xFFFF
 
 
 class LidarDecodeError(CompanionError):
@@ -45,7 +46,8 @@ class LidarDecodeError(CompanionError):
 
 @dataclass(frozen=True)
 class LidarFrame:
-    """A decoded frame: ``ranges_m`` (layers, rays) float64, NaN where there was no return."""
+    """A decoded frame: ``ranges_m`` (layers, rays) float64; +inf where there was no
+    return, NaN where the sensor flagged the ray invalid."""
 
     sequence: int
     stamp_us: int
@@ -55,10 +57,14 @@ class LidarFrame:
     layer_pitch_deg: tuple[float, ...]
     ranges_m: np.ndarray
 
+    @property
+    def invalid_count(self) -> int:
+        return int(np.count_nonzero(np.isnan(self.ranges_m)))
+
     def ranges_or_max(self) -> np.ndarray:
-        """Ranges with "no return" replaced by max range (the policy's convention)."""
+        """Ranges with "no return" as max range (the policy's convention); NaN stays NaN."""
         r = self.ranges_m.copy()
-        r[np.isnan(r)] = self.max_range_m
+        r[np.isposinf(r)] = self.max_range_m
         return r
 
 
@@ -68,14 +74,17 @@ def datagram_size(geometry: LidarGeometry = LIDAR) -> int:
 
 def encode(ranges_m: np.ndarray, sequence: int, stamp_us: int, yaw_ned_rad: float,
            geometry: LidarGeometry = LIDAR) -> bytes:
-    """Pack one scan (layers, rays) in metres; values ≥ max range or non-finite → no return."""
+    """Pack one scan (layers, rays) in metres: ≥ max range or +inf → no return;
+    NaN, -inf and negative → invalid."""
     r = np.asarray(ranges_m, dtype=np.float64)
     shape = (geometry.n_layers, geometry.rays_per_layer)
     if r.shape != shape:
         raise ValueError(f"ranges_m has shape {r.shape}, expected {shape}")
-    mm = np.rint(np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0)
-    mm = np.clip(mm, 0, 65534).astype("<u2")
-    mm[~np.isfinite(r) | (r >= geometry.max_range_m)] = NO_RETURN
+    with np.errstate(invalid="ignore"):
+        mm = np.rint(np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0)
+        mm = np.clip(mm, 1, 65534).astype("<u2")
+        mm[np.isposinf(r) | (r >= geometry.max_range_m)] = NO_RETURN
+        mm[np.isnan(r) | (r < 0.0)] = INVALID
     header = _HEADER.pack(MAGIC, VERSION, geometry.n_layers, geometry.rays_per_layer,
                           sequence & 0xFFFFFFFF, int(stamp_us), round(geometry.min_range_m * 1000),
                           round(geometry.max_range_m * 1000), float(yaw_ned_rad))
@@ -109,7 +118,9 @@ def decode(data: bytes, geometry: LidarGeometry | None = LIDAR) -> LidarFrame:
     off = _HEADER.size
     pitches = np.frombuffer(data, dtype="<i2", count=layers, offset=off) / 100.0
     mm = np.frombuffer(data, dtype="<u2", count=layers * rays, offset=off + 2 * layers)
-    ranges = mm.astype(np.float64).reshape(layers, rays) / 1000.0
-    ranges[mm.reshape(layers, rays) == NO_RETURN] = np.nan
+    mm = mm.reshape(layers, rays)
+    ranges = mm * 0.001
+    ranges[mm == NO_RETURN] = np.inf
+    ranges[mm == INVALID] = np.nan
     return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0,
                       tuple(float(p) for p in pitches), ranges)
