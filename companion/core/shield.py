@@ -20,7 +20,6 @@ import numpy as np
 from companion.core.lidar import sector_directions
 from companion.core.spec import LIDAR, SHIELD, LidarGeometry, ShieldParams
 
-
 _EPS = 1e-12
 
 

@@ -1,0 +1,132 @@
+"""``companion``: fly the learned avoidance policy over MAVLink.
+
+    companion --connect udp:0.0.0.0:14540 --goal 0,3.5,-2 --takeoff
+
+Listens for the autopilot where PX4 sends (``udp:0.0.0.0:14540``) or connects anywhere
+pymavlink can (``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``/dev/ttyACM0,921600``); reads
+the LiDAR stream (``--lidar udp:0.0.0.0:14600``). Exit code 0 when the goal was reached;
+otherwise non-zero with the reason printed (3 collision, 4 timeout, 5 yielded to the
+pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot, 2 bad configuration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from companion.config import CompanionConfig
+from companion.core.errors import CompanionError, ConfigError
+
+log = logging.getLogger("companion")
+
+
+def _goal(text: str) -> tuple[float, float, float]:
+    try:
+        n, e, d = (float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--goal: expected N,E,D in metres, got {text!r}") from exc
+    return n, e, d
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="companion", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--connect", help="autopilot link (pymavlink URL); default udp:127.0.0.1:14540")
+    ap.add_argument("--lidar", help="LiDAR stream to bind, udp:HOST:PORT; default udp:0.0.0.0:14600")
+    ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2)")
+    ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
+    ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
+    ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
+    ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
+    ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
+    ap.add_argument("--max-flight-s", type=float, help="ask for Hold if the goal is not reached in time")
+    ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
+    ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here")
+    ap.add_argument("--config", type=Path, help="TOML file with the sections of CompanionConfig")
+    ap.add_argument("--result-json", type=Path, help="write the outcome as JSON here")
+    ap.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING (default INFO)")
+    return ap
+
+
+def _overrides(args: argparse.Namespace) -> dict:
+    o: dict[str, dict] = {"link": {}, "lidar": {}, "mission": {}, "policy": {}, "log": {}}
+    if args.connect:
+        o["link"]["connect"] = args.connect
+    if args.lidar:
+        o["lidar"]["url"] = args.lidar
+    if args.goal:
+        o["mission"]["goal_ned_m"] = args.goal
+    if args.takeoff:
+        o["mission"]["takeoff"] = True
+    if args.takeoff_alt is not None:
+        o["mission"]["takeoff_altitude_m"] = args.takeoff_alt
+    if args.on_goal:
+        o["mission"]["on_goal"] = args.on_goal
+    if args.max_flight_s is not None:
+        o["mission"]["max_flight_s"] = args.max_flight_s
+    if args.weights:
+        o["policy"]["weights"] = args.weights
+    if args.policy:
+        o["policy"]["name"] = args.policy
+    if args.no_shield:
+        o["policy"]["shield"] = False
+    if args.log_dir:
+        o["log"]["log_dir"] = args.log_dir
+    if args.log_level:
+        o["log"]["level"] = args.log_level
+    return {k: v for k, v in o.items() if v}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        cfg = CompanionConfig.load(args.config, _overrides(args))
+    except ConfigError as exc:
+        print(f"companion: configuration error: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=cfg.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s")
+    log.info("event=config resolved=%s", cfg.model_dump_json())
+    # Imported here so `companion --help` and config errors stay fast.
+    from companion.control import Companion
+    from companion.decision_log import DecisionLog
+    from companion.lidar_source import UdpLidarSource
+    from companion.link import MavlinkLink
+    from companion.policy import load_policy
+    from companion.tlog import TlogWriter
+
+    tlog = decisions = link = lidar = None
+    try:
+        policy = load_policy(cfg.policy.name, cfg.policy.weights)
+        if cfg.log.log_dir is not None:
+            tlog = TlogWriter(cfg.log.log_dir / "flight.tlog")
+            decisions = DecisionLog(cfg.log.log_dir / "decisions.jsonl")
+        lidar = UdpLidarSource(cfg.lidar.url)
+        link = MavlinkLink(cfg.link.connect, cfg.link.source_system, cfg.link.source_component, tlog)
+        link.start()
+        signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        result = Companion(cfg, link, lidar, policy, decisions).run()
+    except KeyboardInterrupt:
+        print("companion: interrupted", file=sys.stderr)
+        return 130
+    except CompanionError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        for closer in (link, lidar, decisions, tlog):
+            if closer is not None:
+                closer.close()
+    print(f"outcome={result.outcome} reason={result.reason!r} decisions={result.decisions} "
+          f"flight_s={result.flight_s:.1f}")
+    if args.result_json:
+        args.result_json.write_text(json.dumps({"outcome": result.outcome, "reason": result.reason,
+                                                "decisions": result.decisions, "flight_s": result.flight_s,
+                                                "stats": result.stats}, indent=2))
+    return result.exit_code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

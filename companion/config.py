@@ -1,0 +1,105 @@
+"""The companion's configuration: one pydantic root model, loadable from TOML.
+
+Every run logs the resolved config; a bad key or value fails at start with a message
+that names the field (``companion.watchdog.lidar_hold_s: Input should be greater than 0``).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from companion.core.errors import ConfigError
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class LinkConfig(_Frozen):
+    connect: str = Field("udp:127.0.0.1:14540", description="pymavlink URL of the autopilot link")
+    source_system: int = Field(1, ge=1, le=255, description="our sysid (the vehicle's)")
+    source_component: int = Field(191, ge=1, le=255, description="191 = onboard computer")
+    heartbeat_timeout_s: float = Field(10.0, gt=0, description="wait this long for the first HEARTBEAT")
+    command_timeout_s: float = Field(1.0, gt=0, description="wait per COMMAND_ACK")
+    command_retries: int = Field(3, ge=1)
+
+
+class LidarConfig(_Frozen):
+    url: str = Field("udp:0.0.0.0:14600", description="udp:HOST:PORT to bind for the LiDAR stream")
+    max_gap_frames: int = Field(3, ge=1, description="a larger sequence gap resets the frame stack")
+
+
+class WatchdogConfig(_Frozen):
+    """Graded stale-data watchdog (PX4-Avoidance style): zero velocity, then Hold."""
+
+    lidar_zero_s: float = Field(0.1, gt=0, description="older LiDAR → zero-velocity setpoints")
+    lidar_hold_s: float = Field(1.0, gt=0, description="older LiDAR → ask for Hold, stop commanding")
+    state_zero_s: float = Field(0.1, gt=0, description="older ATTITUDE/LOCAL_POSITION_NED → zero velocity")
+    state_hold_s: float = Field(1.0, gt=0)
+    heartbeat_lost_s: float = Field(3.0, gt=0, description="no autopilot HEARTBEAT → stop and exit")
+
+    @model_validator(mode="after")
+    def _order(self) -> WatchdogConfig:
+        if self.lidar_zero_s >= self.lidar_hold_s:
+            raise ValueError("lidar_zero_s must be below lidar_hold_s")
+        if self.state_zero_s >= self.state_hold_s:
+            raise ValueError("state_zero_s must be below state_hold_s")
+        return self
+
+
+class MissionConfig(_Frozen):
+    goal_ned_m: tuple[float, float, float] | None = Field(None, description="goal, local NED metres")
+    goal_radius_m: float = Field(0.3, gt=0)
+    takeoff: bool = Field(False, description="arm, take off, then start offboard")
+    takeoff_altitude_m: float | None = Field(None, gt=0, description="None: the autopilot's MIS_TAKEOFF_ALT")
+    on_goal: Literal["hold", "land"] = "hold"
+    prestream_s: float = Field(1.2, ge=1.0, description="setpoints streamed before asking for OFFBOARD")
+    max_flight_s: float | None = Field(None, gt=0, description="give up (Hold) after this long in offboard")
+    wait_offboard_s: float = Field(30.0, gt=0, description="without --takeoff: wait for an airborne vehicle")
+
+
+class PolicyConfig(_Frozen):
+    name: Literal["proposed", "goal-shield"] = "proposed"
+    weights: Path | None = Field(None, description="weights file; None = the shipped policy")
+    shield: bool = True
+
+
+class LogConfig(_Frozen):
+    log_dir: Path | None = Field(None, description="write flight.tlog and decisions.jsonl here")
+    level: str = "INFO"
+
+
+class CompanionConfig(_Frozen):
+    """Root config of the ``companion`` process."""
+
+    link: LinkConfig = LinkConfig()
+    lidar: LidarConfig = LidarConfig()
+    watchdog: WatchdogConfig = WatchdogConfig()
+    mission: MissionConfig = MissionConfig()
+    policy: PolicyConfig = PolicyConfig()
+    log: LogConfig = LogConfig()
+
+    @classmethod
+    def load(cls, path: Path | None = None, overrides: dict[str, Any] | None = None) -> CompanionConfig:
+        """TOML file (optional) + nested overrides (the CLI flags)."""
+        data: dict[str, Any] = {}
+        if path is not None:
+            try:
+                data = tomllib.loads(Path(path).read_text())
+            except FileNotFoundError as exc:
+                raise ConfigError(f"--config: no such file {path}") from exc
+            except tomllib.TOMLDecodeError as exc:
+                raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
+        for section, values in (overrides or {}).items():
+            data.setdefault(section, {})
+            if not isinstance(data[section], dict):
+                raise ConfigError(f"companion.{section}: must be a table")
+            data[section].update(values)
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise ConfigError.from_validation(exc, "companion") from exc

@@ -1,0 +1,373 @@
+"""The control loop: LiDAR frames in, shielded velocity setpoints out, watchdogs around it.
+
+One thread, driven by LiDAR frames (every frame is answered, in every phase, so a
+lockstep simulator never waits on us), with commands issued without blocking. Phases:
+
+    connect → [arm → takeoff → climb] | wait_airborne → prestream → offboard → done
+
+Graded watchdogs while in offboard (thresholds in :class:`~companion.config.WatchdogConfig`):
+LiDAR or state older than 100 ms → zero-velocity setpoints and a warning; older than 1 s
+→ ask for Hold and stop commanding; no autopilot HEARTBEAT for 3 s → stop streaming and
+exit; someone else switches the vehicle out of OFFBOARD → stop commanding at once and
+never switch back (the pilot wins).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from companion.config import CompanionConfig
+from companion.core import px4
+from companion.core.lidar import fill_invalid
+from companion.core.pipeline import DecisionCore
+from companion.core.types import VehicleState
+from companion.decision_log import DecisionLog
+from companion.lidar_source import LidarSource, ReceivedFrame
+from companion.link import MavlinkLink
+from companion.mavlink import mavlink2
+from companion.policy import Policy
+
+log = logging.getLogger(__name__)
+
+MAX_INVALID_FRACTION = 0.2  # a scan with more invalid rays than this is not flown on
+
+
+class Phase(StrEnum):
+    CONNECT = "connect"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    CLIMB = "climb"
+    WAIT_AIRBORNE = "wait_airborne"
+    PRESTREAM = "prestream"
+    OFFBOARD = "offboard"
+    DONE = "done"
+
+
+#: exit codes by outcome; 0 only for the goal
+EXIT_CODES = {
+    "goal": 0, "error": 1, "collision": 3, "timeout": 4, "yielded": 5, "lidar_lost": 6,
+    "state_lost": 6, "link_lost": 7, "rejected": 8,
+}
+
+
+@dataclass
+class FlightResult:
+    outcome: str
+    reason: str
+    decisions: int = 0
+    flight_s: float = 0.0
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES.get(self.outcome, 1)
+
+
+class _Pending:
+    """A command in flight: sent, not yet acknowledged."""
+
+    def __init__(self, link: MavlinkLink, command: int, params: tuple, what: str, timeout_s: float) -> None:
+        self.link, self.command, self.params, self.what, self.timeout_s = link, command, params, what, timeout_s
+        self.sent = 0.0
+        self.tries = 0
+
+    def send(self) -> None:
+        st = self.link.snapshot()
+        p = (list(self.params) + [0.0] * 7)[:7]
+        self.sent = time.monotonic()
+        self.link._send(self.link.conn.mav.command_long_send, st.sysid or 1, st.compid or 1,
+                        self.command, self.tries, *p)
+        self.tries += 1
+
+    def result(self) -> int | None:
+        ack = self.link._acks.get(self.command)
+        if ack is not None and ack[1] >= self.sent and ack[0] != mavlink2.MAV_RESULT_IN_PROGRESS:
+            return ack[0]
+        return None
+
+
+class Companion:
+    """Flies one mission; :meth:`run` returns a :class:`FlightResult`."""
+
+    def __init__(self, config: CompanionConfig, link: MavlinkLink, lidar: LidarSource, policy: Policy,
+                 decisions: DecisionLog | None = None) -> None:
+        self.cfg = config
+        self.link = link
+        self.lidar = lidar
+        self.policy = policy
+        self.decisions = decisions
+        self.core = DecisionCore(frame_stack=getattr(policy, "frame_stack", True), shield=config.policy.shield)
+        goal = config.mission.goal_ned_m
+        self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)
+        self.phase = Phase.CONNECT
+        self.t0 = time.monotonic()
+        self._phase_t = self.t0
+        self._pending: _Pending | None = None
+        self._stream_since: float | None = None
+        self._offboard_t: float | None = None
+        self._hold_yaw = 0.0
+        self._last_frame: ReceivedFrame | None = None
+        self._prev_ranges: np.ndarray | None = None
+        self._warned: dict[str, float] = {}
+        self._n_decisions = 0
+        self._we_set_mode: int | None = None
+        self._seen_status = 0
+        self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
+                         "stack_resets": 0}
+
+    # -- helpers --------------------------------------------------------------------
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self.t0) * 1000)
+
+    def _warn(self, key: str, msg: str, *args) -> None:
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= 1.0:
+            self._warned[key] = now
+            log.warning(msg, *args)
+
+    def _enter(self, phase: Phase) -> None:
+        log.info("event=phase from=%s to=%s t=%.2f", self.phase.value, phase.value, time.monotonic() - self.t0)
+        self.phase = phase
+        self._phase_t = time.monotonic()
+        self._pending = None
+
+    def _issue(self, command: int, params: tuple, what: str) -> None:
+        self._pending = _Pending(self.link, command, params, what, self.cfg.link.command_timeout_s)
+        self._pending.send()
+
+    def _poll_pending(self) -> int | str | None:
+        """The pending command's MAV_RESULT, None while waiting, "timeout" when out of tries."""
+        p = self._pending
+        if p is None:
+            return None
+        r = p.result()
+        if r is not None:
+            self._pending = None
+            return r
+        if time.monotonic() - p.sent > p.timeout_s:
+            if p.tries >= self.cfg.link.command_retries:
+                self._pending = None
+                return "timeout"
+            p.send()
+        return None
+
+    def _set_mode(self, mode: int) -> None:
+        main, sub = px4.split_custom_mode(mode)
+        self._we_set_mode = mode
+        self._issue(mavlink2.MAV_CMD_DO_SET_MODE, (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub),
+                    f"set mode {px4.mode_name(mode)}")
+
+    # -- main loop ------------------------------------------------------------------
+    def run(self) -> FlightResult:
+        try:
+            st = self.link.wait_heartbeat(self.cfg.link.heartbeat_timeout_s)
+        except Exception as exc:
+            return FlightResult("link_lost", str(exc))
+        log.info("event=connected sysid=%d compid=%d mode=%s armed=%s", st.sysid, st.compid, st.mode, st.armed)
+        self._enter(Phase.ARM if self.cfg.mission.takeoff else Phase.WAIT_AIRBORNE)
+        while True:
+            rf = self.lidar.poll(0.02)
+            try:
+                result = self._tick(rf)
+            except Exception as exc:  # logged once; the watchdog path takes over
+                log.exception("event=control_loop_error")
+                self._request_hold()
+                return self._finish("error", f"control loop error: {exc!r}")
+            if result is not None:
+                return result
+
+    def _tick(self, rf: ReceivedFrame | None) -> FlightResult | None:
+        now = time.monotonic()
+        st = self.link.snapshot()
+        wd = self.cfg.watchdog
+        if now - st.heartbeat_time > wd.heartbeat_lost_s:
+            return self._finish("link_lost", f"autopilot heartbeat lost for {now - st.heartbeat_time:.1f} s")
+        outcome = self._episode_outcome(st)
+        if outcome is not None:
+            return self._finish(*outcome)
+        if rf is not None:
+            self._last_frame = rf
+        if self.phase == Phase.OFFBOARD:
+            return self._tick_offboard(rf, st, now)
+        if rf is not None:  # answer every frame, in every phase (lockstep), zero velocity
+            self._send_zero(rf.frame.stamp_us // 1000, st.yaw_ned_rad)
+        return self._tick_setup(st, now)
+
+    def _episode_outcome(self, st) -> tuple[str, str] | None:
+        """uav-sim announces the end of an episode as STATUSTEXT "episode: <outcome> …"."""
+        texts = list(st.statustext)
+        for _t, _sev, text in texts[self._seen_status:]:
+            low = text.lower()
+            if low.startswith("episode:"):
+                word = low.split(":", 1)[1].split()
+                if word and word[0] in ("collision", "timeout"):
+                    self._seen_status = len(texts)
+                    return word[0], f"autopilot reported: {text}"
+        self._seen_status = len(texts)
+        return None
+
+    # -- setup phases ---------------------------------------------------------------
+    def _tick_setup(self, st, now: float) -> FlightResult | None:
+        m = self.cfg.mission
+        in_phase = now - self._phase_t
+        if self.phase == Phase.ARM:
+            if st.armed:
+                self._enter(Phase.TAKEOFF)
+            elif self._pending is None:
+                self._issue(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm")
+            else:
+                r = self._poll_pending()
+                if r is not None and r != mavlink2.MAV_RESULT_ACCEPTED:
+                    if in_phase > 15.0:
+                        return self._finish("rejected", f"arming refused ({r})")
+                    self._pending = None  # pre-arm checks may still be settling: retry
+        elif self.phase == Phase.TAKEOFF:
+            if self._pending is None:
+                alt = math.nan if m.takeoff_altitude_m is None else m.takeoff_altitude_m
+                self._issue(mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, alt), "takeoff")
+            else:
+                r = self._poll_pending()
+                if r == mavlink2.MAV_RESULT_ACCEPTED:
+                    self._enter(Phase.CLIMB)
+                elif r is not None:
+                    return self._finish("rejected", f"takeoff refused ({r})")
+        elif self.phase == Phase.CLIMB:
+            # PX4 switches AUTO.TAKEOFF → AUTO.LOITER when it reaches the takeoff altitude
+            if st.custom_mode == px4.AUTO_LOITER and in_phase > 0.5:
+                self._enter(Phase.PRESTREAM)
+            elif in_phase > 60.0:
+                return self._finish("rejected", "takeoff did not complete within 60 s")
+        elif self.phase == Phase.WAIT_AIRBORNE:
+            airborne = st.armed and st.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR
+            if airborne or (st.armed and st.custom_mode in (px4.AUTO_LOITER, px4.POSCTL, px4.OFFBOARD)):
+                self._enter(Phase.PRESTREAM)
+            elif in_phase > m.wait_offboard_s:
+                return self._finish("rejected", "vehicle not armed and airborne; use --takeoff")
+        elif self.phase == Phase.PRESTREAM:
+            if self._stream_since is None:
+                self._stream_since = now
+            if now - self._stream_since < m.prestream_s:
+                return None
+            if self._pending is None:
+                self._hold_yaw = st.yaw_ned_rad
+                self._set_mode(px4.OFFBOARD)
+            else:
+                r = self._poll_pending()
+                if r == mavlink2.MAV_RESULT_ACCEPTED:
+                    self._start_offboard(st, now)
+                elif r is not None:
+                    if in_phase > 10.0:
+                        return self._finish("rejected", f"OFFBOARD refused ({r})")
+                    self._pending = None
+        return None
+
+    def _start_offboard(self, st, now: float) -> None:
+        self._offboard_t = now
+        self._hold_yaw = st.yaw_ned_rad
+        self.core.reset()
+        self.policy.reset()
+        self._prev_ranges = None
+        log.info("event=offboard_started yaw_ned_rad=%.3f goal_ned=%s", self._hold_yaw,
+                 None if self.goal_ned is None else self.goal_ned.tolist())
+        self._enter(Phase.OFFBOARD)
+
+    # -- offboard ---------------------------------------------------------------------
+    def _tick_offboard(self, rf: ReceivedFrame | None, st, now: float) -> FlightResult | None:
+        wd = self.cfg.watchdog
+        m = self.cfg.mission
+        if self._pending is not None:
+            self._poll_pending()
+        if st.custom_mode != px4.OFFBOARD and now - self._offboard_t > 0.5:
+            return self._finish("yielded", f"vehicle left OFFBOARD (now {st.mode}); not commanding")
+        lidar_age = now - (self._last_frame.received_s if self._last_frame else -math.inf)
+        state_age = now - min(st.attitude_time, st.position_time)
+        if lidar_age > wd.lidar_hold_s:
+            self._request_hold()
+            return self._finish("lidar_lost", f"no LiDAR frame for {lidar_age:.2f} s; asked for Hold")
+        if state_age > wd.state_hold_s:
+            self._request_hold()
+            return self._finish("state_lost", f"vehicle state {state_age:.2f} s old; asked for Hold")
+        if self.goal_ned is not None and np.linalg.norm(self.goal_ned - st.position_ned_m) < m.goal_radius_m:
+            if m.on_goal == "land":
+                self._issue(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), "land")
+            else:
+                self._request_hold()
+            return self._finish("goal", f"goal reached; {m.on_goal}")
+        if m.max_flight_s is not None and now - self._offboard_t > m.max_flight_s:
+            self._request_hold()
+            return self._finish("timeout", f"no goal after {m.max_flight_s:.1f} s; asked for Hold")
+        stale = lidar_age > wd.lidar_zero_s or state_age > wd.state_zero_s
+        if rf is None:
+            if stale:
+                self._warn("stale", "event=watchdog_zero lidar_age_s=%.3f state_age_s=%.3f", lidar_age, state_age)
+                self._send_zero(self._boot_ms(), self._hold_yaw)
+            return None
+        if stale:
+            self._warn("stale", "event=watchdog_zero lidar_age_s=%.3f state_age_s=%.3f", lidar_age, state_age)
+            self._send_zero(rf.frame.stamp_us // 1000, self._hold_yaw)
+            return None
+        self._decide(rf, st)
+        return None
+
+    def _decide(self, rf: ReceivedFrame, st) -> None:
+        frame = rf.frame
+        ranges, n_bad = fill_invalid(frame.ranges_or_max(), self._prev_ranges)
+        self._prev_ranges = ranges
+        if n_bad:
+            self.counters["invalid_rays"] += n_bad
+        if n_bad > MAX_INVALID_FRACTION * ranges.size:
+            self.counters["unusable_frames"] += 1
+            self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, ranges.size)
+            self._send_zero(frame.stamp_us // 1000, self._hold_yaw)
+            return
+        if rf.gap > 1:
+            self.counters["frame_gaps"] += 1
+            if rf.gap > self.cfg.lidar.max_gap_frames:
+                self.counters["stack_resets"] += 1
+                self.core.builder.forget_frame()
+            self._warn("gap", "event=lidar_gap frames_lost=%d", rf.gap - 1)
+        state = VehicleState(st.position_ned_m, st.velocity_ned_m_s, frame.yaw_ned_rad)
+        goal = self.goal_ned if self.goal_ned is not None else st.position_ned_m
+        obs = self.core.observe(ranges, state, goal)
+        action = self.policy.act(obs.as_dict())
+        a, cmd = self.core.command(action)
+        v_ned = cmd.velocity_ned_m_s(frame.yaw_ned_rad)
+        self.link.send_velocity(v_ned, self._hold_yaw, frame.stamp_us // 1000)
+        latency_ms = (time.monotonic() - rf.received_s) * 1e3
+        self._n_decisions += 1
+        if self.decisions is not None:
+            self.decisions.write(t_s=time.monotonic() - self.t0, seq=frame.sequence, stamp_us=frame.stamp_us,
+                                 action=a, velocity_ned_m_s=v_ned, shield_correction_m_s=cmd.shield_correction_m_s,
+                                 shield_sectors=cmd.shield_sectors, latency_ms=latency_ms, watchdog="ok",
+                                 invalid_rays=n_bad, gap=rf.gap)
+
+    def _send_zero(self, time_boot_ms: int, yaw_ned_rad: float) -> None:
+        self.counters["zero_setpoints"] += self.phase == Phase.OFFBOARD
+        self.link.send_velocity(np.zeros(3), yaw_ned_rad, time_boot_ms)
+
+    def _request_hold(self) -> None:
+        try:
+            self._set_mode(px4.AUTO_LOITER)
+        except OSError as exc:
+            log.error("event=hold_request_failed error=%s", exc)
+
+    def _finish(self, outcome: str, reason: str) -> FlightResult:
+        # a Hold or Land we just asked for: see it acknowledged (we no longer command)
+        deadline = time.monotonic() + self.cfg.link.command_timeout_s * self.cfg.link.command_retries
+        while self._pending is not None and time.monotonic() < deadline:
+            r = self._poll_pending()
+            if r is not None:
+                log.info("event=final_command what=%r result=%s", "hold/land", r)
+            time.sleep(0.01)
+        flight = 0.0 if self._offboard_t is None else time.monotonic() - self._offboard_t
+        log.info("event=finished outcome=%s reason=%r decisions=%d flight_s=%.1f counters=%s lidar=%s",
+                 outcome, reason, self._n_decisions, flight, self.counters, self.lidar.stats)
+        self.phase = Phase.DONE
+        return FlightResult(outcome, reason, self._n_decisions, flight,
+                            {**self.counters, **vars(self.lidar.stats)})

@@ -1,0 +1,257 @@
+"""The MAVLink link to the autopilot: heartbeat out, vehicle state in, commands with acks.
+
+A receive thread keeps :class:`AutopilotState` current; a heartbeat thread announces us
+as an onboard computer (compid 191, type ONBOARD_CONTROLLER, autopilot INVALID) at 1 Hz.
+Sends from either thread go through one lock, because pymavlink's sequence counter is
+not thread-safe. Everything received and sent is copied to the tlog when one is open.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.core import px4
+from companion.errors import LinkError
+from companion.mavlink import mavlink2, mavutil
+from companion.tlog import TlogWriter
+
+log = logging.getLogger(__name__)
+
+_ACK_NAMES = {
+    0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+    5: "IN_PROGRESS", 6: "CANCELLED",
+}
+
+
+@dataclass
+class AutopilotState:
+    """What the companion knows about the vehicle; times are ``time.monotonic()``."""
+
+    sysid: int = 0
+    compid: int = 0
+    autopilot: int = 0
+    heartbeat_time: float = -math.inf
+    custom_mode: int = 0
+    base_mode: int = 0
+    armed: bool = False
+    yaw_ned_rad: float = 0.0
+    attitude_time: float = -math.inf
+    position_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_ned_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    position_time: float = -math.inf
+    landed_state: int = 0
+    statustext: deque = field(default_factory=lambda: deque(maxlen=64))
+
+    @property
+    def mode(self) -> str:
+        return px4.mode_name(self.custom_mode)
+
+
+class CommandRejectedError(LinkError):
+    """The autopilot answered a command with something other than ACCEPTED."""
+
+
+class MavlinkLink:
+    """pymavlink connection + threads. ``url`` is any pymavlink connection string."""
+
+    def __init__(self, url: str, source_system: int = 1, source_component: int = px4.ONBOARD_COMPID,
+                 tlog: TlogWriter | None = None) -> None:
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=source_system,
+                                                   source_component=source_component,
+                                                   dialect="common", autoreconnect=True)
+        except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError
+            raise LinkError(f"--connect {url!r}: {exc}") from exc
+        self.url = url
+        self.tlog = tlog
+        self.state = AutopilotState()
+        self._lock = threading.Lock()
+        self._state_lock = threading.Lock()
+        self._acks: dict[int, tuple[int, float]] = {}
+        self._ack_cv = threading.Condition()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.rx_errors = 0
+        if tlog is not None:
+            self.conn.mav.set_send_callback(self._on_send)
+
+    # -- lifecycle ------------------------------------------------------------------
+    def start(self) -> None:
+        for target, name in ((self._rx_loop, "mavlink-rx"), (self._heartbeat_loop, "mavlink-hb")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=2.0)
+        try:
+            self.conn.close()
+        except Exception:  # closing a dead serial port can raise anything
+            log.debug("close failed", exc_info=True)
+
+    def _on_send(self, msg, *_args) -> None:
+        if self.tlog is not None:
+            self.tlog.write(msg.get_msgbuf())
+
+    def _send(self, fn, *args) -> None:
+        with self._lock:
+            fn(*args)
+
+    # -- threads --------------------------------------------------------------------
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._send(self.conn.mav.heartbeat_send, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                           mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE)
+            except OSError as exc:
+                log.warning("event=heartbeat_send_failed error=%s", exc)
+            self._stop.wait(1.0)
+
+    def _rx_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            except Exception as exc:  # malformed input must never kill the link
+                self.rx_errors += 1
+                if self.rx_errors < 5 or self.rx_errors % 1000 == 0:
+                    log.warning("event=rx_error count=%d error=%r", self.rx_errors, exc)
+                continue
+            if msg is None:
+                continue
+            if self.tlog is not None and msg.get_type() != "BAD_DATA":
+                self.tlog.write(msg.get_msgbuf())
+            try:
+                self._handle(msg)
+            except Exception:  # a handler bug must not stop the receive thread
+                log.exception("event=rx_handler_failed type=%s", msg.get_type())
+
+    def _handle(self, msg) -> None:
+        t = msg.get_type()
+        now = time.monotonic()
+        src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        st = self.state
+        if t == "HEARTBEAT":
+            if msg.type in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER) or \
+                    msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+                return
+            with self._state_lock:
+                if st.sysid == 0:
+                    st.sysid, st.compid = src_sys, src_comp
+                    log.info("event=autopilot_found sysid=%d compid=%d autopilot=%d", src_sys, src_comp,
+                             msg.autopilot)
+                if (src_sys, src_comp) != (st.sysid, st.compid):
+                    return
+                st.autopilot = msg.autopilot
+                st.heartbeat_time = now
+                st.custom_mode = int(msg.custom_mode)
+                st.base_mode = int(msg.base_mode)
+                st.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+            return
+        if st.sysid and (src_sys, src_comp) != (st.sysid, st.compid):
+            return
+        if t == "ATTITUDE":
+            if math.isfinite(msg.yaw):
+                with self._state_lock:
+                    st.yaw_ned_rad = float(msg.yaw)
+                    st.attitude_time = now
+        elif t == "LOCAL_POSITION_NED":
+            vals = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+            if all(math.isfinite(v) for v in vals):
+                with self._state_lock:
+                    st.position_ned_m = np.array(vals[:3], dtype=np.float64)
+                    st.velocity_ned_m_s = np.array(vals[3:], dtype=np.float64)
+                    st.position_time = now
+        elif t == "EXTENDED_SYS_STATE":
+            st.landed_state = int(msg.landed_state)
+        elif t == "COMMAND_ACK":
+            with self._ack_cv:
+                self._acks[int(msg.command)] = (int(msg.result), now)
+                self._ack_cv.notify_all()
+        elif t == "STATUSTEXT":
+            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
+            st.statustext.append((now, int(msg.severity), text.rstrip("\x00")))
+            log.info("event=statustext severity=%d text=%r", msg.severity, text)
+
+    # -- queries --------------------------------------------------------------------
+    def snapshot(self) -> AutopilotState:
+        with self._state_lock:
+            st = self.state
+            return AutopilotState(st.sysid, st.compid, st.autopilot, st.heartbeat_time, st.custom_mode,
+                                  st.base_mode, st.armed, st.yaw_ned_rad, st.attitude_time,
+                                  st.position_ned_m.copy(), st.velocity_ned_m_s.copy(), st.position_time,
+                                  st.landed_state, deque(st.statustext, maxlen=64))
+
+    def wait_heartbeat(self, timeout_s: float) -> AutopilotState:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            st = self.snapshot()
+            if st.sysid:
+                return st
+            time.sleep(0.02)
+        raise LinkError(f"no autopilot HEARTBEAT on {self.url} within {timeout_s:.1f} s")
+
+    # -- commands -------------------------------------------------------------------
+    def command(self, command: int, params: tuple[float, ...] = (), timeout_s: float = 1.0,
+                retries: int = 3) -> int:
+        """COMMAND_LONG with retries; returns the MAV_RESULT; raises LinkError on no answer."""
+        p = (list(params) + [0.0] * 7)[:7]
+        st = self.snapshot()
+        for attempt in range(retries):
+            sent = time.monotonic()
+            self._send(self.conn.mav.command_long_send, st.sysid or 1, st.compid or 1, command,
+                       attempt, *p)
+            deadline = sent + timeout_s
+            with self._ack_cv:
+                while time.monotonic() < deadline:
+                    ack = self._acks.get(command)
+                    if ack is not None and ack[1] >= sent:
+                        if ack[0] == mavlink2.MAV_RESULT_IN_PROGRESS:
+                            deadline = time.monotonic() + timeout_s
+                        else:
+                            return ack[0]
+                    self._ack_cv.wait(timeout=max(0.0, deadline - time.monotonic()))
+        raise LinkError(f"no COMMAND_ACK for command {command} after {retries} tries")
+
+    def command_ok(self, command: int, params: tuple[float, ...] = (), what: str = "", **kw) -> None:
+        result = self.command(command, params, **kw)
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            raise CommandRejectedError(f"{what or command}: autopilot answered {_ACK_NAMES.get(result, result)}")
+
+    def set_mode(self, mode: int, **kw) -> None:
+        main, sub = px4.split_custom_mode(mode)
+        self.command_ok(mavlink2.MAV_CMD_DO_SET_MODE,
+                        (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub),
+                        what=f"set mode {px4.mode_name(mode)}", **kw)
+
+    def arm(self, **kw) -> None:
+        self.command_ok(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1,), what="arm", **kw)
+
+    def takeoff(self, altitude_m: float | None, **kw) -> None:
+        alt = math.nan if altitude_m is None else altitude_m
+        self.command_ok(mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, alt),
+                        what="takeoff", **kw)
+
+    def land(self, **kw) -> None:
+        self.command_ok(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan),
+                        what="land", **kw)
+
+    def send_velocity(self, velocity_ned_m_s: np.ndarray, yaw_ned_rad: float, time_boot_ms: int) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, LOCAL_NED frame, velocity + yaw (type_mask 0x9C7)."""
+        st = self.state
+        vn, ve, vd = (float(v) for v in velocity_ned_m_s)
+        self._send(self.conn.mav.set_position_target_local_ned_send, int(time_boot_ms) & 0xFFFFFFFF,
+                   st.sysid or 1, st.compid or 1, mavlink2.MAV_FRAME_LOCAL_NED,
+                   px4.TYPE_MASK_VELOCITY_YAW, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0,
+                   float(yaw_ned_rad), 0.0)
+
+    def send_statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
+        self._send(self.conn.mav.statustext_send, severity, text[:50].encode())

@@ -1,0 +1,35 @@
+"""The policy slot of the control loop: anything with ``reset()`` and ``act(obs)``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from companion.errors import PolicyLoadError
+
+
+class Policy(Protocol):
+    name: str
+
+    def reset(self) -> None:
+        """Clear recurrent state (called when offboard starts)."""
+        ...
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Deterministic action in [-1, 1]^3 for one observation."""
+        ...
+
+
+def load_policy(name: str, weights: Path | None = None) -> Policy:
+    """``proposed`` (the learned CNN-LSTM; ``weights`` or the shipped file) or ``goal-shield``."""
+    if name == "goal-shield":
+        from policies.baselines.goal_shield import GoalShieldPolicy
+
+        return GoalShieldPolicy()
+    if name == "proposed":
+        from policies.runner import PolicyRunner
+
+        return PolicyRunner.load(weights) if weights is not None else PolicyRunner.load()
+    raise PolicyLoadError(f"policy.name: unknown policy {name!r}")
