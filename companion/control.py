@@ -102,7 +102,8 @@ class Companion:
         self.lidar = lidar
         self.policy = policy
         self.decisions = decisions
-        self.core = DecisionCore(frame_stack=getattr(policy, "frame_stack", True), shield=config.policy.shield)
+        # a policy trained without frame stacking (the ablation) says so with frames == 1
+        self.core = DecisionCore(frame_stack=getattr(policy, "frames", 2) == 2, shield=config.policy.shield)
         goal = config.mission.goal_ned_m
         self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)
         self.phase = Phase.CONNECT

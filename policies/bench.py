@@ -1,6 +1,7 @@
 """``uav-bench``: timing runs that report p50/p99, never pass/fail.
 
     uav-bench env --scenario c --json -        env steps/s with a random policy, one core
+    uav-bench latency --json -                 per-decision companion pipeline, one thread
 """
 
 from __future__ import annotations
@@ -62,6 +63,89 @@ def bench_env(scenario: str, steps: int, seed: int, warmup: int = 200) -> dict:
     }
 
 
+def _record_frames(scenario: str, n: int, seed: int) -> list[tuple[bytes, object]]:
+    """Fly the goal-shield baseline in-process and keep (LiDAR datagram, vehicle state)."""
+    from companion.core import wire
+    from policies.baselines.goal_shield import GoalShieldPolicy
+    from simulator.env import UAVNavEnv
+
+    env = UAVNavEnv(scenario=scenario, split="test")
+    pilot = GoalShieldPolicy()
+    out: list[tuple[bytes, object]] = []
+    obs, _ = env.reset(seed=seed)
+    seq = 0
+    while len(out) < n:
+        snap = env.world.snapshot()
+        state = snap.to_vehicle_state(env.world.time_s)
+        out.append((wire.encode(env.last_ranges_m, seq, int(env.world.time_s * 1e6), state.yaw_ned_rad), state))
+        seq += 1
+        obs, _, term, trunc, _ = env.step(pilot.act(obs))
+        if term or trunc:
+            obs, _ = env.reset()
+    env.close()
+    return out
+
+
+def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario: str = "a") -> dict:
+    """Time each stage of one decision as the companion runs it, on recorded frames."""
+    import torch
+
+    from companion.core import wire
+    from companion.core.lidar import fill_invalid
+    from companion.core.pipeline import DecisionCore
+    from companion.mavlink import mavlink2
+    from policies.runner import PolicyRunner
+
+    torch.set_num_threads(1)
+    if weights == "untrained":  # latency does not depend on the weights' values
+        from policies.network import ActorNet, NetworkSpec
+
+        runner = PolicyRunner(ActorNet(NetworkSpec()))
+    else:
+        runner = PolicyRunner.load(weights) if weights else PolicyRunner.load()
+    if backend == "onnx":
+        runner = runner.onnx_runner()
+    recorded = _record_frames(scenario, n + 50, seed)
+    core = DecisionCore(frame_stack=runner.frames == 2)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+    goal = recorded[-1][1].position_ned_m + 3.0
+    stages = {k: np.empty(n) for k in ("decode", "observation", "policy", "shield", "encode", "total")}
+    prev = None
+    pc = time.perf_counter
+    for i, (datagram, state) in enumerate(recorded):
+        t0 = pc()
+        frame = wire.decode(datagram)
+        ranges, _bad = fill_invalid(frame.ranges_or_max(), prev)
+        t1 = pc()
+        obs = core.observe(ranges, state, goal)
+        t2 = pc()
+        action = runner.act(obs.as_dict())
+        t3 = pc()
+        _a, cmd = core.command(action)
+        v = cmd.velocity_ned_m_s(frame.yaw_ned_rad)
+        t4 = pc()
+        msg = mavlink2.MAVLink_set_position_target_local_ned_message(
+            frame.stamp_us // 1000, 1, 1, 1, 0x9C7, 0, 0, 0, *v.tolist(), 0, 0, 0, 0.0, 0.0)
+        msg.pack(mav)
+        t5 = pc()
+        prev = ranges
+        j = i - 50
+        if j >= 0:
+            for k, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0), strict=True):
+                stages[k][j] = dt
+    ms = {k: 1e3 * v for k, v in stages.items()}
+    return {
+        "backend": backend,
+        "p50_ms": float(np.percentile(ms["policy"], 50)),
+        "p99_ms": float(np.percentile(ms["policy"], 99)),
+        "pipeline_p50_ms": float(np.percentile(ms["total"], 50)),
+        "pipeline_p99_ms": float(np.percentile(ms["total"], 99)),
+        "stages_p50_ms": {k: float(np.percentile(v, 50)) for k, v in ms.items() if k != "total"},
+        "decisions": n,
+        "threads": torch.get_num_threads(),
+    }
+
+
 def _emit(result: dict, json_path: str | None, out: TextIO) -> None:
     if json_path == "-":
         print(json.dumps(result, indent=2), file=out)
@@ -89,7 +173,19 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
     e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
+    lat = sub.add_parser("latency", help="per-decision companion pipeline latency, one thread")
+    lat.add_argument("--weights", default=None, help="default: the shipped policy; 'untrained' = random init")
+    lat.add_argument("--backend", choices=["torch", "onnx"], default="torch")
+    lat.add_argument("--decisions", type=int, default=2000)
+    lat.add_argument("--seed", type=int, default=0)
+    lat.add_argument("--no-pin", action="store_true")
+    lat.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
+    if args.what == "latency":
+        cpu = None if args.no_pin else _pin_one_core()
+        result = bench_latency(args.weights, args.backend, args.decisions, args.seed)
+        result["cpu"] = cpu
+        _emit(result, args.json, out)
     if args.what == "env":
         cpu = None if args.no_pin else _pin_one_core()
         result = bench_env(args.scenario, args.steps, args.seed)

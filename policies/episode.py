@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s %(message)s")
     try:
         policy = make_policy(args.policy, args.weights)
-        frame_stack = getattr(policy, "frame_stack", True)
+        frame_stack = getattr(policy, "frames", 2) == 2
         env = UAVNavEnv(scenario=args.scenario, split=args.split, shield=not args.no_shield,
                         gui=args.gui, frame_stack=frame_stack)
     except CompanionError as exc:

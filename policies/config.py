@@ -1,0 +1,185 @@
+"""The ``uav-train`` configuration: one frozen pydantic root model, loadable from TOML.
+
+Defaults are the paper's Table 2 (SPEC §10) plus what it leaves open (``n_epochs``,
+the curriculum boundaries, the evaluation set), chosen as noted on each field.
+``--set section.key=value`` overrides parse the value as JSON when they can (numbers,
+booleans, lists) and as a string otherwise. Unknown keys or out-of-bounds values raise
+:class:`companion.core.errors.ConfigError` naming the field, e.g.
+``train.curriculum.beta_start: Input should be less than or equal to 1``.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from companion.core.errors import ConfigError
+from policies.network import Variant
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class CurriculumConfig(_Frozen):
+    """Stages as fractions of ``total_timesteps``; β (goal-guidance blend) ramps linearly."""
+
+    stage1_scenario: str = Field("curriculum-1", description="fixed static layout")
+    stage2_scenarios: tuple[str, ...] = Field(
+        ("curriculum-2a", "curriculum-2b", "curriculum-2c"),
+        description="randomised layouts (instance=None), obstacle counts growing")
+    stage3_scenario: str = Field("curriculum-3", description="mixture of a-d, beta = 1")
+    stage_ends: tuple[float, ...] = Field(
+        (0.10, 0.20, 0.30, 0.45),
+        description="end fraction of stage 1 and of each stage-2 scenario; stage 3 runs to 1.0")
+    beta_start: float = Field(0.3, ge=0.0, le=1.0, description="beta at step 0")
+    beta_ramp_fraction: float = Field(0.4, gt=0.0, le=1.0,
+                                      description="fraction of training over which beta reaches 1")
+
+    @model_validator(mode="after")
+    def _check_stages(self) -> CurriculumConfig:
+        if len(self.stage_ends) != 1 + len(self.stage2_scenarios):
+            raise ValueError("stage_ends needs one entry for stage 1 plus one per stage-2 scenario")
+        prev = 0.0
+        for f in self.stage_ends:
+            if not prev <= f <= 1.0:
+                raise ValueError("stage_ends must be non-decreasing fractions in [0, 1]")
+            prev = f
+        return self
+
+
+class EvalConfig(_Frozen):
+    """Fixed validation set: every (scenario, instance, episode seed), deterministic actions."""
+
+    every_updates: int = Field(4, ge=1, description="evaluate after every N PPO updates")
+    scenarios: tuple[str, ...] = ("a", "b", "c", "d")
+    instances: tuple[int, ...] = (0, 1)
+    episode_seeds: tuple[int, ...] = (0, 1, 2)
+    max_steps: int = Field(1000, gt=0, description="decision steps per evaluation episode")
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.scenarios) * len(self.instances) * len(self.episode_seeds)
+
+
+class TrainConfig(_Frozen):
+    """Root config of ``uav-train``; every field can be set from TOML or ``--set``."""
+
+    variant: Variant = Field("proposed", description="proposed | no-stack | no-lstm | no-shield")
+    total_timesteps: int = Field(1_500_000, gt=0, description="env steps (decisions) in total")
+    seed: int = Field(0, ge=0)
+    n_envs: int = Field(16, ge=1, le=64, description="envs stepped per policy call")
+    vec_env: Literal["dummy", "subproc"] = Field(
+        "dummy", description="DummyVecEnv measured faster than SubprocVecEnv on 2 cores")
+    rollout_steps: int = Field(19_200, gt=0, description="n_steps * n_envs per update (Table 2)")
+    n_epochs: int = Field(
+        3, ge=1, le=50, description="not in the paper; 3 fits 1 M steps in 75 min on 2 cores")
+    batch_size: int = Field(256, gt=1)
+    learning_rate: float = Field(2.5e-4, gt=0.0, lt=1.0)
+    gamma: float = Field(0.99, gt=0.0, le=1.0)
+    gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
+    clip_range: float = Field(0.2, gt=0.0, lt=1.0)
+    ent_coef: float = Field(0.015, ge=0.0)
+    vf_coef: float = Field(0.5, ge=0.0)
+    max_grad_norm: float = Field(0.5, gt=0.0)
+    torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
+    rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
+    max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")
+    checkpoint_every_updates: int = Field(1, ge=1)
+    keep_checkpoints: int = Field(3, ge=1, description="rolling checkpoints kept besides best")
+    export_path: Path | None = Field(
+        None, description="safetensors path for the best policy; default policies/weights/<variant>")
+    curriculum: CurriculumConfig = CurriculumConfig()
+    evaluation: EvalConfig = EvalConfig()
+
+    @model_validator(mode="after")
+    def _check_rollout(self) -> TrainConfig:
+        if self.rollout_steps % self.n_envs:
+            raise ValueError(f"rollout_steps ({self.rollout_steps}) must be divisible by n_envs")
+        return self
+
+    @property
+    def n_steps(self) -> int:
+        return self.rollout_steps // self.n_envs
+
+    @property
+    def shield(self) -> bool:
+        return self.variant != "no-shield"
+
+    @property
+    def frame_stack(self) -> bool:
+        return self.variant != "no-stack"
+
+    def resolved_export_path(self) -> Path:
+        return self.export_path or WEIGHTS_DIR / f"{self.variant}.safetensors"
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``a.b=value`` strings to a nested dict (a copy); malformed ones raise ConfigError."""
+    out = json.loads(json.dumps(data, default=str))
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"train: --set expects key=value, got {item!r}")
+        parts = key.strip().split(".")
+        node = out
+        for p in parts[:-1]:
+            nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"train.{key}: {p!r} is not a section")
+            node = nxt
+        node[parts[-1]] = _parse_value(value)
+    return out
+
+
+def load_config(path: Path | None = None, overrides: list[str] | None = None,
+                base: dict[str, Any] | None = None) -> TrainConfig:
+    """TOML file (optional) + ``--set`` overrides -> validated :class:`TrainConfig`."""
+    data: dict[str, Any] = dict(base or {})
+    if path is not None:
+        try:
+            data.update(tomllib.loads(Path(path).read_text()))
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"train: cannot read config {path}: {exc}") from exc
+    data = apply_overrides(data, overrides or [])
+    try:
+        return TrainConfig(**data)
+    except ValidationError as exc:
+        raise ConfigError.from_validation(exc, "train") from exc
+
+
+def config_to_toml(cfg: TrainConfig) -> str:
+    """A TOML rendering of the resolved config (``None`` fields omitted)."""
+    def scalar(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        return json.dumps(str(v))
+
+    data = cfg.model_dump(mode="json")
+    lines: list[str] = []
+    tables: list[tuple[str, dict[str, Any]]] = []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif v is not None:
+            lines.append(f"{k} = {scalar(v)}")
+    for name, table in tables:
+        lines += ["", f"[{name}]"] + [f"{k} = {scalar(v)}" for k, v in table.items() if v is not None]
+    return "\n".join(lines) + "\n"
