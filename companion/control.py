@@ -201,16 +201,15 @@ class Companion:
         return self._tick_setup(st, now)
 
     def _episode_outcome(self, st) -> tuple[str, str] | None:
-        """uav-sim announces the end of an episode as STATUSTEXT "episode: <outcome> …"."""
+        """uav-sim announces the end of an episode as STATUSTEXT "Episode <outcome>…: …"
+        (a real PX4 never sends it). A collision or timeout ends our flight too."""
         texts = list(st.statustext)
-        for _t, _sev, text in texts[self._seen_status:]:
-            low = text.lower()
-            if low.startswith("episode:"):
-                word = low.split(":", 1)[1].split()
-                if word and word[0] in ("collision", "timeout"):
-                    self._seen_status = len(texts)
-                    return word[0], f"autopilot reported: {text}"
+        new = texts[self._seen_status:] if self._seen_status <= len(texts) else texts
         self._seen_status = len(texts)
+        for _t, _sev, text in new:
+            words = text.lower().replace(":", " ").split()
+            if len(words) >= 2 and words[0] == "episode" and words[1] in ("collision", "timeout"):
+                return words[1], f"autopilot reported: {text}"
         return None
 
     # -- setup phases ---------------------------------------------------------------

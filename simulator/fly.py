@@ -73,7 +73,7 @@ def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lo
                "--outcome-json", str(outcome_json), "--exit-after-episode", "--log-level", "WARNING",
                *(["--lockstep"] if lockstep else []), *(extra_sim or [])]
     comp_cmd = [*_exe("companion"), "--connect", f"udpin:127.0.0.1:{mav_port}",
-                "--lidar", f"udp:127.0.0.1:{lidar_port}", "--goal", ",".join(f"{v:.4f}" for v in goal),
+                "--lidar", f"udp:127.0.0.1:{lidar_port}", "--goal=" + ",".join(f"{v:.4f}" for v in goal),
                 "--takeoff", "--policy", policy, "--log-level", "WARNING",
                 *(["--weights", weights] if weights else []),
                 *(["--log-dir", str(log_dir)] if log_dir else []), *(extra_companion or [])]
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sim = out.sim
     print(f"simulator: outcome={sim.get('outcome')} path_m={sim.get('path_length_m', float('nan')):.2f} "
-          f"time_s={sim.get('time_s', float('nan')):.1f}")
+          f"time_s={sim.get('episode_time_s', float('nan')):.1f}")
     print(f"companion: {out.companion_line} (exit {out.companion_rc})")
     print(f"wall-clock: {out.wall_s:.1f} s")
     return 0 if sim.get("outcome") == "goal" else 1
