@@ -288,7 +288,11 @@ class Companion:
         lidar_age = now - (self._last_frame.received_s if self._last_frame else -math.inf)
         state_age = now - min(st.attitude_time, st.position_time)
         if lidar_age > wd.lidar_hold_s:
+            hb_age = now - st.heartbeat_time
             self._request_hold()
+            if hb_age > wd.lidar_hold_s:  # everything went quiet at once: the link, not the sensor
+                return self._finish("link_lost", f"autopilot silent for {hb_age:.2f} s and no LiDAR for "
+                                                 f"{lidar_age:.2f} s; asked for Hold")
             return self._finish("lidar_lost", f"no LiDAR frame for {lidar_age:.2f} s; asked for Hold")
         if state_age > wd.state_hold_s:
             self._request_hold()

@@ -1,0 +1,143 @@
+"""Helpers for tests that run the real ``uav-sim`` and ``companion`` processes on loopback.
+
+Every process gets free ports, a hard timeout, and is killed when the test ends.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil  # noqa: E402
+
+BIN = Path(sys.executable).parent
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def spawn(name: str, *args: str, log: Path | None = None) -> subprocess.Popen:
+    out = open(log, "w") if log else subprocess.DEVNULL  # noqa: SIM115 - owned by the process
+    return subprocess.Popen([str(BIN / name), *args], stdout=out, stderr=subprocess.STDOUT,
+                            env={**os.environ, "MAVLINK20": "1"})
+
+
+def stop(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+class LidarRelay:
+    """Sits between uav-sim's LiDAR stream and the companion: forwards, drops, or injects."""
+
+    def __init__(self, target_port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = int(self.sock.getsockname()[1])
+        self.target = ("127.0.0.1", target_port)
+        self.forwarding = True
+        self.forwarded = 0
+        #: optional hook: datagram in, datagrams out (drop, corrupt, reorder, duplicate)
+        self.mutate = None
+        self.last: bytes | None = None
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.sock.recv(65535)
+            except (TimeoutError, OSError):
+                continue
+            self.last = data
+            if self.forwarding:
+                out = [data] if self.mutate is None else self.mutate(data)
+                for d in out:
+                    self.sock.sendto(d, self.target)
+                self.forwarded += 1
+
+    def inject(self, data: bytes) -> None:
+        self.sock.sendto(data, self.target)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(timeout=1.0)
+        self.sock.close()
+
+
+class Gcs:
+    """A second pymavlink client on uav-sim's --gcs link (a pilot's ground station)."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                               source_component=190, dialect="common")
+
+    def heartbeat(self, timeout_s: float = 20.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if m is not None and m.get_srcSystem() == 1 and m.get_srcComponent() == 1:
+                return m
+        raise AssertionError("no autopilot heartbeat on the GCS link")
+
+    def wait_mode(self, custom_mode: int, timeout_s: float) -> float:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            m = self.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if m is not None and m.get_srcComponent() == 1 and m.custom_mode == custom_mode:
+                return time.monotonic() - t0
+        raise AssertionError(f"mode 0x{custom_mode:08X} not seen within {timeout_s} s")
+
+    def drain(self) -> None:
+        """Discard what is queued, so the next message read is a fresh one."""
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+
+    def set_mode(self, custom_mode: int) -> None:
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        self.conn.mav.command_long_send(1, 1, 176, 0, 1, main, sub, 0, 0, 0, 0)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+@contextmanager
+def hil(tmp: Path, scenario: str = "empty", companion_args: tuple[str, ...] = (), lockstep: bool = False,
+        goal: str | None = None, sim_args: tuple[str, ...] = ()) -> Iterator[dict]:
+    """uav-sim + a LiDAR relay + companion (--takeoff) + a GCS client, all on free ports."""
+    mav, lidar_sim, lidar_comp, gcs_port = free_port(), free_port(), free_port(), free_port()
+    relay = LidarRelay(lidar_comp)
+    gcs = Gcs(gcs_port)
+    sim = spawn("uav-sim", "--scenario", scenario, "--mavlink", f"udpout:127.0.0.1:{mav}",
+                "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--lidar-out", f"127.0.0.1:{relay.port}",
+                "--outcome-json", str(tmp / "outcome.json"), "--log-level", "INFO",
+                *(["--lockstep"] if lockstep else []), *sim_args, log=tmp / "sim.log")
+    comp = spawn("companion", "--connect", f"udpin:127.0.0.1:{mav}", "--lidar", f"udp:127.0.0.1:{lidar_comp}",
+                 "--takeoff", "--log-dir", str(tmp / "logs"), "--result-json", str(tmp / "result.json"),
+                 *([f"--goal={goal}"] if goal else []), *companion_args, log=tmp / "companion.log")
+    try:
+        yield {"sim": sim, "companion": comp, "relay": relay, "gcs": gcs, "tmp": tmp}
+    finally:
+        stop(comp)
+        stop(sim)
+        relay.close()
+        gcs.close()

@@ -1,0 +1,130 @@
+"""companion + uav-sim as real processes over loopback MAVLink: flight, watchdogs, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.core import px4, wire
+from simulator.fly import fly
+
+from .hil import hil
+
+pytestmark = pytest.mark.slow
+
+GOAL = "2.5,0,-2"  # 2.5 m north of the empty arena's centre, 2 m up
+
+
+def _wait_offboard(h: dict, timeout_s: float = 40.0) -> None:
+    h["gcs"].heartbeat()
+    h["gcs"].wait_mode(px4.OFFBOARD, timeout_s)
+
+
+def _result(h: dict, timeout_s: float) -> tuple[int, dict]:
+    rc = h["companion"].wait(timeout=timeout_s)
+    return rc, json.loads((h["tmp"] / "result.json").read_text())
+
+
+def test_full_flight_to_goal_lockstep_with_logs(tmp_path: Path) -> None:
+    # scenario a, instance 0, episode 2: the goal-shield baseline reaches the goal in-process
+    out = fly("a", 0, 2, policy="goal-shield", log_dir=tmp_path, timeout_s=180)
+    assert out.sim["outcome"] == "goal", out
+    assert out.companion_rc == 0 and out.companion_line.startswith("outcome=goal")
+    rows = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
+    # lockstep: one policy decision per simulated decision, less the zero-velocity answer to
+    # the frame on which OFFBOARD was granted (the companion was still pre-streaming)
+    assert abs(len(rows) - out.sim["decisions"]) <= 1
+    assert all(r["watchdog"] == "ok" for r in rows)
+    assert all(np.linalg.norm(r["velocity_ned_m_s"]) <= 0.6 + 1e-4 for r in rows)  # log keeps 5 decimals
+    # the tlog is a standard one: pymavlink's mavlogdump reads it back
+    dump = subprocess.run([str(Path(sys.executable).parent / "mavlogdump.py"), "--types",
+                           "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT", str(tmp_path / "flight.tlog")],
+                          capture_output=True, text=True, timeout=120)
+    assert dump.returncode == 0
+    assert dump.stdout.count("SET_POSITION_TARGET_LOCAL_NED") >= len(rows)
+    assert "HEARTBEAT" in dump.stdout
+
+
+def test_lidar_loss_zero_velocity_then_hold(tmp_path: Path) -> None:
+    with hil(tmp_path, goal="4.5,0,-2", companion_args=("--policy", "goal-shield")) as h:
+        _wait_offboard(h)
+        time.sleep(1.0)
+        h["relay"].forwarding = False
+        t0 = time.monotonic()
+        rc, res = _result(h, 10)
+        took = time.monotonic() - t0
+        assert rc == 6 and res["outcome"] == "lidar_lost", res
+        assert 0.9 < took < 3.0
+        assert res["stats"]["zero_setpoints"] > 0  # the graded stage before Hold
+        h["gcs"].wait_mode(px4.AUTO_LOITER, 3.0)
+
+
+def test_sim_killed_companion_stops_and_exits(tmp_path: Path) -> None:
+    with hil(tmp_path, goal="4.5,0,-2", companion_args=("--policy", "goal-shield")) as h:
+        _wait_offboard(h)
+        h["sim"].kill()
+        t0 = time.monotonic()
+        rc, res = _result(h, 15)
+        # LiDAR, state and heartbeat all stop at once: whichever watchdog fires first
+        # (LiDAR/state at 1 s, heartbeat at 3 s) ends the flight with its reason. Datagrams
+        # already queued in the sockets are still read after the kill, so allow slack.
+        assert rc in (6, 7) and res["outcome"] in ("lidar_lost", "state_lost", "link_lost"), res
+        assert time.monotonic() - t0 < 3.0 + 5.0
+
+
+def test_pilot_mode_switch_makes_companion_yield(tmp_path: Path) -> None:
+    with hil(tmp_path, goal="4.5,0,-2", companion_args=("--policy", "goal-shield")) as h:
+        _wait_offboard(h)
+        time.sleep(0.5)
+        h["gcs"].set_mode(px4.AUTO_LOITER)
+        rc, res = _result(h, 10)
+        assert rc == 5 and res["outcome"] == "yielded", res
+        # it never takes the vehicle back: Hold stays for the next 2 s
+        gcs = h["gcs"]
+        gcs.drain()
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            m = gcs.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if m is not None and m.get_srcComponent() == 1:
+                assert m.custom_mode == px4.AUTO_LOITER
+
+
+def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
+    counter = {"n": 0}
+
+    def mutate(data: bytes) -> list[bytes]:
+        counter["n"] += 1
+        n = counter["n"]
+        if n % 7 == 0:  # NaN and negative rays (wire: invalid), re-encoded with the same sequence
+            f = wire.decode(data)
+            r = f.ranges_or_max()
+            r[:, ::9] = np.nan
+            r[2, 5:9] = -1.0
+            return [wire.encode(r, f.sequence, f.stamp_us, f.yaw_ned_rad)]
+        if n % 11 == 0:
+            return [data[: len(data) // 2], data]  # a truncated copy first
+        if n % 13 == 0:
+            return [b"\x00garbage" * 20, data]
+        if n % 17 == 0:
+            return []  # dropped: a sequence gap
+        if n % 19 == 0:
+            return [data, data]  # duplicate
+        return [data]
+
+    with hil(tmp_path, goal=GOAL, companion_args=("--policy", "goal-shield")) as h:
+        _wait_offboard(h)
+        h["relay"].mutate = mutate
+        rc, res = _result(h, 60)
+        assert rc == 0 and res["outcome"] == "goal", res
+        st = res["stats"]
+        assert st["decode_errors"] >= 2
+        assert st["out_of_order"] >= 1
+        assert st["missing"] >= 1
+        assert st["invalid_rays"] > 0
+        assert h["sim"].poll() is None  # the sim is still running too
