@@ -17,7 +17,7 @@ from pathlib import Path
 
 os.environ["MAVLINK20"] = "1"
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil
 
 BIN = Path(sys.executable).parent
 
@@ -124,7 +124,7 @@ class Gcs:
 def hil(tmp: Path, scenario: str = "empty", companion_args: tuple[str, ...] = (), lockstep: bool = False,
         goal: str | None = None, sim_args: tuple[str, ...] = ()) -> Iterator[dict]:
     """uav-sim + a LiDAR relay + companion (--takeoff) + a GCS client, all on free ports."""
-    mav, lidar_sim, lidar_comp, gcs_port = free_port(), free_port(), free_port(), free_port()
+    mav, lidar_comp, gcs_port = free_port(), free_port(), free_port()
     relay = LidarRelay(lidar_comp)
     gcs = Gcs(gcs_port)
     sim = spawn("uav-sim", "--scenario", scenario, "--mavlink", f"udpout:127.0.0.1:{mav}",
