@@ -1,0 +1,202 @@
+"""``uav-eval``: every method on the same fixed test episodes, in-process or over MAVLink.
+
+    uav-eval --methods proposed,goal-shield --scenarios a,b,c,d --instances 3 --episodes 100
+    uav-eval --methods goal-shield --scenarios a --episodes 50 --transport inprocess,mavlink
+
+Each episode is fixed by (scenario, instance, episode seed) on the ``test`` split, so every
+method and transport sees the same starts, goals and obstacle motion. ``mavlink`` runs each
+episode as two processes (``uav-sim --lockstep`` + ``companion``), as a HIL rig would; with
+two transports the per-episode outcomes are compared (agreement %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import logging
+import os
+import sys
+import tempfile
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Row:
+    method: str
+    transport: str
+    scenario: str
+    instance: int
+    seed: int
+    outcome: str
+    path_length_m: float
+    steps: int
+    shield_activations: int
+    decision_ms: float
+
+
+def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int],
+                     weights: str | None) -> list[Row]:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+
+    from policies.episode import make_policy
+    from policies.rollout import run_episode
+    from simulator.env import UAVNavEnv
+
+    torch.set_num_threads(1)
+    policy = make_policy(method, weights)
+    env = UAVNavEnv(scenario=scenario, split="test", frame_stack=getattr(policy, "frames", 2) == 2)
+    rows = []
+    try:
+        for seed in seeds:
+            r = run_episode(env, policy, instance, seed)
+            rows.append(Row(method, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
+                            r.shield_activations, r.decision_ms_mean))
+    finally:
+        env.close()
+    return rows
+
+
+def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None) -> list[Row]:
+    from simulator.fly import fly
+
+    rows = []
+    for seed in seeds:
+        with tempfile.TemporaryDirectory(prefix="uav-eval-") as tmp:
+            out = fly(scenario, instance, seed, policy=method, weights=weights, log_dir=Path(tmp))
+            lat = []
+            dec = Path(tmp) / "decisions.jsonl"
+            if dec.exists():
+                lat = [json.loads(line)["latency_ms"] for line in dec.read_text().splitlines()]
+        sim = out.sim
+        rows.append(Row(method, "mavlink", scenario, instance, seed, str(sim.get("outcome")),
+                        float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)),
+                        -1, float(np.median(lat)) if lat else float("nan")))
+    return rows
+
+
+def summarize(rows: list[Row]) -> list[dict]:
+    """Mean ± std over instances per (method, transport, scenario)."""
+    groups: dict[tuple, dict[int, list[Row]]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        groups[(r.method, r.transport, r.scenario)][r.instance].append(r)
+    out = []
+    for (method, transport, scenario), by_inst in sorted(groups.items()):
+        rates = {k: [] for k in ("goal", "collision", "timeout")}
+        paths, ms = [], []
+        for inst_rows in by_inst.values():
+            n = len(inst_rows)
+            for k in rates:
+                rates[k].append(sum(r.outcome == k for r in inst_rows) / n)
+            paths += [r.path_length_m for r in inst_rows if r.outcome == "goal"]
+            ms += [r.decision_ms for r in inst_rows if np.isfinite(r.decision_ms)]
+        out.append({
+            "method": method, "transport": transport, "scenario": scenario,
+            "instances": len(by_inst), "episodes": sum(len(v) for v in by_inst.values()),
+            "success_rate": float(np.mean(rates["goal"])), "success_std": float(np.std(rates["goal"])),
+            "collision_rate": float(np.mean(rates["collision"])),
+            "collision_std": float(np.std(rates["collision"])),
+            "timeout_rate": float(np.mean(rates["timeout"])), "timeout_std": float(np.std(rates["timeout"])),
+            "path_length_m": float(np.mean(paths)) if paths else float("nan"),
+            "decision_ms_p50": float(np.median(ms)) if ms else float("nan"),
+        })
+    return out
+
+
+def agreement(rows: list[Row]) -> list[dict]:
+    """Per (method, scenario): fraction of matched episodes whose outcomes agree across transports."""
+    by_key: dict[tuple, dict[str, str]] = defaultdict(dict)
+    for r in rows:
+        by_key[(r.method, r.scenario, r.instance, r.seed)][r.transport] = r.outcome
+    acc: dict[tuple, list[bool]] = defaultdict(list)
+    for (method, scenario, _i, _s), outs in by_key.items():
+        if len(outs) >= 2:
+            acc[(method, scenario)].append(len(set(outs.values())) == 1)
+    return [{"method": m, "scenario": s, "episodes": len(v), "agreement": float(np.mean(v))}
+            for (m, s), v in sorted(acc.items())]
+
+
+def _table(summary: list[dict], out: TextIO) -> None:
+    print(f"{'method':12s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
+          f"{'timeout %':>12s} {'path m':>7s} {'ms p50':>7s}", file=out)
+    for s in summary:
+        print(f"{s['method']:12s} {s['transport']:9s} {s['scenario']:5s} {s['episodes']:5d} "
+              f"{100 * s['success_rate']:6.2f}±{100 * s['success_std']:5.2f} "
+              f"{100 * s['collision_rate']:6.2f}±{100 * s['collision_std']:5.2f} "
+              f"{100 * s['timeout_rate']:5.2f}±{100 * s['timeout_std']:5.2f} "
+              f"{s['path_length_m']:7.2f} {s['decision_ms_p50']:7.3f}", file=out)
+
+
+def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
+    ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--methods", default="proposed", help="comma list: proposed, goal-shield")
+    ap.add_argument("--scenarios", default="a,b,c,d")
+    ap.add_argument("--instances", type=int, default=3)
+    ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--transport", default="inprocess", help="inprocess, mavlink, or both comma-separated")
+    ap.add_argument("--weights", default=None, help="weights for 'proposed' (default: shipped)")
+    ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
+    ap.add_argument("--out", type=Path, help="directory for episodes.csv and summary.json")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    transports = [t.strip() for t in args.transport.split(",") if t.strip()]
+    for t in transports:
+        if t not in ("inprocess", "mavlink"):
+            print(f"uav-eval: --transport: unknown transport {t!r}", file=sys.stderr)
+            return 2
+    seeds = list(range(args.episodes))
+    jobs = [(t, m, s, i, chunk) for t in transports for m in methods for s in scenarios
+            for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers))
+            if len(chunk)]
+    rows: list[Row] = []
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(jobs) and sum(len(j[4]) for j in jobs), unit="ep", disable=args.no_progress,
+               file=sys.stderr)
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        futs = {pool.submit(_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, s, i,
+                            [int(x) for x in chunk], args.weights): len(chunk)
+                for t, m, s, i, chunk in jobs}
+        for f in as_completed(futs):
+            rows += f.result()
+            bar.update(futs[f])
+    bar.close()
+    rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
+    summary = summarize(rows)
+    _table(summary, out)
+    agree = agreement(rows) if len(transports) > 1 else []
+    for a in agree:
+        print(f"agreement {a['method']} {a['scenario']}: {100 * a['agreement']:.1f}% of {a['episodes']} episodes",
+              file=out)
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        with open(args.out / "episodes.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()) if rows else ["method"])
+            w.writeheader()
+            for r in rows:
+                w.writerow(asdict(r))
+        (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree}, indent=2))
+    if args.json:
+        payload = json.dumps(summary if not agree else {"summary": summary, "agreement": agree}, indent=2)
+        if args.json == "-":
+            print(payload, file=out)
+        else:
+            Path(args.json).write_text(payload)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
