@@ -116,3 +116,59 @@ def heading_to_enu(vec_heading: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
     out[..., 1] = s * v[..., 0] + c * v[..., 1]
     out[..., 2] = v[..., 2]
     return out
+
+
+def enu_flu_to_ned_frd_attitude(
+    quat_xyzw: np.ndarray | tuple[float, float, float, float],
+    angular_velocity_enu_rad_s: np.ndarray | tuple[float, float, float],
+) -> tuple[float, float, float, float, float, float]:
+    """PyBullet attitude (FLU body in the ENU world) → MAVLink ATTITUDE (FRD body in NED).
+
+    Returns (roll, pitch, yaw, rollspeed, pitchspeed, yawspeed): Euler ZYX angles in
+    radians with yaw clockwise from north, and body rates in rad/s about the FRD axes.
+    ``angular_velocity_enu_rad_s`` is the world-frame angular velocity PyBullet reports.
+    """
+    x, y, z, w = (float(v) for v in quat_xyzw)
+    # body→world rotation R (FLU → ENU)
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r01 = 2.0 * (x * y - z * w)
+    r02 = 2.0 * (x * z + y * w)
+    r10 = 2.0 * (x * y + z * w)
+    r11 = 1.0 - 2.0 * (x * x + z * z)
+    r12 = 2.0 * (y * z - x * w)
+    r20 = 2.0 * (x * z - y * w)
+    r21 = 2.0 * (y * z + x * w)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
+    # M = A·R·B with A = ENU→NED, B = FRD→FLU = diag(1, -1, -1): M20 = -r20, M21 = r21,
+    # M22 = r22, M00 = r10, M10 = r00.
+    roll = math.atan2(r21, r22)
+    pitch = math.asin(max(-1.0, min(1.0, r20)))
+    yaw = math.atan2(r00, r10)
+    wx, wy, wz = (float(v) for v in angular_velocity_enu_rad_s)
+    bx = r00 * wx + r10 * wy + r20 * wz  # Rᵀ ω: body FLU rates
+    by = r01 * wx + r11 * wy + r21 * wz
+    bz = r02 * wx + r12 * wy + r22 * wz
+    return roll, pitch, yaw, bx, -by, -bz
+
+
+EARTH_RADIUS_M = 6_371_000.0  # PX4's CONSTANTS_RADIUS_OF_EARTH
+
+
+def ned_to_geodetic(position_ned_m: np.ndarray, origin_lat_deg: float, origin_lon_deg: float,
+                    origin_alt_m: float) -> tuple[float, float, float]:
+    """Local NED → (latitude deg, longitude deg, altitude m AMSL), flat-earth about the origin.
+
+    Good to millimetres over the ±5 m arena; the origin is the local frame's (0, 0, 0).
+    """
+    n, e, d = (float(v) for v in position_ned_m)
+    lat = origin_lat_deg + math.degrees(n / EARTH_RADIUS_M)
+    lon = origin_lon_deg + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(origin_lat_deg))))
+    return lat, lon, origin_alt_m - d
+
+
+def geodetic_to_ned(lat_deg: float, lon_deg: float, alt_m: float, origin_lat_deg: float,
+                    origin_lon_deg: float, origin_alt_m: float) -> np.ndarray:
+    """Inverse of :func:`ned_to_geodetic`."""
+    n = math.radians(lat_deg - origin_lat_deg) * EARTH_RADIUS_M
+    e = math.radians(lon_deg - origin_lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(origin_lat_deg))
+    return np.array([n, e, origin_alt_m - alt_m])

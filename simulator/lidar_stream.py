@@ -1,0 +1,56 @@
+"""The LiDAR UDP stream: one :mod:`companion.core.wire` datagram per decision period."""
+
+from __future__ import annotations
+
+import logging
+import socket
+
+import numpy as np
+
+from companion.core import frames, wire
+from companion.core.errors import ConfigError
+from simulator.lidar import AnalyticLidar
+from simulator.obstacles import ObstacleField
+
+log = logging.getLogger(__name__)
+
+
+def parse_host_port(text: str, field: str = "lidar_out") -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"{field}: expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+class LidarStream:
+    """Scans at the vehicle pose and sends the frame; ``sequence`` counts frames sent."""
+
+    def __init__(self, target: str, lidar: AnalyticLidar) -> None:
+        host, port = parse_host_port(target)
+        try:
+            self.dest = (socket.gethostbyname(host), port)
+        except OSError as exc:
+            raise ConfigError(f"lidar_out: cannot resolve {host!r}: {exc}") from exc
+        self.lidar = lidar
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1" if self.dest[0].startswith("127.") else "0.0.0.0", 0))
+        self.sock.setblocking(False)
+        self.sequence = 0
+        self.send_errors = 0
+
+    def send(self, position_enu_m: np.ndarray, yaw_enu_rad: float, obstacles: ObstacleField,
+             stamp_us: int) -> bytes:
+        """Capture and send one frame stamped ``stamp_us`` (simulation time); returns it."""
+        ranges = self.lidar.scan(position_enu_m, yaw_enu_rad, obstacles)
+        data = wire.encode(ranges, self.sequence, stamp_us, frames.yaw_enu_to_ned(yaw_enu_rad))
+        self.sequence = (self.sequence + 1) & 0xFFFFFFFF
+        try:
+            self.sock.sendto(data, self.dest)
+        except OSError as exc:
+            self.send_errors += 1
+            if self.send_errors in (1, 10, 100) or self.send_errors % 10000 == 0:
+                log.warning("event=lidar_send_failed dest=%s count=%d error=%s", self.dest, self.send_errors, exc)
+        return data
+
+    def close(self) -> None:
+        self.sock.close()

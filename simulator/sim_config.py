@@ -1,0 +1,146 @@
+"""uav-sim's configuration: one pydantic root model, loadable from TOML, CLI flags on top.
+
+Example ``sim.toml``::
+
+    [links]
+    mavlink = "udpout:127.0.0.1:14540"
+    gcs = "udpout:127.0.0.1:14550"
+
+    [timing]
+    lockstep = true
+
+    [episode]
+    scenario = "c"
+    episode_seed = 3
+
+    [autopilot.params]
+    MPC_XY_VEL_MAX = 0.8
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from companion.core.errors import ConfigError
+from simulator.lidar_stream import parse_host_port
+from simulator.mavlink_io import LinkUrl
+from simulator.params import ParamStore
+from simulator.scenarios import PRESETS
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class LinksConfig(_Frozen):
+    mavlink: str = Field("udpout:127.0.0.1:14540", description="offboard/companion link (pymavlink URL)")
+    gcs: str | None = Field(None, description="optional second link, e.g. udpout:127.0.0.1:14550")
+    lidar_out: str = Field("127.0.0.1:14600", description="HOST:PORT the LiDAR datagrams go to")
+    max_datagrams_per_tick: int = Field(64, gt=0, le=10_000, description="input read per physics tick at most")
+
+    @field_validator("mavlink", "gcs")
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                LinkUrl.parse(v)
+            except ConfigError as exc:
+                raise ValueError(str(exc).partition(": ")[2]) from exc
+        return v
+
+    @field_validator("lidar_out")
+    @classmethod
+    def _host_port(cls, v: str) -> str:
+        try:
+            parse_host_port(v)
+        except ConfigError as exc:
+            raise ValueError(str(exc).partition(": ")[2]) from exc
+        return v
+
+
+class TimingConfig(_Frozen):
+    lockstep: bool = Field(False, description="advance a decision only when its LiDAR frame is answered")
+    lockstep_timeout_s: float = Field(0.5, gt=0, le=60, description="wall seconds to wait for that answer")
+    speed: float = Field(1.0, gt=0, le=100, description="real-time factor when not in lockstep")
+    pace_ticks: int = Field(1, ge=1, le=8, description="physics ticks between wall-clock waits (real time)")
+    physics_hz: int = Field(240, gt=0)
+    decision_hz: int = Field(30, gt=0)
+
+    @model_validator(mode="after")
+    def _divides(self) -> TimingConfig:
+        if self.physics_hz % self.decision_hz:
+            raise ValueError("decision_hz must divide physics_hz")
+        return self
+
+
+class EpisodeConfig(_Frozen):
+    scenario: str = Field("a", description="a, b, c, d, d-std, empty (free flight), curriculum-*")
+    instance: int = Field(0, ge=0)
+    episode_seed: int = Field(0, ge=0)
+    split: Literal["train", "validation", "test"] = "test"
+    max_decisions: int = Field(1000, gt=0)
+    exit_after_episode: bool = False
+    outcome_json: Path | None = None
+
+    @field_validator("scenario")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        if v not in PRESETS:
+            raise ValueError(f"unknown scenario {v!r}; known: {', '.join(sorted(PRESETS))}")
+        return v
+
+
+class AutopilotConfig(_Frozen):
+    origin_lat_deg: float = Field(47.397742, ge=-89.0, le=89.0, description="latitude of the local origin")
+    origin_lon_deg: float = Field(8.545594, ge=-180.0, le=180.0)
+    origin_alt_amsl_m: float = Field(488.0, ge=-500.0, le=9000.0)
+    params: dict[str, float] = Field(default_factory=dict, description="PX4 parameter overrides")
+
+    @field_validator("params")
+    @classmethod
+    def _params(cls, v: dict[str, float]) -> dict[str, float]:
+        store = ParamStore()
+        for name, value in v.items():
+            error = store.set(name, float(value), force=True)
+            if error:
+                raise ValueError(f"{name}: {error}")
+        return v
+
+
+class SimConfig(_Frozen):
+    """Root config of the ``uav-sim`` process."""
+
+    links: LinksConfig = LinksConfig()
+    timing: TimingConfig = TimingConfig()
+    episode: EpisodeConfig = EpisodeConfig()
+    autopilot: AutopilotConfig = AutopilotConfig()
+    gui: bool = False
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+
+    @classmethod
+    def load(cls, path: Path | None = None, overrides: dict[str, Any] | None = None) -> SimConfig:
+        """TOML file (optional) + overrides: section → {key: value}, or a top-level key → value."""
+        data: dict[str, Any] = {}
+        if path is not None:
+            try:
+                data = tomllib.loads(Path(path).read_text())
+            except FileNotFoundError as exc:
+                raise ConfigError(f"--config: no such file {path}") from exc
+            except tomllib.TOMLDecodeError as exc:
+                raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
+        for key, value in (overrides or {}).items():
+            if isinstance(value, dict):
+                section = data.setdefault(key, {})
+                if not isinstance(section, dict):
+                    raise ConfigError(f"sim.{key}: must be a table")
+                section.update(value)
+            else:
+                data[key] = value
+        try:
+            return cls.model_validate(data)
+        except ValidationError as exc:
+            raise ConfigError.from_validation(exc, "sim") from exc

@@ -1,0 +1,290 @@
+"""The uav-sim main loop: physics tick by tick, MAVLink in and out, LiDAR at 30 Hz, pacing.
+
+One iteration is one 240 Hz physics tick: read input, run the autopilot, step the world,
+send the telemetry that is due. Every 8th tick is a decision boundary: the episode is
+scored and a LiDAR frame goes out. Real-time mode paces ticks to the wall clock
+(``speed`` × real time, waiting on the sockets so input is handled at once); lockstep
+mode runs unpaced and, at each boundary, waits for the setpoint whose ``time_boot_ms``
+equals the frame's ``stamp_us // 1000`` (or ``lockstep_timeout_s`` of wall time).
+Every autopilot timer runs on simulation time, so a lockstep run is deterministic.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.core import frames
+from companion.core.spec import LIDAR
+from simulator.autopilot import Autopilot, ControlOutput, VehicleSample
+from simulator.episode import EpisodeTracker, write_outcome
+from simulator.input_rejects import RejectLog
+from simulator.lidar import AnalyticLidar
+from simulator.lidar_stream import LidarStream
+from simulator.mavlink_commands import MessageHandler, Outgoing
+from simulator.mavlink_io import MavlinkLinks
+from simulator.obstacles import ObstacleField
+from simulator.params import ParamStore
+from simulator.px4_modes import OFFBOARD
+from simulator.scenarios import resolve, sample_episode, sample_layout
+from simulator.sim_config import SimConfig
+from simulator.telemetry import GeoOrigin, Telemetry
+from simulator.world import World
+
+log = logging.getLogger(__name__)
+
+RESYNC_LAG_S = 0.25  # further behind the wall clock than this: stop catching up, drop the lag
+FREE_FLIGHT_YAW_ENU_RAD = float(np.pi / 2)  # facing north
+
+
+class SimRunner:
+    """Builds the world, autopilot and links from a :class:`SimConfig` and runs them."""
+
+    def __init__(self, cfg: SimConfig, clock=time.monotonic) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        t = cfg.timing
+        self.dt_s = 1.0 / t.physics_hz
+        self.substeps = t.physics_hz // t.decision_hz
+        scen = resolve(cfg.episode.scenario)
+        arena = scen.arena
+        e = cfg.episode
+        if scen.name == "empty":
+            self.episode = None
+            spawn_xy, yaw_enu, takeoff_alt = np.zeros(2), FREE_FLIGHT_YAW_ENU_RAD, arena.goal_altitude_m
+            obstacles = ObstacleField.empty()
+        else:
+            layout = sample_layout(scen, e.instance, e.split)
+            self.episode = sample_episode(scen, layout, e.instance, e.episode_seed, e.split)
+            spawn_xy, yaw_enu = self.episode.start_enu_m[:2], self.episode.start_yaw_enu_rad
+            takeoff_alt = float(self.episode.start_enu_m[2])
+            obstacles = self.episode.obstacles
+        self.world = World(arena=arena, physics_hz=t.physics_hz, gui=cfg.gui, mirror_obstacles=cfg.gui)
+        self.world.set_obstacles(obstacles)
+        rest_z = self.world.quad.collision_height_m / 2.0
+        spawn = np.array([spawn_xy[0], spawn_xy[1], rest_z])
+        # One throw-away tick loads the jitted physics from numba's cache now, not on the first
+        # live tick (~0.4 s, which would delay the first COMMAND_ACK); then start clean.
+        self.world.reset_vehicle(spawn, yaw_enu)
+        self.world.step(np.zeros(3), 1, move_obstacles=False, thrust_enabled=False)
+        self.world.reset_vehicle(spawn, yaw_enu)
+        self.params = ParamStore({"MIS_TAKEOFF_ALT": takeoff_alt, **cfg.autopilot.params})
+        self.sample = self._sample()
+        self.ap = Autopilot(self.params, self.sample)
+        a = cfg.autopilot
+        self.origin = GeoOrigin(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_amsl_m)
+        self.telemetry = Telemetry(self.ap, self.origin)
+        self.rejects = RejectLog()
+        self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
+                                      on_setpoint=self._on_setpoint)
+        urls = [("links.mavlink", cfg.links.mavlink)] + ([("links.gcs", cfg.links.gcs)] if cfg.links.gcs else [])
+        self.links = MavlinkLinks(urls, self.rejects, clock)
+        self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m))
+        self.tracker = EpisodeTracker(self.episode, arena, e.max_decisions, t.decision_hz)
+        self.tick = 0
+        self.stop_reason: str | None = None
+        self._pending_ms: int | None = None
+        self._answered = False
+        self._hit: str | None = None
+        self._hit_pos: np.ndarray | None = None
+        self.stats: dict[str, Any] = dict(late_ticks=0, resyncs=0, max_lag_ms=0.0, lockstep_answered=0,
+                                          lockstep_timeouts=0, lidar_frames=0, handler_errors=0)
+        self._late_logged_at = -1e9
+        self._wall0 = 0.0
+
+    # -- state ------------------------------------------------------------------------
+    def _sample(self) -> VehicleSample:
+        snap = self.world.snapshot()
+        roll, pitch, yaw, p, q, r = frames.enu_flu_to_ned_frd_attitude(snap.quaternion_xyzw.tolist(),
+                                                                        snap.angular_velocity_enu_rad_s.tolist())
+        return VehicleSample(frames.enu_to_ned(snap.position_enu_m), frames.enu_to_ned(snap.velocity_enu_m_s),
+                             roll, pitch, yaw, (p, q, r))
+
+    @property
+    def now_s(self) -> float:
+        return self.tick * self.dt_s
+
+    def stamp_us(self) -> int:
+        return self.tick * 1_000_000 // self.cfg.timing.physics_hz
+
+    # -- input ------------------------------------------------------------------------
+    def _on_setpoint(self, time_boot_ms: int) -> None:
+        if self._pending_ms is not None and time_boot_ms == self._pending_ms and not self._answered:
+            self._answered = True
+            self.stats["lockstep_answered"] += 1
+
+    def _service(self, timeout_s: float) -> None:
+        """Handle whatever input arrives within ``timeout_s`` (0: what is there now)."""
+        inputs = self.links.poll(timeout_s, self.cfg.links.max_datagrams_per_tick)
+        now = self.now_s
+        for msg, src in inputs:
+            try:
+                replies = self.handler.handle(msg, src, now)
+            except Exception:  # a handler bug must not stop the vehicle; log (rate-limited) and go on
+                self.stats["handler_errors"] += 1
+                if self.stats["handler_errors"] in (1, 10, 100) or self.stats["handler_errors"] % 1000 == 0:
+                    log.exception("event=handler_error type=%s count=%d", msg.get_type(), self.stats["handler_errors"])
+                continue
+            for r in replies:
+                self.links.send(r)
+        self._drain_autopilot()
+
+    def _drain_autopilot(self) -> None:
+        for severity, text in self.ap.statustexts:
+            self.links.send(Outgoing(self.telemetry.statustext(severity, text), None))
+        self.ap.statustexts.clear()
+        if self.ap.changed:  # show a mode or arming change at once, not at the next 1 Hz heartbeat
+            self.ap.changed = False
+            self.links.send(Outgoing(self.telemetry.heartbeat(self.now_s), None))
+
+    def _wait_answer(self) -> None:
+        deadline = self.clock() + self.cfg.timing.lockstep_timeout_s
+        while not self._answered and self.stop_reason is None:
+            remaining = deadline - self.clock()
+            if remaining <= 0:
+                self.stats["lockstep_timeouts"] += 1
+                n = self.stats["lockstep_timeouts"]
+                if n in (1, 10, 100) or n % 1000 == 0:
+                    log.warning("event=lockstep_timeout stamp_ms=%s count=%d", self._pending_ms, n)
+                break
+            self._service(remaining)
+        self._pending_ms = None
+
+    # -- output -----------------------------------------------------------------------
+    def _apply(self, out: ControlOutput) -> np.ndarray:
+        self.world.yaw_ref_enu_rad = frames.yaw_ned_to_enu(out.yaw_ned_rad)
+        if out.reset_controller:
+            self.world.pid.reset()
+        return frames.ned_to_enu(out.velocity_ned_m_s)
+
+    def _frame(self) -> None:
+        snap = self.world.snapshot()
+        stamp = self.stamp_us()
+        self._pending_ms = stamp // 1000
+        self._answered = False
+        self.lidar.send(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles, stamp)
+        self.stats["lidar_frames"] += 1
+
+    def _boundary(self) -> None:
+        now = self.now_s
+        pos = self.world.snapshot().position_enu_m
+        tr = self.tracker
+        if tr.running:
+            outcome = tr.after_decision(pos if self._hit_pos is None else self._hit_pos, self._hit, now)
+            self._hit = self._hit_pos = None
+            if outcome is not None:
+                self.links.send(Outgoing(self.telemetry.statustext(2 if outcome == "collision" else 5,
+                                                                   tr.announcement()), None))
+                if outcome == "collision":
+                    self.ap.hold_after_crash(now, tr.collision_kind or "obstacle")
+                    self._drain_autopilot()
+                self._write_outcome()
+                if self.cfg.episode.exit_after_episode:
+                    self.stop_reason = f"episode {outcome}"
+        elif tr.state == "waiting" and self.ap.mode == OFFBOARD and not self.ap.on_ground:
+            tr.begin(pos, now)
+        self._frame()
+
+    def _pace(self, wait: bool) -> None:
+        """Count a late tick (more than one physics tick behind the wall clock); if ``wait``,
+        wait on the sockets until this tick's wall time."""
+        speed = self.cfg.timing.speed
+        target = self._wall0 + self.tick * self.dt_s / speed
+        lag = self.clock() - target
+        if lag > self.dt_s / speed:
+            self.stats["late_ticks"] += 1
+            self.stats["max_lag_ms"] = max(self.stats["max_lag_ms"], lag * 1e3)
+            wall = self.clock()
+            if wall - self._late_logged_at > 5.0:
+                self._late_logged_at = wall
+                log.warning("event=late_tick lag_ms=%.2f late_ticks=%d ticks=%d", lag * 1e3,
+                            self.stats["late_ticks"], self.tick)
+            if lag > RESYNC_LAG_S:
+                self._wall0 += lag
+                self.stats["resyncs"] += 1
+            return
+        while wait and (remaining := target - self.clock()) > 0 and self.stop_reason is None:
+            self._service(remaining)
+
+    # -- run --------------------------------------------------------------------------
+    def run(self) -> int:
+        cfg = self.cfg
+        ep = self.episode
+        log.info("event=ready mavlink=%s gcs=%s lidar_out=%s scenario=%s lockstep=%s speed=%g start_enu=%s goal_enu=%s",
+                 cfg.links.mavlink, cfg.links.gcs, cfg.links.lidar_out, cfg.episode.scenario, cfg.timing.lockstep,
+                 cfg.timing.speed, None if ep is None else np.round(ep.start_enu_m, 3).tolist(),
+                 None if ep is None else np.round(ep.goal_enu_m, 3).tolist())
+        lockstep = cfg.timing.lockstep
+        world = self.world
+        tr = self.tracker
+        for m in self.telemetry.due(self.now_s):  # a udpin peer can only answer once it has heard us
+            self.links.send(Outgoing(m, None))
+        self._frame()
+        self._wall0 = self.clock()  # after the first scan: numba's cache load is not a late tick
+        try:
+            while self.stop_reason is None:
+                if lockstep and self._pending_ms is not None:
+                    self._wait_answer()
+                else:
+                    self._service(0.0)
+                out = self.ap.update(self.now_s, self.sample)
+                self._drain_autopilot()
+                v_enu = self._apply(out)
+                hit = world.step(v_enu, 1, altitude_band=tr.altitude_band, move_obstacles=tr.running,
+                                 thrust_enabled=out.thrust_enabled)
+                self.tick += 1
+                if hit is not None and tr.running and self._hit is None:
+                    self._hit, self._hit_pos = hit, world.snapshot().position_enu_m.copy()
+                self.sample = self._sample()
+                now = self.now_s
+                for m in self.telemetry.due(now):
+                    self.links.send(Outgoing(m, None))
+                if self.tick % self.substeps == 0:
+                    self._boundary()
+                if not lockstep:
+                    self._pace(wait=self.tick % cfg.timing.pace_ticks == 0)
+        finally:
+            self._finish()
+        return 0
+
+    def summary(self) -> dict[str, Any]:
+        wall = self.clock() - self._wall0
+        s = self.tracker.summary(self.world.snapshot().position_enu_m)
+        s["split"] = self.cfg.episode.split
+        s["stop_reason"] = self.stop_reason
+        s["sim_time_s"] = self.now_s
+        s["wall_time_s"] = wall
+        s["real_time_factor"] = self.now_s / wall if wall > 0 else None
+        s["ticks"] = self.tick
+        s["late_tick_fraction"] = self.stats["late_ticks"] / self.tick if self.tick else 0.0
+        s["timing"] = dict(self.stats)
+        s["input_rejects"] = dict(self.rejects.counts)
+        s["setpoints_accepted"] = self.handler.setpoints_accepted
+        s["mavlink_datagrams_in"] = self.links.datagrams
+        return s
+
+    def _write_outcome(self) -> None:
+        path: Path | None = self.cfg.episode.outcome_json
+        if path is not None:
+            try:
+                write_outcome(path, self.summary())
+            except OSError as exc:
+                log.error("event=outcome_write_failed path=%s error=%s", path, exc)
+
+    def _finish(self) -> None:
+        if self.stop_reason is None:
+            self.stop_reason = "error"
+        summary = self.summary()
+        log.info("event=stopped reason=%s outcome=%s sim_s=%.2f wall_s=%.2f rtf=%.2f late_ticks=%d/%d "
+                 "lockstep_answered=%d lockstep_timeouts=%d rejects=%s", self.stop_reason, summary["outcome"],
+                 summary["sim_time_s"], summary["wall_time_s"], summary["real_time_factor"] or 0.0,
+                 self.stats["late_ticks"], self.tick, self.stats["lockstep_answered"],
+                 self.stats["lockstep_timeouts"], summary["input_rejects"])
+        self._write_outcome()
+        self.links.close()
+        self.lidar.close()
+        self.world.close()

@@ -1,0 +1,108 @@
+"""``uav-sim``: a PX4-compatible autopilot over MAVLink UDP, flying the PyBullet quad, with
+a LiDAR UDP stream. See ``docs/protocol.md`` for the wire contract.
+
+Examples::
+
+    uav-sim --scenario a --instance 0 --episode-seed 7
+    uav-sim --scenario empty                      # open arena, spawn at the centre
+    uav-sim --scenario c --lockstep --outcome-json out.json --exit-after-episode
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from companion.core.errors import CompanionError, ConfigError
+from simulator.scenarios import PRESETS
+
+log = logging.getLogger(__name__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="uav-sim",
+        description="Simulated PX4 quadrotor on MAVLink UDP (sysid 1, compid 1) with a 5x216 LiDAR stream. "
+                    "The vehicle spawns landed below the scenario start; the episode starts when it is first "
+                    "in OFFBOARD in the air.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--config", type=Path, help="TOML file (sections links, timing, episode, autopilot); "
+                                                "flags given here override it")
+    g = ap.add_argument_group("episode")
+    g.add_argument("--scenario", choices=sorted(PRESETS), help="obstacle configuration [a]; empty = free flight")
+    g.add_argument("--instance", type=int, help="static layout seed [0]")
+    g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles [0]")
+    g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream [test]")
+    g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM)")
+    g.add_argument("--exit-after-episode", action="store_true", default=None,
+                   help="exit 0 once the outcome is written")
+    g = ap.add_argument_group("links")
+    g.add_argument("--mavlink", help="offboard link [udpout:127.0.0.1:14540]")
+    g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550")
+    g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams [127.0.0.1:14600]")
+    g = ap.add_argument_group("timing")
+    g.add_argument("--lockstep", action="store_true", default=None,
+                   help="advance one decision only when its LiDAR frame is answered (setpoint time_boot_ms == "
+                        "stamp_us // 1000) or after --lockstep-timeout-s")
+    g.add_argument("--lockstep-timeout-s", type=float, help="wall seconds to wait for the answer [0.5]")
+    g.add_argument("--speed", type=float, help="real-time factor without lockstep [1.0]")
+    ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
+    ap.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="[INFO]")
+    return ap
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Only the flags actually given, nested the way :class:`SimConfig` is."""
+    sections = {
+        "episode": {"scenario": args.scenario, "instance": args.instance, "episode_seed": args.episode_seed,
+                    "split": args.split, "outcome_json": args.outcome_json,
+                    "exit_after_episode": args.exit_after_episode},
+        "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out},
+        "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
+    }
+    out: dict[str, Any] = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in sections.items()}
+    if args.gui is not None:
+        out["gui"] = args.gui
+    if args.log_level is not None:
+        out["log_level"] = args.log_level
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from simulator.sim_config import SimConfig  # after argparse: --help stays fast
+
+    try:
+        cfg = SimConfig.load(args.config, overrides_from_args(args))
+    except ConfigError as exc:
+        print(f"uav-sim: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=cfg.log_level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s %(message)s")
+    log.info("event=config %s", cfg.model_dump_json())
+    from simulator.sim_loop import SimRunner
+
+    try:
+        runner = SimRunner(cfg)
+    except CompanionError as exc:
+        log.error("event=start_failed error=%s", exc)
+        return 2
+
+    def on_signal(signum: int, _frame) -> None:
+        runner.stop_reason = f"signal {signal.Signals(signum).name}"
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        return runner.run()
+    except Exception:
+        log.exception("event=crashed")
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
