@@ -40,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
+    ap.add_argument("--backend", choices=["torch", "onnx", "onnx-int8", "auto"],
+                    help="inference engine (default onnx: fp32, agrees with torch to ~1e-7)")
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
     ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
@@ -72,6 +74,8 @@ def _overrides(args: argparse.Namespace) -> dict:
         o["policy"]["weights"] = args.weights
     if args.policy:
         o["policy"]["name"] = args.policy
+    if args.backend:
+        o["policy"]["backend"] = args.backend
     if args.no_shield:
         o["policy"]["shield"] = False
     if args.log_dir:
@@ -100,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
 
     tlog = decisions = link = lidar = None
     try:
-        policy = load_policy(cfg.policy.name, cfg.policy.weights)
+        policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
         if cfg.log.log_dir is not None:
             tlog = TlogWriter(cfg.log.log_dir / "flight.tlog")
             decisions = DecisionLog(cfg.log.log_dir / "decisions.jsonl")

@@ -22,14 +22,18 @@ class Policy(Protocol):
         ...
 
 
-def load_policy(name: str, weights: Path | None = None) -> Policy:
+def load_policy(name: str, weights: Path | None = None, backend: str = "onnx", threads: int = 1) -> Policy:
     """``proposed`` (the learned CNN-LSTM; ``weights`` or the shipped file) or ``goal-shield``."""
     if name == "goal-shield":
         from policies.baselines.goal_shield import GoalShieldPolicy
 
         return GoalShieldPolicy()
     if name == "proposed":
-        from policies.runner import PolicyRunner
+        import torch
 
-        return PolicyRunner.load(weights) if weights is not None else PolicyRunner.load()
+        from policies.runner import DEFAULT_WEIGHTS, PolicyRunner
+
+        torch.set_num_threads(threads)  # batch 1 at 30 Hz: more threads only add jitter
+        return PolicyRunner.load(weights if weights is not None else DEFAULT_WEIGHTS, backend=backend,
+                                 threads=threads)
     raise PolicyLoadError(f"policy.name: unknown policy {name!r}")

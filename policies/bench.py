@@ -2,6 +2,7 @@
 
     uav-bench env --scenario c --json -        env steps/s with a random policy, one core
     uav-bench latency --json -                 per-decision companion pipeline, one thread
+    uav-bench latency --backend auto --json -  the same with the fastest agreeing actor backend
 """
 
 from __future__ import annotations
@@ -14,6 +15,9 @@ import time
 from typing import TextIO
 
 import numpy as np
+
+#: policies.runner.BACKENDS, repeated so that ``uav-bench env`` does not import torch
+BACKENDS = ("torch", "onnx", "onnx-int8", "auto")
 
 
 def _pin_one_core() -> int | None:
@@ -100,11 +104,9 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     if weights == "untrained":  # latency does not depend on the weights' values
         from policies.network import ActorNet, NetworkSpec
 
-        runner = PolicyRunner(ActorNet(NetworkSpec()))
+        runner = PolicyRunner(ActorNet(NetworkSpec()), backend=backend)
     else:
-        runner = PolicyRunner.load(weights) if weights else PolicyRunner.load()
-    if backend == "onnx":
-        runner = runner.onnx_runner()
+        runner = PolicyRunner.load(weights, backend=backend) if weights else PolicyRunner.load(backend=backend)
     recorded = _record_frames(scenario, n + 50, seed)
     core = DecisionCore(frame_stack=runner.frames == 2)
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
@@ -135,7 +137,9 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
                 stages[k][j] = dt
     ms = {k: 1e3 * v for k, v in stages.items()}
     return {
-        "backend": backend,
+        "backend": runner.backend,
+        "backend_requested": backend,
+        "agreement_max_abs": runner.agreement_max_abs,
         "p50_ms": float(np.percentile(ms["policy"], 50)),
         "p99_ms": float(np.percentile(ms["policy"], 99)),
         "pipeline_p50_ms": float(np.percentile(ms["total"], 50)),
@@ -175,7 +179,9 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
     lat = sub.add_parser("latency", help="per-decision companion pipeline latency, one thread")
     lat.add_argument("--weights", default=None, help="default: the shipped policy; 'untrained' = random init")
-    lat.add_argument("--backend", choices=["torch", "onnx"], default="torch")
+    lat.add_argument("--backend", choices=list(BACKENDS), default="torch",
+                     help="what runs the actor step (policies.runner): torch fp32, onnxruntime fp32, "
+                          "onnxruntime with the int8 5,775→256 layer, or auto (fastest that agrees)")
     lat.add_argument("--decisions", type=int, default=2000)
     lat.add_argument("--seed", type=int, default=0)
     lat.add_argument("--no-pin", action="store_true")

@@ -7,7 +7,24 @@ weights' SHA-256 matches the metadata (a truncated or altered file fails here); 
 tensors fit the network the metadata describes. Any failure raises
 :class:`companion.errors.PolicyLoadError` saying which check failed.
 
-Meant for batch 1 at 30 Hz on one thread: ~1 ms per :meth:`act` on these machines.
+Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
+p50 / p99 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, shipped
+weights (76.8k steps), variants interleaved in one process; the error is max |Δa| against
+torch fp32 over a 1,000-step recorded flight with the LSTM state carried:
+
+    torch       1.15 / 1.5 ms    exact (the reference)
+    onnx        0.55 / 0.8 ms    2e-7   the same network in onnxruntime, fp32
+    onnx-int8   0.36 / 0.6 ms    1.5e-4 (5.2e-4 with a 20x action head) int8 5,775→256 layer
+    auto        onnx-int8, else onnx, else torch: the first that builds and whose
+                self-check (128 random steps) stays within AUTO_CHECK_TOLERANCE
+
+The step streams its weights from L3 every call (8.6 MB fp32 at ~20 GB/s is most of the
+fp32 time), hence int8 on the layer holding 5.9 MB of them. Under a 2-thread training job
+on the same two cores the p50s hold within ~10 % but every p99 becomes 4–8 ms of
+scheduler wait, whatever the backend.
+
+The ONNX backends build their graph in memory from the loaded weights
+(:mod:`policies.onnx_graph`): no extra file, nothing written.
 """
 
 from __future__ import annotations
@@ -46,21 +63,78 @@ def read_metadata(path: Path) -> dict[str, Any]:
     return meta
 
 
-class PolicyRunner:
-    """Stateful actor: ``reset()`` at episode (flight) start, then ``act(obs)`` per decision."""
+BACKENDS: tuple[str, ...] = ("torch", "onnx", "onnx-int8", "auto")
+#: What ``auto`` tries, fastest first (see module doc); torch is the fallback.
+AUTO_ORDER: tuple[str, ...] = ("onnx-int8", "onnx")
+#: The action budget: max |Δaction| against torch fp32 a backend may show on the self-check.
+ACTION_TOLERANCE = 1e-3
+#: ``auto`` keeps half the budget as headroom: over a real 1,000-step flight the int8 error
+#: reached up to ~1.4x what the 128-step random self-check showed.
+AUTO_CHECK_TOLERANCE = 5e-4
 
-    def __init__(self, actor: ActorNet, metadata: dict[str, Any] | None = None) -> None:
+
+class PolicyRunner:
+    """Stateful actor: ``reset()`` at episode (flight) start, then ``act(obs)`` per decision.
+
+    ``backend`` (see module doc) chooses what runs :meth:`act`; ``self.actor`` is always the
+    torch module, and ``self.backend`` the backend actually in use (``auto`` resolved).
+    ``threads`` sets onnxruntime's intra-op threads; the torch backend runs on the process's
+    ``torch.set_num_threads`` pool (keep it at 1 beside other load: a 2-thread pool whose
+    second core is busy measured ~60 ms a step).
+    """
+
+    def __init__(self, actor: ActorNet, metadata: dict[str, Any] | None = None, *,
+                 backend: str = "torch", threads: int = 1) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown policy backend {backend!r}; expected one of {BACKENDS}")
         self.actor = actor.eval()
         for p in self.actor.parameters():
             p.requires_grad_(False)
         self.metadata = metadata or {}
         self.spec = actor.spec
+        self._engine: OnnxPolicyRunner | None = None
+        #: max |Δaction| of the backend against torch on the self-check (None for torch)
+        self.agreement_max_abs: float | None = None
+        self.backend = "torch"
         self.reset()
+        if backend != "torch":
+            self._select(backend, threads)
+
+    def _select(self, backend: str, threads: int) -> None:
+        """Build the requested ONNX backend (or auto's choice) and check it against torch."""
+        for name in AUTO_ORDER if backend == "auto" else (backend,):
+            try:
+                engine = self.onnx_runner(threads=threads, int8=name == "onnx-int8")
+            except PolicyLoadError as exc:
+                if backend != "auto":
+                    raise
+                logger.info("policy backend=%s unavailable: %s", name, exc)
+                continue
+            err = max_action_error(engine, self.actor)
+            limit = AUTO_CHECK_TOLERANCE if backend == "auto" else ACTION_TOLERANCE
+            if err > limit:
+                if backend != "auto":
+                    raise PolicyLoadError(
+                        f"policy backend {name!r} disagrees with torch by {err:.2e} > {limit:.0e} "
+                        f"(max |action| difference); use backend='onnx' or 'torch'")
+                logger.warning("policy backend=%s rejected agreement_max_abs=%.2e limit=%.0e", name, err, limit)
+                continue
+            self._engine, self.backend, self.agreement_max_abs = engine, name, err
+            break
+        logger.info("policy backend=%s requested=%s agreement_max_abs=%s", self.backend, backend,
+                    "n/a" if self.agreement_max_abs is None else f"{self.agreement_max_abs:.2e}")
 
     @classmethod
-    def load(cls, path: Path | str = DEFAULT_WEIGHTS, *,
-             expected_variant: str | None = None) -> PolicyRunner:
-        """Rebuild the actor from ``path`` (.safetensors) and ``path``.json; see module doc."""
+    def load(cls, path: Path | str = DEFAULT_WEIGHTS, *, expected_variant: str | None = None,
+             backend: str = "torch", threads: int = 1) -> PolicyRunner:
+        """Rebuild the actor from ``path`` (.safetensors) and ``path``.json; see module doc.
+
+        ``backend``: one of :data:`BACKENDS` (ValueError otherwise); an ONNX backend that
+        cannot be built (onnxruntime or onnx missing) or that disagrees with torch by more
+        than :data:`ACTION_TOLERANCE` raises PolicyLoadError, ``auto`` falls back instead.
+        """
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown policy backend {backend!r}; expected one of {BACKENDS}")
         path = Path(path)
         if not path.is_file():
             raise PolicyLoadError(f"policy weights missing: {path}")
@@ -94,19 +168,28 @@ class PolicyRunner:
             raise PolicyLoadError(f"policy {path}: weights do not fit variant {variant!r}: {exc}") from exc
         logger.info("policy loaded path=%s variant=%s steps=%s", path, variant,
                     meta.get("training_steps"))
-        return cls(actor, meta)
+        return cls(actor, meta, backend=backend, threads=threads)
 
     @property
     def frames(self) -> int:
         return self.spec.frames
 
+    @property
+    def name(self) -> str:
+        """The method name in evaluation tables: the network variant ("proposed", "no-stack", …)."""
+        return str(self.spec.variant)
+
     def reset(self) -> None:
         """Zero the LSTM state (start of an episode or a flight)."""
         self._h, self._c = self.actor.initial_state(1)
+        if self._engine is not None:
+            self._engine.reset()
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the recurrent state (h, c), each (1, 1, H)."""
+        if self._engine is not None:
+            return self._engine.state
         return self._h.numpy().copy(), self._c.numpy().copy()
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -118,21 +201,53 @@ class PolicyRunner:
         if lidar.shape != want or state.shape != (self.spec.state_dim,):
             raise ValueError(f"observation shapes lidar={lidar.shape} state={state.shape}; "
                              f"expected {want} and ({self.spec.state_dim},)")
+        if self._engine is not None:
+            return self._engine.step(lidar, state)
         with torch.inference_mode():
             action, self._h, self._c = self.actor(
                 torch.from_numpy(lidar).unsqueeze(0), torch.from_numpy(state).unsqueeze(0),
                 self._h, self._c)
         return action.squeeze(0).numpy().astype(np.float32)
 
-    def onnx_runner(self, path: Path | str | None = None, threads: int = 1) -> OnnxPolicyRunner:
-        """The same actor under onnxruntime (exported to ``path``, or a temporary file)."""
-        return OnnxPolicyRunner.from_actor(self.actor, path, threads=threads, metadata=self.metadata)
+    def onnx_runner(self, path: Path | str | None = None, threads: int = 1, *,
+                    int8: bool = False) -> OnnxPolicyRunner:
+        """The same actor under onnxruntime (also written to ``path`` when given)."""
+        return OnnxPolicyRunner.from_actor(self.actor, path, threads=threads, metadata=self.metadata,
+                                           int8=int8)
+
+
+def max_action_error(candidate: PolicyRunner | OnnxPolicyRunner, actor: ActorNet, steps: int = 128,
+                     seed: int = 0) -> float:
+    """max |a_candidate − a_torch| over ``steps`` random observations (lidar U[0, 1), state
+    N(0, 1)), both from a reset state that is then carried; ``candidate`` is reset after."""
+    reference = PolicyRunner(actor)
+    candidate.reset()
+    spec = actor.spec
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    threads = torch.get_num_threads()
+    # batch-1 torch on a pool whose other core is busy waits ~60 ms a step at its barriers
+    torch.set_num_threads(1)
+    try:
+        for _ in range(steps):
+            obs = {"lidar": rng.random((spec.frames, spec.n_layers, spec.n_sectors), dtype=np.float32),
+                   "state": rng.standard_normal(spec.state_dim).astype(np.float32)}
+            worst = max(worst, float(np.abs(candidate.act(obs) - reference.act(obs)).max()))
+    finally:
+        torch.set_num_threads(threads)
+    candidate.reset()
+    return worst
 
 
 class OnnxPolicyRunner:
-    """:class:`PolicyRunner`'s interface on an ONNX actor step (see :func:`export_onnx`)."""
+    """:class:`PolicyRunner`'s interface on an ONNX actor step (:mod:`policies.onnx_graph`,
+    or a file from :func:`~policies.export.export_onnx`).
 
-    def __init__(self, onnx_path: Path | str, spec: NetworkSpec, threads: int = 1,
+    One session, ``threads`` intra-op threads, sequential, no spin-waiting (a spinning pool
+    only burns the core the control loop shares; measured no faster at batch 1).
+    """
+
+    def __init__(self, onnx_model: Path | str | bytes, spec: NetworkSpec, threads: int = 1,
                  metadata: dict[str, Any] | None = None) -> None:
         try:
             import onnxruntime as ort
@@ -141,10 +256,16 @@ class OnnxPolicyRunner:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+        what = "in-memory model" if isinstance(onnx_model, bytes) else str(onnx_model)
+        source = onnx_model if isinstance(onnx_model, bytes) else str(onnx_model)
         try:
-            self.session = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(source, opts, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own untyped errors
-            raise PolicyLoadError(f"onnx model {onnx_path} unreadable: {exc}") from exc
+            raise PolicyLoadError(f"onnx model {what} unusable: {exc}") from exc
         self.spec = spec
         self.metadata = metadata or {}
         self._width = spec.lstm_hidden if spec.lstm_hidden > 0 else 1
@@ -152,14 +273,20 @@ class OnnxPolicyRunner:
 
     @classmethod
     def from_actor(cls, actor: ActorNet, path: Path | str | None = None, threads: int = 1,
-                   metadata: dict[str, Any] | None = None) -> OnnxPolicyRunner:
-        from policies.export import export_onnx
+                   metadata: dict[str, Any] | None = None, *, int8: bool = False) -> OnnxPolicyRunner:
+        """Build the step graph from ``actor`` in memory (``int8``: see
+        :func:`~policies.onnx_graph.build_actor_model`); ``path``: also save it there."""
+        try:
+            from policies.onnx_graph import build_actor_model
 
-        if path is None:
-            import tempfile
-
-            path = Path(tempfile.mkdtemp(prefix="uav-onnx-")) / "actor.onnx"
-        return cls(export_onnx(actor, path), actor.spec, threads=threads, metadata=metadata)
+            model = build_actor_model(actor, int8=int8)
+        except ImportError as exc:
+            raise PolicyLoadError("onnx is not installed (pip install .[onnx])") from exc
+        if path is not None:
+            path = Path(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(model)
+        return cls(model, actor.spec, threads=threads, metadata=metadata)
 
     @property
     def frames(self) -> int:
@@ -169,10 +296,17 @@ class OnnxPolicyRunner:
         self._h = np.zeros((1, 1, self._width), np.float32)
         self._c = np.zeros((1, 1, self._width), np.float32)
 
+    @property
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the recurrent state (h, c), each (1, 1, H)."""
+        return self._h.copy(), self._c.copy()
+
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """As :meth:`PolicyRunner.act`: (3,) float32 in [-1, 1], LSTM state advanced."""
-        lidar = np.asarray(obs["lidar"], dtype=np.float32)[None]
-        state = np.asarray(obs["state"], dtype=np.float32)[None]
+        return self.step(np.asarray(obs["lidar"], dtype=np.float32), np.asarray(obs["state"], dtype=np.float32))
+
+    def step(self, lidar: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """:meth:`act` on float32 ``lidar`` (frames, 5, 72) and ``state`` (15,), unchecked."""
         action, self._h, self._c = self.session.run(
-            None, {"lidar": lidar, "state": state, "h": self._h, "c": self._c})
-        return action[0].astype(np.float32)
+            None, {"lidar": lidar[None], "state": state[None], "h": self._h, "c": self._c})
+        return action[0]

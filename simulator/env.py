@@ -10,6 +10,7 @@ the same code the flight service runs.
 
 from __future__ import annotations
 
+import logging
 from time import perf_counter
 from typing import Any, ClassVar, Literal
 
@@ -24,6 +25,7 @@ from companion.core.errors import ConfigError
 from companion.core.lidar import quantize_mm
 from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
+from simulator.errors import SamplingError
 from simulator.lidar import AnalyticLidar
 from simulator.scenarios import (
     Episode,
@@ -35,6 +37,8 @@ from simulator.scenarios import (
     sample_layout,
 )
 from simulator.world import World
+
+log = logging.getLogger(__name__)
 
 Outcome = Literal["goal", "collision", "timeout"]
 
@@ -152,8 +156,20 @@ class UAVNavEnv(gym.Env):
         if "instance" in options:
             instance = int(options["instance"])
         episode_seed = int(options["episode_seed"]) if "episode_seed" in options else int(rng.integers(2**31 - 1))
-        layout = self._layout(cfg, instance)
-        self.episode = sample_episode(cfg, layout, instance, episode_seed, self.config.split)
+        for _attempt in range(100):
+            layout = self._layout(cfg, instance)
+            try:
+                self.episode = sample_episode(cfg, layout, instance, episode_seed, self.config.split)
+                break
+            except SamplingError:
+                # A random layout can leave no start/goal with 0.8 m clearance; a fixed
+                # instance asked for by name is the caller's problem, a random one is not.
+                if self._instance is not None or "instance" in options:
+                    raise
+                log.warning("event=layout_unusable scenario=%s instance=%d; drawing another", cfg.name, instance)
+                instance = int(rng.integers(self.config.random_instances))
+        else:
+            raise SamplingError(f"no usable layout for scenario {cfg.name!r} in 100 draws")
         ep = self.episode
         self.world.set_obstacles(ep.obstacles)
         self.world.reset_vehicle(ep.start_enu_m, ep.start_yaw_enu_rad)

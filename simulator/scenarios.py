@@ -235,22 +235,30 @@ def sample_episode(cfg: ScenarioConfig, layout: StaticLayout, instance: int, epi
     """Start, goal and dynamic obstacles of one episode of an instance."""
     arena = cfg.arena
     rng = episode_rng(cfg.name, instance, episode_seed, split)
-    k = int(rng.integers(4))
-    angle = k * math.pi / 2.0
-    rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    k0 = int(rng.integers(4))
 
     def clear(p: np.ndarray) -> bool:
         d = np.hypot(*(layout.centres_m - p).T) if len(layout.radii_m) else np.array([])
         return bool(np.all(d >= layout.radii_m + arena.endpoint_clearance_m))
 
-    for _try in range(_MAX_TRIES):
-        ys, yg = rng.uniform(-arena.start_lateral_half_m, arena.start_lateral_half_m, size=2)
-        start_xy = rot @ np.array([-arena.start_offset_m, ys])
-        goal_xy = rot @ np.array([arena.start_offset_m, yg])
-        if clear(start_xy) and clear(goal_xy):
+    # The drawn side pair first; if the static layout blocks it, the other three in turn
+    # (episodes that found a pair on the first side are unchanged by the fallback).
+    found = None
+    for k in (k0, (k0 + 1) % 4, (k0 + 2) % 4, (k0 + 3) % 4):
+        angle = k * math.pi / 2.0
+        rot = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+        for _try in range(_MAX_TRIES):
+            ys, yg = rng.uniform(-arena.start_lateral_half_m, arena.start_lateral_half_m, size=2)
+            start_xy = rot @ np.array([-arena.start_offset_m, ys])
+            goal_xy = rot @ np.array([arena.start_offset_m, yg])
+            if clear(start_xy) and clear(goal_xy):
+                found = (angle, start_xy, goal_xy)
+                break
+        if found is not None:
             break
-    else:
-        raise SamplingError(f"no clear start/goal pair in scenario {cfg.name!r}")
+    if found is None:
+        raise SamplingError(f"no clear start/goal pair in scenario {cfg.name!r} instance {instance}")
+    angle, start_xy, goal_xy = found
     z0 = float(rng.uniform(arena.start_altitude_min_m, arena.start_altitude_max_m))
     start = np.array([start_xy[0], start_xy[1], z0])
     goal = np.array([goal_xy[0], goal_xy[1], arena.goal_altitude_m])

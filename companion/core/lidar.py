@@ -66,7 +66,7 @@ def fill_invalid(ranges_m: np.ndarray, previous_m: np.ndarray | None,
     n_bad = int(np.count_nonzero(bad))
     if n_bad:
         r[bad] = geometry.max_range_m if previous_m is None else np.asarray(previous_m)[bad]
-    r[np.isposinf(r)] = geometry.max_range_m
+    r[r == np.inf] = geometry.max_range_m  # == inf: np.isposinf's mask in one ufunc
     return r, n_bad
 
 

@@ -66,27 +66,30 @@ class AuxFeatures:
 
     def compute(self, sector_ranges_m: np.ndarray, goal_rel_m: np.ndarray) -> np.ndarray:
         """m_t (6,) float64 from pooled ranges (layers, sectors) and the goal vector."""
+        gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
+        return np.array(self.values(np.asarray(sector_ranges_m, dtype=np.float64), gx, gy, gz))
+
+    def values(self, sector_ranges_m: np.ndarray, gx: float, gy: float, gz: float) -> list[float]:
+        """:meth:`compute` as six Python floats, from float64 ranges (layers, sectors) and the
+        goal's heading-frame components (the observation builder's fast path)."""
         g = self.geometry
         s = self.spec
-        l = np.asarray(sector_ranges_m, dtype=np.float64)
-        gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
+        rows = sector_ranges_m.tolist()  # one conversion; the windows index Python lists
         az = math.atan2(gy, gx)
-        mid = l[g.middle_layer].tolist()
+        mid = rows[g.middle_layer]
         cone = self.window(az - self._cone, az + self._cone)
         left = self.window(az + self._side_lo, az + self._side_hi)
         right = self.window(az - self._side_hi, az - self._side_lo)
         goal_clear = min([mid[k] for k in cone])
         left_clear = min([mid[k] for k in left])
         right_clear = min([mid[k] for k in right])
-        vertical = min([v for layer in s.vertical_layers for v in l[layer, cone].tolist()])
+        vertical = min([rows[layer][k] for layer in s.vertical_layers for k in cone])
         distance = math.sqrt(gx * gx + gy * gy + gz * gz)
         blocked = 1.0 if goal_clear < min(distance, s.blocked_distance_m) else 0.0
         pitch_err = math.atan2(gz, math.hypot(gx, gy)) / (math.pi / 2.0)
         scale = g.max_range_m
-        return np.array(
-            [goal_clear / scale, left_clear / scale, right_clear / scale, vertical / scale,
-             blocked, pitch_err]
-        )
+        return [goal_clear / scale, left_clear / scale, right_clear / scale, vertical / scale,
+                blocked, pitch_err]
 
 
 class ObservationBuilder:
@@ -145,17 +148,18 @@ class ObservationBuilder:
         np.multiply(pooled, inv, out=lidar[0])
         if self.frame_stack:
             np.multiply(prev, inv, out=lidar[1])
-        np.clip(lidar, 0.0, 1.0, out=lidar)
-        goal = np.asarray(goal_rel_m, dtype=np.float64)
-        vel = np.asarray(velocity_m_s, dtype=np.float64)
-        state = np.empty(self.spec.state_dim, dtype=np.float64)
-        state[0:3] = goal
-        state[0:3] /= self.spec.goal_scale_m
-        state[3:6] = vel
-        state[3:6] /= self.spec.velocity_scale_m_s
-        state[6:9] = self._prev_action
-        state[9:15] = self.aux.compute(pooled, goal)
-        return Observation(lidar=lidar.astype(np.float32), state=state.astype(np.float32))
+        lidar.clip(0.0, 1.0, out=lidar)  # the method skips np.clip's dispatch layer
+        # Python floats: the same IEEE float64 divisions as on arrays, without a dozen tiny
+        # numpy calls; the float64 -> float32 rounding happens once, as before
+        gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
+        vx, vy, vz = np.asarray(velocity_m_s, dtype=np.float64).reshape(3).tolist()
+        gs = self.spec.goal_scale_m
+        vs = self.spec.velocity_scale_m_s
+        state = [gx / gs, gy / gs, gz / gs, vx / vs, vy / vs, vz / vs, *self._prev_action.tolist(),
+                 *self.aux.values(pooled, gx, gy, gz)]
+        if len(state) != self.spec.state_dim:
+            raise ValueError(f"state has {len(state)} values, spec says {self.spec.state_dim}")
+        return Observation(lidar=lidar.astype(np.float32), state=np.array(state, dtype=np.float32))
 
     def commit(self, pooled_m: np.ndarray, action: np.ndarray) -> None:
         """Remember this decision's frame and (clipped) action for the next one."""

@@ -68,6 +68,10 @@ class Shield:
         q_max = l - d
         np.maximum(q_max, 0.0, out=q_max)
         q_max *= self.params.projection_gain
+        # q_max >= 0, so q > q_max already implies q > 0; the 1e-12 keeps rounding noise
+        # (q and q_max equal to the last bit) from counting as a correction. Added once
+        # here rather than to every remaining slice: the same elementwise sums.
+        q_limit = q_max + _EPS
         n = self.directions
         total = 0.0
         count = 0
@@ -76,12 +80,10 @@ class Shield:
         size = n.shape[0]
         while start < size:
             q = n[start:] @ v
-            # q_max >= 0, so q > q_max already implies q > 0; the 1e-12 keeps rounding
-            # noise (q and q_max equal to the last bit) from counting as a correction
-            over = q > q_max[start:] + _EPS
-            if not over.any():
+            over = q > q_limit[start:]
+            h = int(over.argmax())  # the first correcting sector, or 0 when there is none
+            if not over[h]:
                 break
-            h = int(over.argmax())
             i = start + h
             excess = float(q[h]) - float(q_max[i])
             v = v - excess * n[i]

@@ -24,6 +24,7 @@ drift apart. The decoder never raises on bad bytes with anything but
 
 from __future__ import annotations
 
+import math
 import struct
 import zlib
 from dataclasses import dataclass
@@ -38,6 +39,13 @@ VERSION = 1
 _HEADER = struct.Struct("<4sBBHIQHHf")
 NO_RETURN = 0
 INVALID = 0xFFFF
+#: Every uint16 code's range in metres: ``code * 0.001`` (the same float64 product the
+#: decoder would compute), with the two flag codes as +inf and NaN. One gather then
+#: decodes a frame instead of a multiply, two comparisons and two masked stores.
+_CODE_TO_M = np.arange(0x10000, dtype=np.uint16) * 0.001
+_CODE_TO_M[NO_RETURN] = np.inf
+_CODE_TO_M[INVALID] = np.nan
+_CODE_TO_M.setflags(write=False)
 
 
 class LidarDecodeError(CompanionError):
@@ -64,7 +72,7 @@ class LidarFrame:
     def ranges_or_max(self) -> np.ndarray:
         """Ranges with "no return" as max range (the policy's convention); NaN stays NaN."""
         r = self.ranges_m.copy()
-        r[np.isposinf(r)] = self.max_range_m
+        r[r == np.inf] = self.max_range_m  # == inf: np.isposinf's mask in one ufunc
         return r
 
 
@@ -106,21 +114,17 @@ def decode(data: bytes, geometry: LidarGeometry | None = LIDAR) -> LidarFrame:
     if len(data) != expected:
         raise LidarDecodeError(f"datagram is {len(data)} bytes, header says {expected}")
     (crc,) = struct.unpack_from("<I", data, expected - 4)
-    if crc != zlib.crc32(data[: expected - 4]):
+    if crc != zlib.crc32(memoryview(data)[: expected - 4]):  # a view: no 2 kB copy
         raise LidarDecodeError("CRC mismatch")
     if geometry is not None and (layers, rays) != (geometry.n_layers, geometry.rays_per_layer):
         raise LidarDecodeError(
             f"frame is {layers}x{rays}, expected {geometry.n_layers}x{geometry.rays_per_layer}")
-    if not np.isfinite(yaw):
+    if not math.isfinite(yaw):
         raise LidarDecodeError("yaw is not finite")
     if rmax == 0 or rmin >= rmax:
         raise LidarDecodeError(f"bad range limits {rmin}..{rmax} mm")
     off = _HEADER.size
-    pitches = np.frombuffer(data, dtype="<i2", count=layers, offset=off) / 100.0
+    pitches = tuple(p / 100.0 for p in struct.unpack_from(f"<{layers}h", data, off))
     mm = np.frombuffer(data, dtype="<u2", count=layers * rays, offset=off + 2 * layers)
-    mm = mm.reshape(layers, rays)
-    ranges = mm * 0.001
-    ranges[mm == NO_RETURN] = np.inf
-    ranges[mm == INVALID] = np.nan
-    return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0,
-                      tuple(float(p) for p in pitches), ranges)
+    ranges = _CODE_TO_M.take(mm).reshape(layers, rays)
+    return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0, pitches, ranges)

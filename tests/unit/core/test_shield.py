@@ -225,9 +225,10 @@ def test_shield_matches_the_plain_sequential_loop(v0: np.ndarray, l: np.ndarray)
     res = SHIELD.apply(v0, l)
     v, total, count, last, marginal = reference_shield(v0, l, DIRS)
     np.testing.assert_allclose(res.velocity_m_s, v, rtol=0.0, atol=1e-12)
-    assert res.correction_m_s == pytest.approx(total, abs=1e-12)
     # e.g. every range < D: v is projected out again and again until q is ~1e-18, where the
-    # core's matrix-vector product and this loop's dot product may round to either side
+    # core's matrix-vector product and this loop's dot product may round to either side;
+    # each such marginal sector may add or drop a correction of at most ~1e-12
+    assert res.correction_m_s == pytest.approx(total, abs=1e-12 * (1 + marginal))
     assert abs(res.sectors - count) <= marginal
     if marginal == 0:
         assert res.last_sector == last
