@@ -95,6 +95,9 @@ class SimRunner:
                                           lockstep_timeouts=0, lidar_frames=0, handler_errors=0)
         self._late_logged_at = -1e9
         self._wall0 = 0.0
+        # wall seconds from sending a LiDAR frame to receiving the setpoint that answers it
+        self._frame_sent_s = 0.0
+        self.answer_latency_s: list[float] = []
 
     # -- state ------------------------------------------------------------------------
     def _sample(self) -> VehicleSample:
@@ -116,6 +119,8 @@ class SimRunner:
         if self._pending_ms is not None and time_boot_ms == self._pending_ms and not self._answered:
             self._answered = True
             self.stats["lockstep_answered"] += 1
+            if len(self.answer_latency_s) < 1_000_000:
+                self.answer_latency_s.append(time.perf_counter() - self._frame_sent_s)
 
     def _service(self, timeout_s: float) -> None:
         """Handle whatever input arrives within ``timeout_s`` (0: what is there now)."""
@@ -166,6 +171,7 @@ class SimRunner:
         stamp = self.stamp_us()
         self._pending_ms = stamp // 1000
         self._answered = False
+        self._frame_sent_s = time.perf_counter()
         self.lidar.send(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles, stamp)
         self.stats["lidar_frames"] += 1
 
@@ -264,6 +270,10 @@ class SimRunner:
         s["timing"] = dict(self.stats)
         s["input_rejects"] = dict(self.rejects.counts)
         s["setpoints_accepted"] = self.handler.setpoints_accepted
+        if self.answer_latency_s:  # HIL end to end: LiDAR datagram sent → answering setpoint in
+            lat = np.asarray(self.answer_latency_s) * 1e3
+            s["answer_latency_ms"] = {"n": int(lat.size), "p50": float(np.percentile(lat, 50)),
+                                      "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}
         s["mavlink_datagrams_in"] = self.links.datagrams
         return s
 
