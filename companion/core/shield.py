@@ -1,9 +1,17 @@
 """The velocity-projection safety shield (SPEC §7).
 
-D = D0 + k_v‖v⁰‖. Sectors are visited in ascending index order (layer 0 first, azimuth
-ascending). For sector i with unit centre direction n_i and range l_i, q = vᵀn_i; if
-q > 0 and q > q_max = α·max(0, l_i − D), the excess (q − q_max)·n_i is removed and the
-corrected velocity is used for the sectors after it. M_sh = Σ‖Δv_i‖.
+D = D0 + k_v‖v⁰‖. Sectors are visited in ascending order of range — nearest first, as the
+paper's §3.6 states — with equal ranges taken in index order (layer 0 first, azimuth
+ascending), SPEC §7's order. For sector i with unit centre direction n_i and range l_i,
+q = vᵀn_i; if q > 0 and q > q_max = α·max(0, l_i − D), the excess (q − q_max)·n_i is
+removed and the corrected velocity is used for the sectors after it. M_sh = Σ‖Δv_i‖.
+
+Why range order matters: a cylinder ahead shows in all five layers, nearest in the level
+one. Visited in index order, the −15° layer corrects first and leaves an *upward*
+velocity the later layers only partly take back (0.12 m/s at 0.3 m, measured), so every
+approach climbs, and a policy trained with it learns to climb out of the altitude band.
+Nearest first, the level sector removes the approach and the pitched ones, now within
+bound, add nothing vertical.
 
 The loop is exact but jumps between correcting sectors with one vectorised test over
 the sectors not yet visited, so its cost scales with the number of corrections, not
@@ -71,8 +79,10 @@ class Shield:
         # q_max >= 0, so q > q_max already implies q > 0; the 1e-12 keeps rounding noise
         # (q and q_max equal to the last bit) from counting as a correction. Added once
         # here rather than to every remaining slice: the same elementwise sums.
+        order = np.argsort(l, kind="stable")  # nearest first; ties keep index order
+        n = self.directions[order]
+        q_max = q_max[order]
         q_limit = q_max + _EPS
-        n = self.directions
         total = 0.0
         count = 0
         last = -1
@@ -89,6 +99,6 @@ class Shield:
             v = v - excess * n[i]
             total += abs(excess)
             count += 1
-            last = i
+            last = int(order[i])
             start = i + 1
         return ShieldResult(velocity_m_s=v, correction_m_s=total, sectors=count, last_sector=last)

@@ -32,7 +32,8 @@ def open_ranges() -> np.ndarray:
 def reference_shield(
     v0: np.ndarray, ranges: np.ndarray, dirs: np.ndarray
 ) -> tuple[np.ndarray, float, int, int, int]:
-    """SPEC §7 written as the plain loop over every sector, for comparison.
+    """SPEC §7 written as the plain loop over every sector, for comparison: nearest sector
+    first, equal ranges in index order.
 
     Also returns how many decisions were marginal (q within 1e-12 of max(q_max, 0)), where
     a different dot-product summation order may legitimately decide the other way.
@@ -41,7 +42,8 @@ def reference_shield(
     d = 0.16 + 0.12 * math.sqrt(float(v @ v))
     q_max = 1.8 * np.maximum(0.0, ranges.reshape(-1) - d)
     total, count, last, marginal = 0.0, 0, -1, 0
-    for i in range(dirs.shape[0]):
+    flat = ranges.reshape(-1)
+    for i in sorted(range(dirs.shape[0]), key=lambda k: (flat[k], k)):
         q = float(dirs[i] @ v)
         if abs(q - q_max[i]) < 1e-12:
             marginal += 1
@@ -212,9 +214,10 @@ def test_shield_properties(v0: np.ndarray, l: np.ndarray) -> None:
     if res.sectors:
         i = res.last_sector
         assert float(v @ DIRS[i]) == pytest.approx(q_max[i], abs=1e-9)
-        # no sector after the last corrected one is violated
-        after = DIRS[i + 1 :] @ v
-        assert np.all(after <= q_max[i + 1 :] + 1e-12)
+        # no sector visited after the last corrected one (nearest first) is violated
+        order = np.argsort(l.reshape(-1), kind="stable")
+        later = order[int(np.flatnonzero(order == i)[0]) + 1 :]
+        assert np.all(DIRS[later] @ v <= q_max[later] + 1e-12)
     else:
         np.testing.assert_array_equal(v, v0)
 
