@@ -11,7 +11,6 @@ import json
 import logging
 import time
 from collections import deque
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +23,7 @@ from policies.config import TrainConfig
 from policies.evaluation import EvalSummary, episode_set, evaluate
 from policies.export import export_actor
 from policies.model import actor_from_policy, variant_spec
+from policies.train_state import TrainState, save_train_state, state_path
 
 logger = logging.getLogger(__name__)
 
@@ -118,34 +118,10 @@ class ThreadsCallback(BaseCallback):
         return True
 
 
-@dataclass
-class TrainState:
-    """What a checkpoint carries besides the SB3 zip (best score, evaluation history)."""
-
-    best_score: list[float] | None = None
-    best_steps: int = 0
-    evaluations: list[dict[str, Any]] = field(default_factory=list)
-
-    def save(self, path: Path) -> None:
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.__dict__, indent=1))
-        tmp.replace(path)
-
-    @classmethod
-    def load(cls, path: Path) -> TrainState:
-        if not path.is_file():
-            return cls()
-        data = json.loads(path.read_text())
-        return cls(**{k: data[k] for k in ("best_score", "best_steps", "evaluations") if k in data})
-
-
-def state_path(checkpoint: Path) -> Path:
-    return checkpoint.with_name(checkpoint.stem + ".state.json")
-
-
 class EvalCheckpointCallback(BaseCallback):
-    """After every update: checkpoint; every ``evaluation.every_updates``: evaluate, export
-    the latest actor to the run dir and, when it is the best so far, to the export path."""
+    """After every update: checkpoint (SB3 zip and the pickle-free ``resume/``); every
+    ``evaluation.every_updates``: evaluate, export the latest actor to the run dir and, when
+    it is the best so far, to the export path."""
 
     def __init__(self, cfg: TrainConfig, run_dir: Path, state: TrainState) -> None:
         super().__init__()
@@ -183,8 +159,11 @@ class EvalCheckpointCallback(BaseCallback):
             self.prune()
 
     def checkpoint(self, path: Path) -> None:
+        """SB3 zip + ``.state.json`` at ``path``, and the pickle-free ``run_dir/resume/``
+        (:mod:`policies.train_state`, swapped in atomically) at the same step."""
         self.model.save(path)
         self.state.save(state_path(path))
+        save_train_state(self.model, self.state, self.cfg, self.run_dir / "resume", source=str(path))
         latest = self.run_dir / "latest_checkpoint.txt"
         latest.write_text(str(path) + "\n")
         logger.info("checkpoint path=%s steps=%d", path, self.num_timesteps)

@@ -120,6 +120,16 @@ class TrainConfig(_Frozen):
         return self.export_path or WEIGHTS_DIR / f"{self.variant}.safetensors"
 
 
+def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The PPO / RecurrentPPO constructor arguments ``cfg`` sets."""
+    return {
+        "n_steps": cfg.n_steps, "batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs,
+        "learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
+        "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
+        "max_grad_norm": cfg.max_grad_norm,
+    }
+
+
 def _parse_value(text: str) -> Any:
     try:
         return json.loads(text)

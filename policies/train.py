@@ -6,12 +6,29 @@ Examples::
     uav-train --out runs/proposed                      # the paper's Table 2 defaults
     uav-train --config my.toml --set n_epochs=3 --set curriculum.beta_start=0.4
     uav-train --resume runs/proposed/checkpoints/ckpt_000192000.zip
+    uav-train --resume policies/weights/proposed-train --out runs/proposed
+    uav-train --convert-checkpoint runs/proposed/checkpoints/ckpt_000345600.zip \\
+              --out policies/weights/proposed-train
 
 A run directory holds ``config.json`` / ``config.toml`` (the resolved config),
 ``logs/`` (TensorBoard + CSV), ``checkpoints/`` (SB3 zips with model, optimizer and step
-count, plus ``*.state.json``), ``best.zip``, ``latest.safetensors`` and
-``evaluations.json``. The best actor so far is exported to ``policies/weights/<variant>``
-(or ``export_path``) at every evaluation that improves on it.
+count, plus ``*.state.json``), ``resume/`` (the same state as the newest checkpoint,
+pickle-free), ``best.zip``, ``latest.safetensors`` and ``evaluations.json``. The best actor
+so far is exported to ``policies/weights/<variant>`` (or ``export_path``) at every
+evaluation that improves on it.
+
+Resuming: ``--resume`` takes an SB3 checkpoint zip or a resume directory
+(:mod:`policies.train_state`: ``policy.safetensors``, ``optimizer.safetensors``,
+``train_state.json``; no pickle). The SB3 zips are cloudpickled and live under the
+git-ignored ``runs/``; a resume directory is what to commit, e.g. as
+``policies/weights/proposed-train/`` (copy ``runs/<run>/resume/`` or convert a zip with
+``--convert-checkpoint``), so a later checkout can continue. Resuming from a directory
+starts from its saved config (``--config`` replaces it, ``--set`` overrides apply, e.g.
+``--set total_timesteps=1500000``) and that config's PPO hyperparameters take effect (a
+zip resume keeps the zip's). The run directory defaults to the zip's run
+(``<run>/checkpoints/..``), to ``<run>`` for ``<run>/resume``, and to a new
+``runs/<variant>-<time>`` otherwise. The curriculum stage follows from the step count,
+which both formats restore.
 """
 
 from __future__ import annotations
@@ -34,18 +51,27 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core.errors import ConfigError
+from companion.errors import PolicyLoadError
 from policies.callbacks import (
     EpisodeStatsCallback,
     EvalCheckpointCallback,
     ProgressCallback,
     ThreadsCallback,
-    TrainState,
-    state_path,
 )
-from policies.config import TrainConfig, config_to_toml, load_config
+from policies.config import TrainConfig, config_to_toml, load_config, ppo_kwargs
 from policies.curriculum import CurriculumCallback
 from policies.model import algorithm_class, build_model, describe, variant_spec
 from policies.network import VARIANTS
+from policies.train_state import (
+    META_FILE,
+    TrainState,
+    convert_checkpoint,
+    load_train_state,
+    read_train_state_meta,
+    state_path,
+)
+
+__all__ = ["main", "make_vec_env", "ppo_kwargs", "resolve_config", "train"]
 
 logger = logging.getLogger(__name__)
 
@@ -82,15 +108,6 @@ def make_vec_env(cfg: TrainConfig) -> VecEnv:
     return DummyVecEnv(fns)
 
 
-def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
-    return {
-        "n_steps": cfg.n_steps, "batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs,
-        "learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
-        "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
-        "max_grad_norm": cfg.max_grad_norm,
-    }
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         prog="uav-train", description=__doc__.split("\n\n")[0],
@@ -100,9 +117,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config field, e.g. n_epochs=3 or evaluation.every_updates=2")
     p.add_argument("--variant", choices=VARIANTS, help="network/env variant (same as --set variant=)")
-    p.add_argument("--out", type=Path, help="run directory (default runs/<variant>-<time>)")
+    p.add_argument("--out", type=Path,
+                   help="run directory (default runs/<variant>-<time>); with --convert-checkpoint "
+                        "the resume directory to write")
     p.add_argument("--resume", type=Path, metavar="CKPT",
-                   help="continue from a checkpoint zip (model, optimizer, steps, curriculum)")
+                   help="continue from a checkpoint zip or a resume directory (model, optimizer, "
+                        "steps, curriculum), e.g. policies/weights/proposed-train")
+    p.add_argument("--convert-checkpoint", type=Path, metavar="ZIP",
+                   help="write the SB3 checkpoint ZIP (+ its .state.json, config from its run's "
+                        "config.json) as a pickle-free resume directory at --out, then exit")
     p.add_argument("--describe", action="store_true", help="print parameter counts as JSON and exit")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
@@ -110,19 +133,41 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
+    """The config and run directory (for ``--convert-checkpoint``: the output directory)."""
     overrides = list(args.overrides)
     if args.variant:
         overrides.insert(0, f"variant={json.dumps(args.variant)}")
     base: dict[str, Any] | None = None
+    meta: dict[str, Any] | None = None
     run_dir = args.out
-    if args.resume is not None:
-        if not args.resume.is_file():
-            raise ConfigError(f"train.resume: checkpoint not found: {args.resume}")
-        run_dir = run_dir or args.resume.resolve().parent.parent
-        saved = run_dir / "config.json"
+    source = args.convert_checkpoint or args.resume
+    if args.convert_checkpoint is not None and args.out is None:
+        raise ConfigError("train.convert_checkpoint: --out DIR (the directory to write) is required")
+    if source is not None and source.is_dir():
+        if args.convert_checkpoint is not None:
+            raise ConfigError(f"train.convert_checkpoint: expects an SB3 zip, got a directory: {source}")
+        meta = read_train_state_meta(source)
+        if run_dir is None and source.resolve().name == "resume" and (
+                source.resolve().parent / "config.json").is_file():
+            run_dir = source.resolve().parent
+        if args.config is None:
+            base = meta.get("config")
+    elif source is not None:
+        if not source.is_file():
+            what = "convert_checkpoint" if args.convert_checkpoint is not None else "resume"
+            raise ConfigError(f"train.{what}: checkpoint not found: {source} "
+                              f"(expected an SB3 zip or a directory with {META_FILE})")
+        ckpt_run = source.resolve().parent.parent
+        run_dir = run_dir or ckpt_run
+        saved = ckpt_run / "config.json"
         if args.config is None and saved.is_file():
             base = json.loads(saved.read_text())
+        elif args.config is None and args.convert_checkpoint is not None:
+            raise ConfigError(f"train.convert_checkpoint: {saved} not found; pass the run's --config")
     cfg = load_config(args.config, overrides, base=base)
+    if meta is not None and meta.get("variant") != cfg.variant:  # before anything is written
+        raise ConfigError(f"train.variant: {cfg.variant!r} requested but {source} holds "
+                          f"{meta.get('variant')!r}")
     if run_dir is None:
         run_dir = Path("runs") / f"{cfg.variant}-{time.strftime('%Y%m%d-%H%M%S')}"
     return cfg, run_dir
@@ -130,7 +175,10 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 
 def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
           progress: bool = True) -> dict[str, Any]:
-    """Run (or continue) training; returns the last evaluation record."""
+    """Run (or continue) training; returns the last evaluation record.
+
+    ``resume``: an SB3 checkpoint zip or a resume directory (:mod:`policies.train_state`).
+    """
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(cfg.model_dump_json(indent=2) + "\n")
     (run_dir / "config.toml").write_text(config_to_toml(cfg))
@@ -139,7 +187,14 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     set_random_seed(cfg.seed)
     venv = make_vec_env(cfg)
     spec = variant_spec(cfg.variant)
-    if resume is not None:
+    if resume is not None and resume.is_dir():
+        try:
+            model, state, _ = load_train_state(resume, venv, cfg=cfg)
+        except BaseException:
+            venv.close()
+            raise
+        logger.info("resumed dir=%s steps=%d", resume, model.num_timesteps)
+    elif resume is not None:
         model = algorithm_class(spec).load(resume, env=venv, device="cpu")
         state = TrainState.load(state_path(resume))
         logger.info("resumed checkpoint=%s steps=%d", resume, model.num_timesteps)
@@ -172,13 +227,19 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         cfg, run_dir = resolve_config(args)
-    except ConfigError as exc:
+        if args.describe:
+            print(json.dumps(describe(variant_spec(cfg.variant))))
+            return 0
+        if args.convert_checkpoint is not None:
+            out = convert_checkpoint(args.convert_checkpoint, run_dir, cfg)
+            meta = read_train_state_meta(out)
+            size = sum(f.stat().st_size for f in out.iterdir())
+            print(f"resume dir: {out}  steps={meta['num_timesteps']}  size={size / 2**20:.1f} MiB")
+            return 0
+        last = train(cfg, run_dir, resume=args.resume, progress=not args.no_progress)
+    except (ConfigError, PolicyLoadError) as exc:
         print(f"uav-train: {exc}", file=sys.stderr)
         return 2
-    if args.describe:
-        print(json.dumps(describe(variant_spec(cfg.variant))))
-        return 0
-    last = train(cfg, run_dir, resume=args.resume, progress=not args.no_progress)
     if last:
         print(f"{'steps':>10} {'success':>8} {'collision':>9} {'timeout':>8} {'return':>9}")
         print(f"{last['steps']:>10} {last['success_rate']:>8.3f} {last['collision_rate']:>9.3f} "

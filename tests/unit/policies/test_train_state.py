@@ -1,0 +1,244 @@
+"""The pickle-free resume directory: save -> load restores policy, Adam state, step count and
+TrainState exactly; training continues as if never interrupted; bad files are refused."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pickle
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+import policies.train_state as ts
+from companion.core.errors import ConfigError
+from companion.errors import PolicyLoadError
+from policies.config import TrainConfig, load_config, ppo_kwargs
+from policies.model import algorithm_class, build_model, observation_space, variant_spec
+from policies.train import main, make_vec_env
+from policies.train_state import (
+    TrainState,
+    load_train_state,
+    save_train_state,
+    state_path,
+)
+
+TINY = [
+    "n_envs=2", "rollout_steps=64", "batch_size=32", "n_epochs=2", "seed=0",
+    "max_episode_steps=50", "torch_threads=1", "learning_rate=0.001",
+    'curriculum.stage1_scenario="empty"', "curriculum.stage2_scenarios=[]",
+    "curriculum.stage_ends=[1.0]", 'curriculum.stage3_scenario="empty"',
+    'evaluation.scenarios=["empty"]', "evaluation.instances=[0]",
+    "evaluation.episode_seeds=[0]", "evaluation.max_steps=10", "evaluation.every_updates=100",
+]
+STATE = TrainState(best_score=[0.5, -0.25, 3.0], best_steps=64,
+                   evaluations=[{"steps": 64, "success_rate": 0.5, "per_scenario_success": {"empty": 0.5}}])
+
+
+def _cfg(*extra: str) -> TrainConfig:
+    return load_config(None, [*TINY, "total_timesteps=128", *extra])
+
+
+def _trained(cfg: TrainConfig, steps: int = 128) -> BaseAlgorithm:
+    torch.set_num_threads(1)
+    model = build_model(variant_spec(cfg.variant), make_vec_env(cfg), seed=cfg.seed, **ppo_kwargs(cfg))
+    model.learn(steps)
+    return model
+
+
+def _same_policy(a: BaseAlgorithm, b: BaseAlgorithm) -> None:
+    sa, sb = a.policy.state_dict(), b.policy.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+
+
+def _same_optimizer(a: BaseAlgorithm, b: BaseAlgorithm) -> None:
+    oa, ob = a.policy.optimizer.state_dict(), b.policy.optimizer.state_dict()
+    assert oa["param_groups"] == ob["param_groups"]
+    assert oa["state"].keys() == ob["state"].keys() and len(oa["state"]) == 25
+    for i, entry in oa["state"].items():
+        assert entry.keys() == ob["state"][i].keys() == {"step", "exp_avg", "exp_avg_sq"}
+        for k, v in entry.items():
+            assert torch.equal(v, ob["state"][i][k]), (i, k)
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[BaseAlgorithm, TrainConfig, Path]:
+    cfg = _cfg()
+    model = _trained(cfg)
+    out = save_train_state(model, STATE, cfg, tmp_path_factory.mktemp("ts") / "resume")
+    return model, cfg, out
+
+
+def _copy(out: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(out, tmp_path / "copy"))
+
+
+def test_round_trip_restores_parameters_optimizer_steps_and_state(saved: Any) -> None:
+    model, cfg, out = saved
+    assert sorted(p.name for p in out.iterdir()) == sorted(ts.FILES)
+    loaded, state, cfg2 = load_train_state(out, make_vec_env(cfg))
+    _same_policy(model, loaded)
+    _same_optimizer(model, loaded)
+    assert float(loaded.policy.optimizer.state_dict()["state"][0]["step"]) >= 2 * 2  # updates x epochs
+    assert loaded.num_timesteps == model.num_timesteps == 128
+    assert state == STATE and cfg2 == cfg
+    meta = json.loads((out / "train_state.json").read_text())
+    assert meta["variant"] == "proposed" and meta["obs_version"] == "obs-v1"
+    assert meta["curriculum"]["scenario"] == "empty"
+    # the shared extractor is stored once and restored under all three names
+    aliases = meta["policy"]["aliases"]
+    assert aliases["pi_features_extractor.conv1.weight"] == "features_extractor.conv1.weight"
+    assert meta["policy"]["parameters"] == 2_749_223
+
+
+def test_deterministic_actions_match_with_lstm_state_carried(saved: Any) -> None:
+    model, cfg, out = saved
+    loaded, _, _ = load_train_state(out, make_vec_env(cfg))
+    space = observation_space(2)
+    rng = np.random.default_rng(7)
+    states: list[Any] = [None, None]
+    for t in range(6):
+        obs = {"lidar": rng.uniform(0, 1, (2, *space["lidar"].shape)).astype(np.float32),
+               "state": rng.normal(0, 1, (2, *space["state"].shape)).astype(np.float32)}
+        start = np.array([t == 0, t == 3], dtype=bool)
+        outs = []
+        for i, m in enumerate((model, loaded)):
+            action, states[i] = m.predict(obs, state=states[i], episode_start=start, deterministic=True)
+            outs.append(action)
+        np.testing.assert_array_equal(outs[0], outs[1])
+        for h0, h1 in zip(states[0], states[1], strict=True):
+            np.testing.assert_array_equal(h0, h1)
+    assert np.abs(states[0][0]).max() > 0.0  # the LSTM state did carry something
+
+
+def test_training_continues_as_if_never_interrupted(tmp_path: Path) -> None:
+    cfg = _cfg("total_timesteps=192")
+    original = _trained(cfg)
+    out = save_train_state(original, STATE, cfg, tmp_path / "resume")
+    loaded, _, _ = load_train_state(out, make_vec_env(cfg))
+    fresh_adam, _, _ = load_train_state(out, make_vec_env(cfg))
+    fresh_adam.policy.optimizer.state.clear()
+    before = {k: v.clone() for k, v in original.policy.state_dict().items()}
+    for m in (original, loaded, fresh_adam):  # same seeds, same env reset: same rollout
+        m.set_random_seed(123)
+        m._last_obs = None
+        m.learn(64, reset_num_timesteps=False)
+        assert m.num_timesteps == 192
+    _same_policy(original, loaded)
+    _same_optimizer(original, loaded)
+    w = "mlp_extractor.policy_net.0.weight"
+    assert not torch.equal(before[w], loaded.policy.state_dict()[w])  # it did learn
+    assert not torch.equal(fresh_adam.policy.state_dict()[w], loaded.policy.state_dict()[w])
+
+
+@pytest.mark.parametrize("damage", ["flip", "truncate", "delete"])
+def test_corrupt_or_missing_tensor_file_is_refused(saved: Any, tmp_path: Path, damage: str) -> None:
+    _, cfg, out = saved
+    copy = _copy(out, tmp_path)
+    target = copy / ("policy.safetensors" if damage == "flip" else "optimizer.safetensors")
+    data = bytearray(target.read_bytes())
+    if damage == "flip":
+        data[len(data) // 2] ^= 0xFF
+        target.write_bytes(bytes(data))
+    elif damage == "truncate":
+        target.write_bytes(bytes(data[: len(data) // 3]))
+    else:
+        target.unlink()
+    match = "missing" if damage == "delete" else r"sha256 .* does not match"
+    with pytest.raises(PolicyLoadError, match=match):
+        load_train_state(copy, make_vec_env(cfg))
+
+
+def test_changed_obs_version_is_refused(saved: Any, tmp_path: Path,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    _, cfg, out = saved
+    monkeypatch.setattr(ts, "OBSERVATION", dataclasses.replace(ts.OBSERVATION, version="obs-v2"))
+    with pytest.raises(PolicyLoadError, match=r"obs_version='obs-v1' but this code builds .*'obs-v2'"):
+        load_train_state(out, make_vec_env(cfg))
+    monkeypatch.undo()
+    copy = _copy(out, tmp_path)
+    meta = json.loads((copy / "train_state.json").read_text())
+    (copy / "train_state.json").write_text(json.dumps({**meta, "obs_version": "obs-v0"}))
+    with pytest.raises(PolicyLoadError, match="obs_version='obs-v0'"):
+        load_train_state(copy, make_vec_env(cfg))
+
+
+def test_variant_or_env_count_mismatch_is_refused(saved: Any) -> None:
+    _, _, out = saved
+    other = _cfg("variant=\"no-shield\"")
+    with pytest.raises(ConfigError, match=r"train\.variant: 'no-shield' requested .* 'proposed'"):
+        load_train_state(out, make_vec_env(other), cfg=other)
+    with pytest.raises(ConfigError, match=r"train\.n_envs"):
+        load_train_state(out, make_vec_env(_cfg("n_envs=4")))
+
+
+def test_loading_unpickles_nothing(saved: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    model, cfg, out = saved
+    venv = make_vec_env(cfg)
+
+    def refuse(*_: Any, **__: Any) -> Any:
+        raise AssertionError("unpickling during load_train_state")
+
+    for owner, name in ((pickle, "load"), (pickle, "loads"), (torch, "load")):
+        monkeypatch.setattr(owner, name, refuse)
+    loaded, _, _ = load_train_state(out, venv)
+    _same_policy(model, loaded)
+
+
+def test_save_refuses_a_directory_it_did_not_write(saved: Any, tmp_path: Path) -> None:
+    model, cfg, _ = saved
+    (tmp_path / "notes.txt").write_text("keep me")
+    with pytest.raises(ConfigError, match="not a train-state directory"):
+        save_train_state(model, STATE, cfg, tmp_path)
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
+def test_sb3_zip_conversion_round_trips(saved: Any, tmp_path: Path) -> None:
+    model, cfg, _ = saved
+    run = tmp_path / "run"
+    zip_path = run / "checkpoints" / "ckpt_000000128.zip"
+    zip_path.parent.mkdir(parents=True)
+    (run / "config.json").write_text(cfg.model_dump_json())
+    model.save(zip_path)
+    STATE.save(state_path(zip_path))
+    out = tmp_path / "converted"
+    assert main(["--convert-checkpoint", str(zip_path), "--out", str(out), "--log-level", "WARNING"]) == 0
+    from_zip = algorithm_class(variant_spec("proposed")).load(zip_path, device="cpu")
+    loaded, state, cfg2 = load_train_state(out, make_vec_env(cfg))
+    _same_policy(from_zip, loaded)
+    _same_optimizer(from_zip, loaded)
+    assert loaded.num_timesteps == 128 and state == STATE and cfg2 == cfg
+    assert json.loads((out / "train_state.json").read_text())["source"] == str(zip_path)
+    # a config that disagrees with the zip's hyperparameters is refused, naming the field
+    (run / "config.json").write_text(cfg.model_copy(update={"n_epochs": 5}).model_dump_json())
+    assert main(["--convert-checkpoint", str(zip_path), "--out", str(tmp_path / "x"),
+                 "--log-level", "WARNING"]) == 2
+    assert not (tmp_path / "x").exists()
+
+
+def test_uav_train_writes_resume_dir_and_resumes_from_it(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    sets = [*TINY, "total_timesteps=128", f"export_path=\"{tmp_path / 'w.safetensors'}\""]
+    flags = ["--no-progress", "--log-level", "WARNING"]
+    assert main(["--out", str(run), *flags, *[a for s in sets for a in ("--set", s)]]) == 0
+    meta = json.loads((run / "resume" / "train_state.json").read_text())
+    assert meta["num_timesteps"] == 128 and meta["source"].endswith("ckpt_000000128.zip")
+    assert len(meta["train_state"]["evaluations"]) == 1  # the final evaluation came first
+    assert not [p for p in run.iterdir() if p.name.startswith(".resume")]  # no temp dirs left
+
+    committed = Path(shutil.copytree(run / "resume", tmp_path / "weights" / "proposed-train"))
+    assert main(["--resume", str(committed), "--out", str(run), *flags,
+                 "--set", "total_timesteps=192"]) == 0
+    meta = json.loads((run / "resume" / "train_state.json").read_text())
+    assert meta["num_timesteps"] == 192 and meta["config"]["total_timesteps"] == 192
+    assert meta["config"]["n_envs"] == 2  # the rest came from the saved config
+    assert len(meta["train_state"]["evaluations"]) == 2  # history carried over
+    assert (run / "checkpoints" / "ckpt_000000192.zip").is_file()
+    assert main(["--resume", str(tmp_path / "nowhere"), *flags]) == 2
