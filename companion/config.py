@@ -6,13 +6,12 @@ that names the field (``companion.watchdog.lidar_hold_s: Input should be greater
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from companion.core.errors import ConfigError
+from companion.core.config_file import load_config
 
 
 class _Frozen(BaseModel):
@@ -90,20 +89,4 @@ class CompanionConfig(_Frozen):
     @classmethod
     def load(cls, path: Path | None = None, overrides: dict[str, Any] | None = None) -> CompanionConfig:
         """TOML file (optional) + nested overrides (the CLI flags)."""
-        data: dict[str, Any] = {}
-        if path is not None:
-            try:
-                data = tomllib.loads(Path(path).read_text())
-            except FileNotFoundError as exc:
-                raise ConfigError(f"--config: no such file {path}") from exc
-            except tomllib.TOMLDecodeError as exc:
-                raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
-        for section, values in (overrides or {}).items():
-            data.setdefault(section, {})
-            if not isinstance(data[section], dict):
-                raise ConfigError(f"companion.{section}: must be a table")
-            data[section].update(values)
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise ConfigError.from_validation(exc, "companion") from exc
+        return load_config(cls, "companion", path, overrides)

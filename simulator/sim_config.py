@@ -19,12 +19,12 @@ Example ``sim.toml``::
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from companion.core.config_file import load_config
 from companion.core.errors import ConfigError
 from simulator.lidar_stream import parse_host_port
 from simulator.mavlink_io import LinkUrl
@@ -124,23 +124,4 @@ class SimConfig(_Frozen):
     @classmethod
     def load(cls, path: Path | None = None, overrides: dict[str, Any] | None = None) -> SimConfig:
         """TOML file (optional) + overrides: section → {key: value}, or a top-level key → value."""
-        data: dict[str, Any] = {}
-        if path is not None:
-            try:
-                data = tomllib.loads(Path(path).read_text())
-            except FileNotFoundError as exc:
-                raise ConfigError(f"--config: no such file {path}") from exc
-            except tomllib.TOMLDecodeError as exc:
-                raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
-        for key, value in (overrides or {}).items():
-            if isinstance(value, dict):
-                section = data.setdefault(key, {})
-                if not isinstance(section, dict):
-                    raise ConfigError(f"sim.{key}: must be a table")
-                section.update(value)
-            else:
-                data[key] = value
-        try:
-            return cls.model_validate(data)
-        except ValidationError as exc:
-            raise ConfigError.from_validation(exc, "sim") from exc
+        return load_config(cls, "sim", path, overrides)

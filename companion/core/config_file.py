@@ -1,0 +1,47 @@
+"""Loading a process's root config: a TOML file merged with CLI overrides, validated once.
+
+Shared by ``companion`` and ``uav-sim`` so both fail the same way, naming the field
+(``companion.watchdog.lidar_zero_s: …``, ``sim.timing.bogus: unknown key``). Standard
+library and pydantic only; nothing here is on the decision path.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, TypeVar
+
+from pydantic import BaseModel, ValidationError
+
+from companion.core.errors import ConfigError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def load_config(model: type[M], root: str, path: Path | None = None,
+                overrides: dict[str, Any] | None = None) -> M:
+    """Validate ``model`` from the TOML at ``path`` (optional) updated by ``overrides``.
+
+    ``overrides`` maps a section to ``{key: value}`` (merged into that table) or a top-level
+    key to a value.
+    """
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError as exc:
+            raise ConfigError(f"--config: no such file {path}") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
+    for key, value in (overrides or {}).items():
+        if isinstance(value, dict):
+            section = data.setdefault(key, {})
+            if not isinstance(section, dict):
+                raise ConfigError(f"{root}.{key}: must be a table")
+            section.update(value)
+        else:
+            data[key] = value
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError.from_validation(exc, root) from exc
