@@ -54,35 +54,33 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: CLI flag (argparse dest) → (config section, field); a flag left unset keeps the config's value
+_FLAG_FIELDS = {
+    "connect": ("link", "connect"),
+    "lidar": ("lidar", "url"),
+    "goal": ("mission", "goal_ned_m"),
+    "takeoff_alt": ("mission", "takeoff_altitude_m"),
+    "on_goal": ("mission", "on_goal"),
+    "max_flight_s": ("mission", "max_flight_s"),
+    "weights": ("policy", "weights"),
+    "policy": ("policy", "name"),
+    "backend": ("policy", "backend"),
+    "log_dir": ("log", "log_dir"),
+    "log_level": ("log", "level"),
+}
+
+
 def _overrides(args: argparse.Namespace) -> dict:
-    o: dict[str, dict] = {"link": {}, "lidar": {}, "mission": {}, "policy": {}, "log": {}}
-    if args.connect:
-        o["link"]["connect"] = args.connect
-    if args.lidar:
-        o["lidar"]["url"] = args.lidar
-    if args.goal:
-        o["mission"]["goal_ned_m"] = args.goal
+    o: dict[str, dict] = {}
+    for dest, (section, field) in _FLAG_FIELDS.items():
+        value = getattr(args, dest)
+        if value is not None:
+            o.setdefault(section, {})[field] = value
     if args.takeoff:
-        o["mission"]["takeoff"] = True
-    if args.takeoff_alt is not None:
-        o["mission"]["takeoff_altitude_m"] = args.takeoff_alt
-    if args.on_goal:
-        o["mission"]["on_goal"] = args.on_goal
-    if args.max_flight_s is not None:
-        o["mission"]["max_flight_s"] = args.max_flight_s
-    if args.weights:
-        o["policy"]["weights"] = args.weights
-    if args.policy:
-        o["policy"]["name"] = args.policy
-    if args.backend:
-        o["policy"]["backend"] = args.backend
+        o.setdefault("mission", {})["takeoff"] = True
     if args.no_shield:
-        o["policy"]["shield"] = False
-    if args.log_dir:
-        o["log"]["log_dir"] = args.log_dir
-    if args.log_level:
-        o["log"]["level"] = args.log_level
-    return {k: v for k, v in o.items() if v}
+        o.setdefault("policy", {})["shield"] = False
+    return o
 
 
 def main(argv: list[str] | None = None) -> int:
