@@ -22,7 +22,7 @@ class LinkConfig(_Frozen):
     connect: str = Field("udp:127.0.0.1:14540", description="pymavlink URL of the autopilot link")
     source_system: int = Field(1, ge=1, le=255, description="our sysid (the vehicle's)")
     source_component: int = Field(191, ge=1, le=255, description="191 = onboard computer")
-    heartbeat_timeout_s: float = Field(10.0, gt=0, description="wait this long for the first HEARTBEAT")
+    heartbeat_timeout_s: float = Field(30.0, gt=0, description="wait this long for the first HEARTBEAT (the companion often boots before the autopilot)")
     command_timeout_s: float = Field(1.0, gt=0, description="wait per COMMAND_ACK")
     command_retries: int = Field(3, ge=1)
 
