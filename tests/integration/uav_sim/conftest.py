@@ -23,12 +23,6 @@ REPO = Path(__file__).resolve().parents[3]
 START_TIMEOUT_S = 30.0  # first start compiles nothing (numba cache) but imports pybullet: generous on 2 busy cores
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class SimProcess:
     """A running ``uav-sim`` (``python -m simulator.sim_main``); ``stop`` always ends it."""
 

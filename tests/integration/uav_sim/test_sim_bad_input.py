@@ -15,14 +15,10 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from simulator.fly import free_udp_port  # the launcher's helper: one definition
+
 pytestmark = pytest.mark.slow
 OFFBOARD = 0x00060000
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def pack(msg, sysid: int = 250, compid: int = 190) -> bytes:

@@ -15,16 +15,11 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from companion.core import frames, wire
+from simulator.fly import free_udp_port  # the launcher's helper: one definition
 from simulator.scenarios import resolve, sample_episode, sample_layout
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[3]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def lockstep_episode(start_sim, tmp_path: Path, tag: str, scenario: str = "a", seed: int = 7) -> dict:

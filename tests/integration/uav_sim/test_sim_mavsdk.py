@@ -4,7 +4,6 @@ take off, offboard velocity, hold, land, disarmed."""
 from __future__ import annotations
 
 import asyncio
-import socket
 import time
 
 import pytest
@@ -15,13 +14,9 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
+from simulator.fly import free_udp_port  # noqa: E402 - the launcher's helper: one definition
+
 pytestmark = pytest.mark.slow
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def until(check, timeout_s: float, every_s: float = 0.1):

@@ -5,20 +5,15 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from simulator.fly import free_udp_port  # the launcher's helper: one definition
+
 OFFBOARD, LOITER, TAKEOFF, LAND = 0x00060000, 0x03040000, 0x02040000, 0x06040000
 pytestmark = pytest.mark.slow
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def read_json(path, timeout_s: float = 10.0) -> dict:
