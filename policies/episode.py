@@ -26,18 +26,26 @@ def make_policy(name: str, weights: str | None = None) -> Policy:
         from policies.baselines.goal_shield import GoalShieldPolicy
 
         return GoalShieldPolicy()
+    if name == "apf":
+        from policies.baselines.apf import AdaptiveApfPolicy
+
+        return AdaptiveApfPolicy()
+    if name == "rrt-dwa":
+        from policies.baselines.rrt_dwa import RrtDwaPolicy
+
+        return RrtDwaPolicy()
     if name == "proposed":
         from policies.runner import PolicyRunner
 
         return PolicyRunner.load(weights) if weights else PolicyRunner.load()
-    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, proposed")
+    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, proposed")
 
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="uav-episode", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenario", default="a", help=f"one of: {', '.join(scenario_names())}")
-    ap.add_argument("--policy", default="goal-shield", help="goal-shield | proposed")
+    ap.add_argument("--policy", default="goal-shield", help="goal-shield | apf | rrt-dwa | proposed")
     ap.add_argument("--weights", default=None, help="weights file for --policy proposed")
     ap.add_argument("--instance", type=int, default=None, help="one instance (default: 0..instances-1)")
     ap.add_argument("--instances", type=int, default=1, help="instances 0..N-1 when --instance is not given")
@@ -62,8 +70,10 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     except CompanionError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.instance is not None or args.episode_seed is not None:
-        seeds = [(args.instance or 0, args.episode_seed or 0)]
+    if args.episode_seed is not None:
+        seeds = [(args.instance or 0, args.episode_seed)]
+    elif args.instance is not None:
+        seeds = [(args.instance, e) for e in range(args.episodes)]
     else:
         seeds = episode_seeds(args.instances, args.episodes)
     results = []

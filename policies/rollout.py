@@ -25,6 +25,10 @@ class Policy(Protocol):
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray: ...
 
 
+# A policy may also define ``begin_episode(episode: simulator.scenarios.Episode)``, called
+# after reset with the episode's start, goal and obstacles (planners use the static map).
+
+
 @dataclass(frozen=True)
 class EpisodeResult:
     method: str
@@ -46,6 +50,9 @@ def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int
     """Run one fixed episode to its end; ``decision_ms_mean`` times ``policy.act`` only."""
     obs, info = env.reset(options={"instance": instance, "episode_seed": episode_seed})
     policy.reset()
+    begin = getattr(policy, "begin_episode", None)
+    if begin is not None:  # planners that plan on the mission's static map (RRT-DWA)
+        begin(env.episode)
     spent = 0.0
     while True:
         t0 = time.perf_counter()

@@ -1,0 +1,428 @@
+"""``uav-pretrain``: DAgger warm start of the CNN-LSTM actor-critic from a scripted expert.
+
+RecurrentPPO from a random policy needs millions of steps before it reaches the goal
+reliably (on these 2 cores our first 1.13 M steps reached 10 %). This command gives PPO a
+starting point instead: it clones the ``goal-shield`` controller (fly at the goal, the
+shield avoids) into the *same* SB3 policy that ``uav-train`` optimises, then hands it over
+as a resume directory, so PPO fine-tunes it with the shield and its reward in the loop.
+
+DAgger (Ross et al., 2011): in round ``k`` each episode is flown by the expert with
+probability ``expert_fraction[k]`` and by the current learner otherwise; every step is
+labelled with the expert's action for the observation the learner saw; the data of all
+rounds is kept and the network is trained on it with
+
+* the actor's Gaussian mean regressed on the expert action (MSE), and
+* the critic regressed on the discounted Monte-Carlo return of the flown episode
+  (normalised by the returns' standard deviation), so PPO starts with a useful baseline.
+
+Training sees episodes in chunks of ``seq_len`` steps; each chunk starts from the LSTM
+state the learner had at that step when the data was collected (as RecurrentPPO does
+with its rollout buffer), so the LSTM learns on states it will meet in flight.
+
+Writes to ``--out`` (default ``runs/pretrain``): ``resume/`` (a train-state directory whose
+config is the PPO fine-tuning config: continue with ``uav-train --resume <out>/resume``),
+``pretrain.safetensors`` (+ ``.json``, the actor, loadable by ``policies.runner``),
+``rounds.json`` (validation after each round) and ``config.json``.
+
+    uav-pretrain --out runs/pretrain
+    uav-pretrain --set steps_per_round=[20000] --set expert_fraction=[1.0] --set epochs_per_round=[1] \
+                 --set validation=false
+    uav-train --resume runs/pretrain/resume --out runs/finetune
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import simulator  # noqa: F401  (registers UAVNav-v0)
+from companion.core.errors import ConfigError
+from policies.config import TrainConfig, apply_overrides, load_config
+from policies.evaluation import episode_set, evaluate
+from policies.export import export_actor
+from policies.model import actor_from_policy, build_model, variant_spec
+from policies.network import Variant
+from policies.rollout import Policy
+from policies.train_state import TrainState, save_train_state
+
+logger = logging.getLogger(__name__)
+
+FINETUNE_CONFIG = Path(__file__).resolve().parent / "configs" / "finetune.toml"
+
+
+class PretrainConfig(BaseModel):
+    """Root config of ``uav-pretrain``; ``--set key=value`` overrides any field."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    variant: Variant = "proposed"
+    expert: Literal["goal-shield", "apf", "rrt-dwa"] = Field(
+        "goal-shield", description="scripted teacher; rrt-dwa plans on the static map (privileged)")
+    scenario: str = Field("curriculum-3", description="scenario or mixture flown (train split)")
+    n_envs: int = Field(16, ge=1, le=64)
+    steps_per_round: tuple[int, ...] = (150_000, 100_000, 100_000, 100_000)
+    expert_fraction: tuple[float, ...] = Field(
+        (1.0, 0.5, 0.25, 0.0), description="probability an episode is flown by the expert, per round")
+    epochs_per_round: tuple[int, ...] = (2, 1, 1, 1)
+    seq_len: int = Field(128, ge=1, description="BPTT chunk length")
+    batch_sequences: int = Field(16, ge=1, description="chunks per gradient step")
+    learning_rate: float = Field(3e-4, gt=0.0, lt=1.0)
+    value_coef: float = Field(0.5, ge=0.0)
+    gamma: float = Field(0.99, gt=0.0, le=1.0)
+    max_grad_norm: float = Field(1.0, gt=0.0)
+    init_log_std: float = Field(-1.0, description="log std of the Gaussian handed to PPO")
+    max_episode_steps: int = Field(1000, gt=0)
+    seed: int = Field(0, ge=0)
+    torch_threads: int = Field(2, ge=1, le=64)
+    validation: bool = Field(True, description="fly the uav-train validation set after each round")
+
+    @model_validator(mode="after")
+    def _check_rounds(self) -> PretrainConfig:
+        n = len(self.steps_per_round)
+        if n == 0 or len(self.expert_fraction) != n or len(self.epochs_per_round) != n:
+            raise ValueError("steps_per_round, expert_fraction and epochs_per_round need one "
+                             "entry per round (and at least one round)")
+        if any(s <= 0 for s in self.steps_per_round) or any(e < 0 for e in self.epochs_per_round):
+            raise ValueError("steps_per_round must be positive and epochs_per_round non-negative")
+        if any(not 0.0 <= f <= 1.0 for f in self.expert_fraction):
+            raise ValueError("expert_fraction entries must lie in [0, 1]")
+        return self
+
+
+def load_pretrain_config(path: Path | None, overrides: list[str]) -> PretrainConfig:
+    data: dict[str, Any] = {}
+    if path is not None:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"pretrain: cannot read config {path}: {exc}") from exc
+    data = apply_overrides(data, overrides)
+    try:
+        return PretrainConfig(**data)
+    except ValidationError as exc:
+        raise ConfigError.from_validation(exc, "pretrain") from exc
+
+
+# ------------------------------------------------------------------------------ the data
+
+@dataclass
+class Chunk:
+    """Up to ``seq_len`` consecutive steps of one episode, with the learner's LSTM state
+    (actor h, c, critic h, c; each (256,)) before the first of them."""
+
+    lidar: np.ndarray   # (L, frames, 5, 72) float32
+    state: np.ndarray   # (L, 15) float32
+    target: np.ndarray  # (L, 3) expert action
+    ret: np.ndarray     # (L,) discounted return from each step
+    h0: np.ndarray      # (4, hidden) float32
+
+    def __len__(self) -> int:
+        return len(self.target)
+
+
+@dataclass
+class RoundStats:
+    steps: int
+    episodes: int
+    expert_episodes: int
+    success_rate: float
+    collision_rate: float
+    learner_success_rate: float
+
+
+def _expert(name: str) -> Policy:
+    from policies.episode import make_policy
+
+    if name not in ("goal-shield", "apf", "rrt-dwa"):
+        raise ConfigError(f"pretrain.expert: unknown expert {name!r}")
+    return make_policy(name)
+
+
+def _begin(expert: Policy, env: gym.Env) -> None:
+    expert.reset()
+    begin = getattr(expert, "begin_episode", None)
+    if begin is not None:
+        begin(env.unwrapped.episode)
+
+
+def discounted_returns(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    out = np.empty_like(rewards, dtype=np.float64)
+    acc = 0.0
+    for i in range(len(rewards) - 1, -1, -1):
+        acc = float(rewards[i]) + gamma * acc
+        out[i] = acc
+    return out
+
+
+class _Episode:
+    def __init__(self, expert_driven: bool) -> None:
+        self.expert_driven = expert_driven
+        self.lidar: list[np.ndarray] = []
+        self.state: list[np.ndarray] = []
+        self.target: list[np.ndarray] = []
+        self.reward: list[float] = []
+        self.h0: list[np.ndarray] = []  # one per chunk
+
+    def chunks(self, seq_len: int, gamma: float) -> list[Chunk]:
+        ret = discounted_returns(np.asarray(self.reward), gamma).astype(np.float32)
+        lidar = np.stack(self.lidar)
+        state = np.stack(self.state)
+        target = np.stack(self.target).astype(np.float32)
+        return [Chunk(lidar[i:i + seq_len], state[i:i + seq_len], target[i:i + seq_len],
+                      ret[i:i + seq_len], self.h0[k])
+                for k, i in enumerate(range(0, len(ret), seq_len))]
+
+
+def _obs_tensors(obs: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
+    return {"lidar": torch.from_numpy(np.stack([o["lidar"] for o in obs]).astype(np.float32)),
+            "state": torch.from_numpy(np.stack([o["state"] for o in obs]).astype(np.float32))}
+
+
+@torch.no_grad()
+def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
+            expert_fraction: float, cfg: PretrainConfig, rng: np.random.Generator
+            ) -> tuple[list[Chunk], RoundStats]:
+    """Fly ``steps`` env steps over ``envs``; every step labelled by that env's expert."""
+    policy.set_training_mode(False)
+    n = len(envs)
+    hidden = policy.lstm_actor.hidden_size
+    zeros = torch.zeros(1, n, hidden)
+    states = RNNStates((zeros.clone(), zeros.clone()), (zeros.clone(), zeros.clone()))
+    obs = [env.reset(seed=int(rng.integers(2**31 - 1)))[0] for env in envs]
+    for expert, env in zip(experts, envs, strict=True):
+        _begin(expert, env)
+    episodes = [_Episode(bool(rng.random() < expert_fraction)) for _ in envs]
+    starts = torch.ones(n)
+    chunks: list[Chunk] = []
+    outcomes: list[tuple[bool, str]] = []
+    for _ in range(math.ceil(steps / n)):
+        obs_t = _obs_tensors(obs)
+        before = torch.cat([states.pi[0], states.pi[1], states.vf[0], states.vf[1]], dim=0)  # (4, n, H)
+        learner, _, _, states = policy(obs_t, states, starts, deterministic=True)
+        learner = learner.clamp(-1.0, 1.0).numpy()
+        starts = torch.zeros(n)
+        for i, env in enumerate(envs):
+            ep = episodes[i]
+            label = np.asarray(experts[i].act(obs[i]), dtype=np.float32)
+            if len(ep.reward) % cfg.seq_len == 0:
+                ep.h0.append(before[:, i, :].numpy().copy())
+            ep.lidar.append(obs[i]["lidar"].astype(np.float32))
+            ep.state.append(obs[i]["state"].astype(np.float32))
+            ep.target.append(label)
+            action = label if ep.expert_driven else learner[i]
+            obs[i], reward, terminated, truncated, info = env.step(action)
+            ep.reward.append(float(reward))
+            if terminated or truncated:
+                chunks.extend(ep.chunks(cfg.seq_len, cfg.gamma))
+                outcomes.append((ep.expert_driven, str(info["outcome"])))
+                obs[i] = env.reset()[0]
+                _begin(experts[i], env)
+                episodes[i] = _Episode(bool(rng.random() < expert_fraction))
+                starts[i] = 1.0
+                for t in (states.pi[0], states.pi[1], states.vf[0], states.vf[1]):
+                    t[:, i, :] = 0.0
+    # unfinished episodes: keep their steps as data (returns truncated at the cut)
+    for ep in episodes:
+        if ep.reward:
+            chunks.extend(ep.chunks(cfg.seq_len, cfg.gamma))
+    learner_runs = [o for e, o in outcomes if not e]
+    stats = RoundStats(
+        steps=int(sum(len(c) for c in chunks)), episodes=len(outcomes),
+        expert_episodes=sum(e for e, _ in outcomes),
+        success_rate=float(np.mean([o == "goal" for _, o in outcomes])) if outcomes else float("nan"),
+        collision_rate=float(np.mean([o == "collision" for _, o in outcomes])) if outcomes else float("nan"),
+        learner_success_rate=float(np.mean([o == "goal" for o in learner_runs])) if learner_runs else float("nan"),
+    )
+    return chunks, stats
+
+
+# ------------------------------------------------------------------------------ training
+
+def _batch(chunks: list[Chunk], seq_len: int) -> dict[str, torch.Tensor]:
+    b = len(chunks)
+    c0 = chunks[0]
+    lidar = np.zeros((b, seq_len, *c0.lidar.shape[1:]), np.float32)
+    state = np.zeros((b, seq_len, c0.state.shape[1]), np.float32)
+    target = np.zeros((b, seq_len, 3), np.float32)
+    ret = np.zeros((b, seq_len), np.float32)
+    mask = np.zeros((b, seq_len), np.float32)
+    for k, c in enumerate(chunks):
+        n = len(c)
+        lidar[k, :n], state[k, :n], target[k, :n], ret[k, :n], mask[k, :n] = (
+            c.lidar, c.state, c.target, c.ret, 1.0)
+    h0 = torch.from_numpy(np.stack([c.h0 for c in chunks], axis=1))  # (4, b, H)
+    flat = (b * seq_len,)
+    return {"lidar": torch.from_numpy(lidar).reshape(*flat, *c0.lidar.shape[1:]),
+            "state": torch.from_numpy(state).reshape(*flat, -1),
+            "target": torch.from_numpy(target).reshape(*flat, 3),
+            "ret": torch.from_numpy(ret).reshape(flat), "mask": torch.from_numpy(mask).reshape(flat),
+            "h0": h0}
+
+
+def policy_outputs(policy: Any, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Actor mean (N, 3) and value (N,) for sequence-major flattened chunks."""
+    obs = {"lidar": batch["lidar"], "state": batch["state"]}
+    features = policy.extract_features(obs, policy.features_extractor)
+    h0 = batch["h0"]
+    n_seq = h0.shape[1]
+    starts = torch.zeros(features.shape[0])
+    latent_pi, _ = policy._process_sequence(features, (h0[0:1], h0[1:2]), starts, policy.lstm_actor)
+    latent_vf, _ = policy._process_sequence(features, (h0[2:3], h0[3:4]), starts, policy.lstm_critic)
+    assert latent_pi.shape[0] == features.shape[0] and n_seq > 0
+    mean = policy.action_net(policy.mlp_extractor.forward_actor(latent_pi))
+    value = policy.value_net(policy.mlp_extractor.forward_critic(latent_vf)).squeeze(-1)
+    return mean, value
+
+
+def train_epochs(policy: Any, chunks: list[Chunk], epochs: int, cfg: PretrainConfig,
+                 rng: np.random.Generator) -> dict[str, float]:
+    """``epochs`` passes over ``chunks``; returns the last epoch's mean losses."""
+    if not chunks or epochs == 0:
+        return {}
+    policy.set_training_mode(True)
+    opt = policy.optimizer
+    for group in opt.param_groups:
+        group["lr"] = cfg.learning_rate
+    all_ret = np.concatenate([c.ret for c in chunks])
+    ret_mean, ret_std = float(all_ret.mean()), float(all_ret.std()) + 1e-6
+    stats: dict[str, float] = {}
+    for epoch in range(epochs):
+        order = rng.permutation(len(chunks))
+        sums = {"actor_mse": 0.0, "value_mse_norm": 0.0}
+        batches = 0
+        t0 = time.perf_counter()
+        for s in range(0, len(order), cfg.batch_sequences):
+            batch = _batch([chunks[j] for j in order[s:s + cfg.batch_sequences]], cfg.seq_len)
+            mean, value = policy_outputs(policy, batch)
+            m = batch["mask"]
+            denom = m.sum().clamp_min(1.0)
+            actor = (((mean - batch["target"]) ** 2).sum(-1) * m).sum() / denom
+            vnorm = (value - ret_mean) / ret_std - (batch["ret"] - ret_mean) / ret_std
+            vloss = ((vnorm ** 2) * m).sum() / denom
+            loss = actor + cfg.value_coef * vloss
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+            opt.step()
+            sums["actor_mse"] += actor.item()
+            sums["value_mse_norm"] += vloss.item()
+            batches += 1
+        stats = {k: v / max(batches, 1) for k, v in sums.items()}
+        samples = int(sum(len(c) for c in chunks))
+        logger.info("pretrain epoch=%d/%d samples=%d actor_mse=%.4f value_mse_norm=%.4f "
+                    "samples_per_s=%.0f", epoch + 1, epochs, samples, stats["actor_mse"],
+                    stats["value_mse_norm"], samples / (time.perf_counter() - t0))
+    policy.set_training_mode(False)
+    return stats
+
+
+# ------------------------------------------------------------------------------ the command
+
+def finetune_config(cfg: PretrainConfig, path: Path | None) -> TrainConfig:
+    base = {"variant": cfg.variant, "seed": cfg.seed, "n_envs": cfg.n_envs,
+            "max_episode_steps": cfg.max_episode_steps}
+    return load_config(path or FINETUNE_CONFIG, [], base=base)
+
+
+def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dict[str, Any]]:
+    """Run every DAgger round; writes ``out`` as described in the module doc."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(cfg.model_dump_json(indent=2) + "\n")
+    torch.set_num_threads(cfg.torch_threads)
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    spec = variant_spec(cfg.variant)
+    kwargs = {"scenario": cfg.scenario, "instance": None, "split": "train", "shield": train_cfg.shield,
+              "shield_reward": train_cfg.shield, "frame_stack": train_cfg.frame_stack,
+              "guidance_beta": 1.0, "max_steps": cfg.max_episode_steps}
+    envs = [gym.make("UAVNav-v0", **kwargs) for _ in range(cfg.n_envs)]
+    model = build_model(spec, DummyVecEnv([lambda: gym.make("UAVNav-v0", **kwargs)]), seed=cfg.seed)
+    if spec.lstm_hidden == 0:
+        raise ConfigError("pretrain.variant: the DAgger warm start needs an LSTM variant")
+    policy = model.policy
+    experts = [_expert(cfg.expert) for _ in envs]
+    data: list[Chunk] = []
+    rounds: list[dict[str, Any]] = []
+    try:
+        for k, (steps, frac, epochs) in enumerate(zip(cfg.steps_per_round, cfg.expert_fraction,
+                                                      cfg.epochs_per_round, strict=True)):
+            t0 = time.perf_counter()
+            new, cstats = collect(policy, envs, experts, steps, frac, cfg, rng)
+            data.extend(new)
+            t1 = time.perf_counter()
+            logger.info("pretrain round=%d collected=%d episodes=%d success=%.3f learner_success=%.3f "
+                        "steps_per_s=%.0f", k, cstats.steps, cstats.episodes, cstats.success_rate,
+                        cstats.learner_success_rate, cstats.steps / (t1 - t0))
+            losses = train_epochs(policy, data, epochs, cfg, rng)
+            t2 = time.perf_counter()
+            record: dict[str, Any] = {"round": k, "expert_fraction": frac, "collected": vars(cstats),
+                                      "dataset_steps": int(sum(len(c) for c in data)),
+                                      "losses": losses, "collect_s": t1 - t0, "train_s": t2 - t1}
+            with torch.no_grad():
+                policy.log_std.fill_(cfg.init_log_std)
+            actor = actor_from_policy(policy, spec)
+            if cfg.validation:
+                summary = evaluate(actor, episode_set(train_cfg.evaluation), shield=train_cfg.shield,
+                                   frame_stack=train_cfg.frame_stack,
+                                   max_steps=train_cfg.evaluation.max_steps)
+                record["validation"] = summary.as_dict()
+            rounds.append(record)
+            (out / "rounds.json").write_text(json.dumps(rounds, indent=1) + "\n")
+            export_actor(actor, out / "pretrain.safetensors", training_steps=0,
+                         evaluation=record.get("validation", {}),
+                         extra={"pretrain": {"expert": cfg.expert, "rounds": k + 1,
+                                             "dataset_steps": record["dataset_steps"]}})
+            model.num_timesteps = 0
+            save_train_state(model, TrainState(), train_cfg, out / "resume",
+                             source=f"uav-pretrain expert={cfg.expert} rounds={k + 1}")
+    finally:
+        for env in envs:
+            env.close()
+    return rounds
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="uav-pretrain", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--config", type=Path, help="TOML file with PretrainConfig fields")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--train-config", type=Path,
+                   help=f"uav-train config the resume directory carries (default {FINETUNE_CONFIG.name})")
+    p.add_argument("--out", type=Path, default=Path("runs/pretrain"))
+    p.add_argument("--log-level", default="INFO")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = load_pretrain_config(args.config, args.overrides)
+        train_cfg = finetune_config(cfg, args.train_config)
+        rounds = pretrain(cfg, args.out, train_cfg)
+    except ConfigError as exc:
+        print(f"uav-pretrain: {exc}", file=sys.stderr)
+        return 2
+    last = rounds[-1] if rounds else {}
+    val = last.get("validation")
+    if val:
+        print(f"validation success={val['success_rate']:.3f} collision={val['collision_rate']:.3f} "
+              f"timeout={val['timeout_rate']:.3f}")
+    print(f"resume dir: {args.out / 'resume'}  (continue: uav-train --resume {args.out / 'resume'})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""The scripted baselines: geometry of their pieces, and each one reaches the goal on ``empty``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.core.spec import LIDAR, OBSERVATION
+from policies.baselines.apf import AdaptiveApfPolicy
+from policies.baselines.common import SECTOR_XY, obstacle_points_xy, planar_ranges_m
+from policies.baselines.rrt_dwa import RrtDwaPolicy, _segment_clear, rrt_path
+from policies.episode import make_policy
+from policies.rollout import run_episode
+from simulator.env import UAVNavEnv
+
+
+def _obs(goal_rel_m=(3.0, 0.0, 0.0), ranges_m: np.ndarray | None = None, v=(0.0, 0.0, 0.0)) -> dict:
+    lidar = np.ones((2, LIDAR.n_layers, LIDAR.sectors_per_layer), np.float32)
+    if ranges_m is not None:
+        lidar[:, :, :] = (np.asarray(ranges_m) / LIDAR.max_range_m)[None, None, :]
+    state = np.zeros(OBSERVATION.state_dim, np.float32)
+    state[0:3] = np.asarray(goal_rel_m) / OBSERVATION.goal_scale_m
+    state[3:6] = np.asarray(v) / OBSERVATION.velocity_scale_m_s
+    return {"lidar": lidar, "state": state}
+
+
+def _wall_ahead(distance_m: float, half_width_deg: float = 30.0) -> np.ndarray:
+    r = np.full(LIDAR.sectors_per_layer, LIDAR.max_range_m)
+    az = np.degrees(LIDAR.sector_azimuths_rad())
+    ahead = np.minimum(az, 360.0 - az) <= half_width_deg
+    r[ahead] = distance_m
+    return r
+
+
+def test_obstacle_points_are_the_returning_sectors_in_the_heading_frame() -> None:
+    r = _wall_ahead(1.0)
+    obs = _obs(ranges_m=r)
+    np.testing.assert_allclose(planar_ranges_m(obs), r, rtol=1e-6)
+    pts = obstacle_points_xy(obs)
+    assert len(pts) == int((r < LIDAR.max_range_m).sum())
+    np.testing.assert_allclose(np.linalg.norm(pts, axis=1), 1.0, rtol=1e-6)
+    assert np.all(pts[:, 0] > 0.8)
+    np.testing.assert_allclose(np.linalg.norm(SECTOR_XY, axis=1), 1.0)
+
+
+def test_apf_free_space_flies_at_the_goal_and_repulsion_points_away() -> None:
+    apf = AdaptiveApfPolicy()
+    a = apf.act(_obs(goal_rel_m=(0.0, 3.0, 0.0)))
+    np.testing.assert_allclose(a[:2], [0.0, 1.0], atol=1e-9)
+    # an obstacle on the right (azimuth -90 deg) pushes left, toward +y
+    r = np.full(LIDAR.sectors_per_layer, LIDAR.max_range_m)
+    az = np.degrees(LIDAR.sector_azimuths_rad())
+    r[np.abs(az - 270.0) < 15.0] = 0.4
+    _, rep, _ = apf.field(_obs(goal_rel_m=(3.0, 0.0, 0.0), ranges_m=r))
+    assert rep[1] > 0.0 and abs(rep[0]) < 1e-6 + abs(rep[1])
+
+
+def test_apf_escapes_the_local_minimum_in_front_of_a_wall() -> None:
+    apf = AdaptiveApfPolicy()
+    obs = _obs(goal_rel_m=(3.0, 0.0, 0.0), ranges_m=_wall_ahead(0.5))
+    a1 = apf.act(obs)
+    a2 = apf.act(obs)
+    # without the vortex term the symmetric field would point straight back; it turns sideways
+    assert abs(a1[1]) > 0.3
+    assert np.sign(a1[1]) == np.sign(a2[1])  # the side is held, no dithering
+
+
+def test_segment_clear_and_rrt_path_avoid_the_circles() -> None:
+    centres = np.array([[0.0, 0.0]])
+    radii = np.array([1.0])
+    assert not _segment_clear(np.array([-2.0, 0.0]), np.array([2.0, 0.0]), centres, radii)
+    assert _segment_clear(np.array([-2.0, 1.5]), np.array([2.0, 1.5]), centres, radii)
+    path = rrt_path(np.array([-3.0, 0.0]), np.array([3.0, 0.0]), centres, radii, 4.0,
+                    np.random.default_rng(0))
+    assert path is not None
+    np.testing.assert_allclose(path[0], [-3.0, 0.0])
+    np.testing.assert_allclose(path[-1], [3.0, 0.0])
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        assert _segment_clear(a, b, centres, radii)
+    # nothing in the way: the straight segment
+    assert len(rrt_path(np.array([-3.0, 2.0]), np.array([3.0, 2.0]), centres, radii, 4.0,
+                        np.random.default_rng(0))) == 2
+
+
+def test_dwa_stops_when_every_velocity_passes_too_close() -> None:
+    planner = RrtDwaPolicy()
+    ring = np.stack([np.cos(np.linspace(0, 2 * math.pi, 72, endpoint=False)),
+                     np.sin(np.linspace(0, 2 * math.pi, 72, endpoint=False))], axis=1) * 0.15
+    np.testing.assert_allclose(planner.dwa(np.array([3.0, 0.0]), np.zeros(2), ring), [0.0, 0.0])
+    v = planner.dwa(np.array([3.0, 0.0]), np.array([0.5, 0.0]), np.zeros((0, 2)))
+    assert v[0] > 0.5 and abs(v[1]) < 1e-9
+
+
+@pytest.mark.parametrize("name", ["goal-shield", "apf", "rrt-dwa"])
+def test_each_baseline_reaches_the_goal_on_empty(name: str) -> None:
+    env = UAVNavEnv(scenario="empty", split="test")
+    try:
+        results = [run_episode(env, make_policy(name), 0, seed) for seed in (0, 1)]
+    finally:
+        env.close()
+    assert [r.outcome for r in results] == ["goal", "goal"], results
+    assert all(r.method == name for r in results)
+
+
+def test_rrt_dwa_plans_around_the_static_cylinders_of_the_episode() -> None:
+    env = UAVNavEnv(scenario="a", split="test")
+    try:
+        env.reset(options={"instance": 0, "episode_seed": 3})
+        planner = RrtDwaPolicy()
+        planner.begin_episode(env.episode)
+        ep = env.episode
+        static = ~ep.obstacles.dynamic
+        centres, radii = ep.obstacles.centres_m[static], ep.obstacles.radii_m[static]
+        pts = [np.asarray(ep.start_enu_m[:2])] + planner.waypoints_enu
+        np.testing.assert_allclose(pts[-1], ep.goal_enu_m[:2])
+        for a, b in zip(pts[:-1], pts[1:], strict=True):
+            assert _segment_clear(a, b, centres, radii + planner.inflation_m - 1e-6)
+    finally:
+        env.close()

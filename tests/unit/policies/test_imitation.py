@@ -1,0 +1,114 @@
+"""``uav-pretrain``: config checks, the returns, and a tiny DAgger run that PPO can resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from companion.core.errors import ConfigError
+from policies.imitation import (
+    _batch,
+    collect,
+    discounted_returns,
+    load_pretrain_config,
+    main,
+    policy_outputs,
+    train_epochs,
+)
+from policies.model import build_policy, variant_spec
+from policies.runner import PolicyRunner
+from policies.train_state import read_train_state_meta
+
+
+def test_discounted_returns_by_hand() -> None:
+    np.testing.assert_allclose(discounted_returns(np.array([1.0, 0.0, 2.0]), 0.5),
+                               [1.0 + 0.25 * 2.0, 0.5 * 2.0, 2.0])
+
+
+@pytest.mark.parametrize("overrides, field", [
+    (["steps_per_round=[100, 100]"], "steps_per_round"),
+    (["expert_fraction=[1.5, 0.5, 0.25, 0.0]"], "expert_fraction"),
+    (['expert="oracle"'], "expert"),
+    (["no_such_key=1"], "no_such_key"),
+])
+def test_bad_config_is_refused_with_the_field_named(overrides: list[str], field: str) -> None:
+    with pytest.raises(ConfigError, match=field if field != "steps_per_round" else "one entry per round"):
+        load_pretrain_config(None, overrides)
+
+
+def test_batch_is_sequence_major_and_masks_the_padding() -> None:
+    cfg = load_pretrain_config(None, ["seq_len=4"])
+    from policies.imitation import Chunk
+
+    def chunk(n: int, v: float) -> Chunk:
+        return Chunk(np.full((n, 2, 5, 72), v, np.float32), np.full((n, 15), v, np.float32),
+                     np.full((n, 3), v, np.float32), np.full(n, v, np.float32), np.zeros((4, 8), np.float32))
+
+    b = _batch([chunk(4, 1.0), chunk(2, 2.0)], cfg.seq_len)
+    assert b["mask"].tolist() == [1, 1, 1, 1, 1, 1, 0, 0]
+    assert b["state"][:, 0].tolist() == [1, 1, 1, 1, 2, 2, 0, 0]
+    assert b["h0"].shape == (4, 2, 8)
+
+
+def test_collection_labels_with_the_expert_and_training_fits_it() -> None:
+    import gymnasium as gym
+
+    import simulator  # noqa: F401
+    from policies.episode import make_policy
+
+    torch.manual_seed(0)
+    cfg = load_pretrain_config(None, ["seq_len=16", "batch_sequences=8", "learning_rate=0.001"])
+    policy = build_policy(variant_spec("proposed"))
+    envs = [gym.make("UAVNav-v0", scenario="empty", instance=None, split="train", max_steps=60)
+            for _ in range(2)]
+    rng = np.random.default_rng(0)
+    try:
+        chunks, stats = collect(policy, envs, [make_policy("goal-shield") for _ in envs], 240, 1.0, cfg, rng)
+    finally:
+        for e in envs:
+            e.close()
+    assert stats.steps == sum(len(c) for c in chunks) >= 240
+    assert all(len(c) <= 16 for c in chunks)
+    # the label is the expert's action on the observation stored with it
+    expert = make_policy("goal-shield")
+    c = chunks[0]
+    np.testing.assert_allclose(c.target[3], expert.act({"lidar": c.lidar[3], "state": c.state[3]}), atol=1e-6)
+    # the first chunk of an episode starts from the zero LSTM state
+    assert not c.h0.any()
+
+    def mse() -> float:
+        with torch.no_grad():
+            b = _batch(chunks[:8], cfg.seq_len)
+            mean, _ = policy_outputs(policy, b)
+            return float((((mean - b["target"]) ** 2).sum(-1) * b["mask"]).sum() / b["mask"].sum())
+
+    before = mse()
+    train_epochs(policy, chunks, 6, cfg, rng)
+    assert mse() < 0.5 * before
+
+
+@pytest.mark.slow
+def test_uav_pretrain_writes_a_runner_file_and_a_resume_dir(tmp_path: Path) -> None:
+    out = tmp_path / "pt"
+    rc = main(["--out", str(out), "--log-level", "WARNING",
+               "--set", "steps_per_round=[64, 64]", "--set", "expert_fraction=[1.0, 0.0]",
+               "--set", "epochs_per_round=[1, 1]", "--set", "n_envs=2", "--set", "seq_len=16",
+               "--set", "validation=false", "--set", 'expert="apf"', "--set", "torch_threads=1"])
+    assert rc == 0
+    runner = PolicyRunner.load(out / "pretrain.safetensors", expected_variant="proposed")
+    assert runner.metadata["pretrain"]["expert"] == "apf"
+    assert runner.metadata["pretrain"]["rounds"] == 2
+    meta = read_train_state_meta(out / "resume")
+    assert meta["num_timesteps"] == 0
+    # the resume dir carries the fine-tuning config: stage 3 and beta = 1 from the first step
+    assert meta["config"]["curriculum"]["stage_ends"] == [0.0, 0.0, 0.0, 0.0]
+    assert meta["curriculum"]["label"] == "3" and meta["curriculum"]["beta"] == 1.0
+    rounds = json.loads((out / "rounds.json").read_text())
+    assert [r["expert_fraction"] for r in rounds] == [1.0, 0.0]
+    # log std handed to PPO is the configured one
+    std = runner.actor.state_dict()["log_std"]
+    assert torch.allclose(std, torch.full_like(std, -1.0))
