@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -77,7 +78,7 @@ def test_segment_clear_and_rrt_path_avoid_the_circles() -> None:
     assert path is not None
     np.testing.assert_allclose(path[0], [-3.0, 0.0])
     np.testing.assert_allclose(path[-1], [3.0, 0.0])
-    for a, b in zip(path[:-1], path[1:], strict=True):
+    for a, b in itertools.pairwise(path):
         assert _segment_clear(a, b, centres, radii)
     # nothing in the way: the straight segment
     assert len(rrt_path(np.array([-3.0, 2.0]), np.array([3.0, 2.0]), centres, radii, 4.0,
@@ -113,9 +114,9 @@ def test_rrt_dwa_plans_around_the_static_cylinders_of_the_episode() -> None:
         ep = env.episode
         static = ~ep.obstacles.dynamic
         centres, radii = ep.obstacles.centres_m[static], ep.obstacles.radii_m[static]
-        pts = [np.asarray(ep.start_enu_m[:2])] + planner.waypoints_enu
+        pts = [np.asarray(ep.start_enu_m[:2]), *planner.waypoints_enu]
         np.testing.assert_allclose(pts[-1], ep.goal_enu_m[:2])
-        for a, b in zip(pts[:-1], pts[1:], strict=True):
+        for a, b in itertools.pairwise(pts):
             assert _segment_clear(a, b, centres, radii + planner.inflation_m - 1e-6)
     finally:
         env.close()
