@@ -125,6 +125,23 @@ def agreement(rows: list[Row]) -> list[dict]:
             for (m, s), v in sorted(acc.items())]
 
 
+def mcnemar_rows(rows: list[Row]) -> list[dict]:
+    """Two-sided exact McNemar on success between every two methods, per transport, over all
+    matched episodes and per scenario."""
+    from policies.stats import pairwise
+
+    out: list[dict] = []
+    for transport in sorted({r.transport for r in rows}):
+        outcomes: dict[str, dict[tuple, bool]] = defaultdict(dict)
+        for r in rows:
+            if r.transport == transport:
+                outcomes[r.method][(r.scenario, r.instance, r.seed)] = r.outcome == "goal"
+        scenarios = sorted({r.scenario for r in rows})
+        out += [{"transport": transport, **m.as_dict()}
+                for m in pairwise(outcomes, scenarios if len(scenarios) > 1 else None)]
+    return out
+
+
 def _table(summary: list[dict], out: TextIO) -> None:
     print(f"{'method':12s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
           f"{'timeout %':>12s} {'path m':>7s} {'ms p50':>7s}", file=out)
@@ -139,7 +156,7 @@ def _table(summary: list[dict], out: TextIO) -> None:
 def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--methods", default="proposed", help="comma list: proposed, goal-shield")
+    ap.add_argument("--methods", default="proposed", help="comma list: proposed, apf, rrt-dwa, goal-shield")
     ap.add_argument("--scenarios", default="a,b,c,d")
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")
@@ -181,6 +198,11 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     for a in agree:
         print(f"agreement {a['method']} {a['scenario']}: {100 * a['agreement']:.1f}% of {a['episodes']} episodes",
               file=out)
+    tests = mcnemar_rows(rows)
+    for t in tests:
+        print(f"mcnemar {t['first']} vs {t['second']} ({t['transport']}, {t['scope']}): "
+              f"{t['only_first']}/{t['only_second']} discordant of {t['matched']}, p = {t['p_value']:.4g}",
+              file=out)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         with open(args.out / "episodes.csv", "w", newline="") as f:
@@ -188,8 +210,10 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
             w.writeheader()
             for r in rows:
                 w.writerow(asdict(r))
-        (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree}, indent=2))
+        (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree,
+                                                                "mcnemar": tests}, indent=2))
     if args.json:
+        # the bare summary rows (the documented --json shape); agreement / McNemar go to --out
         payload = json.dumps(summary if not agree else {"summary": summary, "agreement": agree}, indent=2)
         if args.json == "-":
             print(payload, file=out)

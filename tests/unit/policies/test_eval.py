@@ -1,0 +1,77 @@
+"""``uav-eval``: metrics on a synthetic episode list, McNemar by hand, and worker-count invariance."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from policies.eval_cli import Row, main, mcnemar_rows, summarize
+from policies.stats import compare_success, mcnemar_exact
+
+
+@pytest.mark.parametrize("b, c, p", [
+    (58, 63, 0.7163),     # the paper's discordant pair
+    (0, 0, 1.0),
+    (0, 5, 0.0625),       # 2 * (1/2)^5
+    (1, 9, 0.021484375),  # 2 * (1 + 10) / 2^10
+    (3, 3, 1.0),
+])
+def test_mcnemar_exact_against_hand_computed_values(b: int, c: int, p: float) -> None:
+    assert mcnemar_exact(b, c) == pytest.approx(p, abs=5e-5)
+    assert mcnemar_exact(c, b) == pytest.approx(p, abs=5e-5)
+
+
+def test_mcnemar_refuses_negative_counts() -> None:
+    with pytest.raises(ValueError, match="non-negative"):
+        mcnemar_exact(-1, 3)
+
+
+def _row(method: str, scenario: str, instance: int, seed: int, outcome: str, path: float = 8.0) -> Row:
+    return Row(method, "inprocess", scenario, instance, seed, outcome, path, 300, 2, 0.5)
+
+
+def test_summary_is_mean_and_std_over_instances() -> None:
+    rows = [_row("m", "a", 0, s, o) for s, o in enumerate(["goal", "goal", "collision", "timeout"])]
+    rows += [_row("m", "a", 1, s, o, path=10.0) for s, o in enumerate(["goal", "goal", "goal", "goal"])]
+    (s,) = summarize(rows)
+    assert s["episodes"] == 8 and s["instances"] == 2
+    assert s["success_rate"] == pytest.approx(0.75)        # mean of 0.5 and 1.0
+    assert s["success_std"] == pytest.approx(0.25)
+    assert s["collision_rate"] == pytest.approx(0.125)
+    assert s["timeout_rate"] == pytest.approx(0.125)
+    assert s["path_length_m"] == pytest.approx((8.0 * 2 + 10.0 * 4) / 6)  # successes only
+    assert s["decision_ms_p50"] == pytest.approx(0.5)
+
+
+def test_mcnemar_rows_match_episodes_by_scenario_instance_and_seed() -> None:
+    a = [_row("x", "a", 0, s, "goal") for s in range(6)]
+    b = [_row("y", "a", 0, s, "goal" if s < 2 else "collision") for s in range(6)]
+    b.append(_row("y", "a", 0, 99, "goal"))  # unmatched: ignored
+    (t,) = mcnemar_rows(a + b)
+    assert (t["first"], t["second"], t["matched"], t["only_first"], t["only_second"]) == ("x", "y", 6, 4, 0)
+    assert t["p_value"] == pytest.approx(0.125)
+    assert compare_success("x", "y", {1: True}, {1: True}).p_value == 1.0
+
+
+@pytest.mark.slow
+def test_one_worker_and_two_give_identical_episodes(tmp_path: Path) -> None:
+    def run(workers: int) -> list[dict]:
+        out = tmp_path / f"w{workers}"
+        args = ["--methods", "goal-shield,apf", "--scenarios", "empty,a", "--instances", "1",
+                "--episodes", "2", "--workers", str(workers), "--out", str(out), "--no-progress"]
+        assert main(args, out=io.StringIO()) == 0
+        with open(out / "episodes.csv") as f:
+            rows = list(csv.DictReader(f))
+        for r in rows:
+            r.pop("decision_ms")  # wall-clock
+        summary = json.loads((out / "summary.json").read_text())
+        assert {t["first"] for t in summary["mcnemar"]} == {"apf"}
+        return rows
+
+    one, two = run(1), run(2)
+    assert len(one) == 8
+    assert one == two
