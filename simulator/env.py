@@ -272,6 +272,11 @@ class UAVNavEnv(gym.Env):
             )
         return obs, float(terms.total), terminated, truncated, info
 
+    @property
+    def position_enu_m(self) -> np.ndarray:
+        """The vehicle position at the last observation, ENU metres (a copy)."""
+        return np.array(self._position, dtype=np.float64, copy=True)
+
     def render(self) -> None:  # GUI mode renders continuously
         return None
 

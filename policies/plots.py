@@ -1,0 +1,297 @@
+"""``uav-plot``: the paper's figures from our env, logs and evaluation results (PNG).
+
+    uav-plot lidar --scenario d --instance 0 --seed 3 --step 90 --out docs/figures/lidar.png
+    uav-plot trajectories --scenario d --instance 0 --seed 3 \\
+        --methods proposed,goal-shield,apf,rrt-dwa --out docs/figures/trajectories-d.png
+    uav-plot training --logs runs/proposed/logs/progress.csv --out docs/figures/training.png
+    uav-plot bars --summary docs/results/summary.json --out docs/figures/success.png
+
+``lidar`` is paper Fig. 1 (the two stacked pooled frames as heatmaps, layers × sectors);
+``trajectories`` Fig. 11 (top view of one episode flown by each method, static cylinders
+filled, moving ones drawn along their paths, collisions marked with a cross); ``training``
+Figs. 5–8 (success, collision and timeout rates, shield activations and correction,
+episode length and return against env steps, from the ``progress.csv`` that ``uav-train``
+writes beside its TensorBoard files); ``bars`` the success rate per method and scenario
+with the std over instances, from ``uav-eval --out``'s ``summary.json``.
+Needs matplotlib (``pip install -e ".[plot]"``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.core.errors import CompanionError
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise CompanionError('uav-plot needs matplotlib: pip install -e ".[plot]"') from exc
+    return plt
+
+
+@dataclass
+class Trace:
+    """One flown episode: vehicle path, obstacle centres per step, outcome."""
+
+    method: str
+    outcome: str
+    positions_enu_m: np.ndarray             # (T+1, 3)
+    obstacle_centres_m: np.ndarray          # (T+1, N, 2)
+    radii_m: np.ndarray                     # (N,)
+    dynamic: np.ndarray                     # (N,) bool
+    start_enu_m: np.ndarray
+    goal_enu_m: np.ndarray
+    observations: list[dict[str, np.ndarray]] = field(default_factory=list)
+
+
+def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: str = "test",
+               weights: str | None = None, keep_observations: bool = False) -> Trace:
+    """Fly one fixed episode in-process with ``method``, recording what the figures need."""
+    from policies.episode import make_policy
+    from simulator.env import UAVNavEnv
+
+    policy = make_policy(method, weights)
+    env = UAVNavEnv(scenario=scenario, split=split, frame_stack=getattr(policy, "frames", 2) == 2)
+    try:
+        obs, _ = env.reset(options={"instance": instance, "episode_seed": seed})
+        policy.reset()
+        begin = getattr(policy, "begin_episode", None)
+        if begin is not None:
+            begin(env.episode)
+        ep = env.episode
+        pos = [env.position_enu_m]
+        cen = [env.world.obstacles.centres_m.copy()]
+        kept = [obs] if keep_observations else []
+        while True:
+            obs, _r, terminated, truncated, info = env.step(policy.act(obs))
+            pos.append(env.position_enu_m)
+            cen.append(env.world.obstacles.centres_m.copy())
+            if keep_observations:
+                kept.append(obs)
+            if terminated or truncated:
+                break
+        return Trace(policy.name, str(info["outcome"]), np.array(pos), np.array(cen),
+                     ep.obstacles.radii_m.copy(), ep.obstacles.dynamic.copy(),
+                     np.asarray(ep.start_enu_m), np.asarray(ep.goal_enu_m), kept)
+    finally:
+        env.close()
+
+
+def plot_lidar(obs: dict[str, np.ndarray], out: Path, title: str = "") -> Path:
+    """Paper Fig. 1: L_t and L_{t-1} (layers × sectors, range / max range)."""
+    from companion.core.spec import LIDAR
+
+    plt = _pyplot()
+    lidar = np.asarray(obs["lidar"])
+    fig, axes = plt.subplots(len(lidar), 1, figsize=(9, 1.6 + 1.5 * len(lidar)), squeeze=False,
+                             constrained_layout=True)
+    names = ["current frame $L_t$", "previous frame $L_{t-1}$"]
+    im = None
+    for k, ax in enumerate(axes[:, 0]):
+        im = ax.imshow(lidar[k], aspect="auto", cmap="viridis_r", vmin=0.0, vmax=1.0,
+                       extent=(0.0, 360.0, LIDAR.n_layers - 0.5, -0.5))
+        ax.set_yticks(range(LIDAR.n_layers), [f"{p:+.1f}°" for p in LIDAR.layer_pitch_deg])
+        ax.set_ylabel("layer pitch")
+        ax.set_title(names[k] if k < len(names) else f"frame {k}", fontsize=9)
+    axes[-1, 0].set_xlabel("sector azimuth (deg, CCW from forward)")
+    fig.colorbar(im, ax=axes[:, 0].tolist(), label="range / 5 m")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, out)
+
+
+def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "") -> Path:
+    """Paper Fig. 11: top view, one line per method, collisions marked."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    t0 = traces[0]
+    for i, r in enumerate(t0.radii_m):
+        if t0.dynamic[i]:
+            path = t0.obstacle_centres_m[:, i, :]
+            ax.plot(path[:, 0], path[:, 1], color="0.6", lw=0.8, ls=":")
+            ax.add_patch(plt.Circle(tuple(path[0]), r, fill=False, ec="0.4", ls="--"))
+        else:
+            ax.add_patch(plt.Circle(tuple(t0.obstacle_centres_m[0, i]), r, color="0.55"))
+    for tr in traces:
+        (line,) = ax.plot(tr.positions_enu_m[:, 0], tr.positions_enu_m[:, 1], lw=1.6,
+                          label=f"{tr.method} ({tr.outcome})")
+        if tr.outcome == "collision":
+            end = tr.positions_enu_m[-1]
+            ax.plot(end[0], end[1], marker="x", ms=11, mew=2.5, color=line.get_color())
+    ax.plot(*t0.start_enu_m[:2], marker="o", color="k", ms=7, label="start")
+    ax.plot(*t0.goal_enu_m[:2], marker="*", color="gold", mec="k", ms=14, label="goal")
+    ax.set_xlim(-5, 5)
+    ax.set_ylim(-5, 5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    if title:
+        ax.set_title(title, fontsize=10)
+    return _save(fig, out)
+
+
+def read_progress(path: Path) -> dict[str, np.ndarray]:
+    """SB3's ``progress.csv`` as columns (blank cells → NaN)."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise CompanionError(f"uav-plot: cannot read {path}: {exc}") from exc
+    if not rows:
+        raise CompanionError(f"uav-plot: {path} holds no rows")
+
+    def num(v: str | None) -> float:
+        try:
+            return float(v) if v not in (None, "") else math.nan
+        except ValueError:
+            return math.nan
+
+    return {k: np.array([num(r.get(k)) for r in rows]) for k in rows[0]}
+
+
+TRAINING_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("episode outcomes (rolling)", ("episodes/success_rate", "episodes/collision_rate", "episodes/timeout_rate")),
+    ("validation (deterministic)", ("eval/success_rate", "eval/collision_rate", "eval/timeout_rate")),
+    ("shield activations per episode", ("episodes/shield_activations",)),
+    ("shield correction per episode (m/s)", ("episodes/shield_correction",)),
+    ("episode length (steps)", ("episodes/episode_length",)),
+    ("episode return", ("rollout/ep_rew_mean",)),
+)
+
+
+def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None = None) -> Path:
+    """Figs. 5–8 from one or more runs' ``progress.csv`` (x: env steps)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    for n, path in enumerate(logs):
+        cols = read_progress(Path(path))
+        x = cols.get("time/total_timesteps")
+        if x is None:
+            raise CompanionError(f"uav-plot: {path} has no time/total_timesteps column")
+        tag = labels[n] if labels else Path(path).parent.parent.name
+        for ax, (title, keys) in zip(axes.flat, TRAINING_PANELS, strict=True):
+            for key in keys:
+                y = cols.get(key)
+                if y is None:
+                    continue
+                ok = np.isfinite(y)
+                if ok.any():
+                    ax.plot(x[ok], y[ok], lw=1.2, marker="." if ok.sum() < 40 else None,
+                            label=f"{tag}: {key.split('/')[1]}")
+            ax.set_title(title, fontsize=9)
+            ax.grid(alpha=0.3)
+    for ax in axes.flat:
+        if ax.lines:
+            ax.legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("env steps")
+    return _save(fig, out)
+
+
+def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> Path:
+    """Success rate per (method, scenario), error bars = std over instances."""
+    plt = _pyplot()
+    rows = [s for s in summary if s.get("transport", "inprocess") == "inprocess"] or list(summary)
+    methods = list(dict.fromkeys(s["method"] for s in rows))
+    scenarios = sorted({s["scenario"] for s in rows})
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(scenarios), 4))
+    for k, m in enumerate(methods):
+        by = {s["scenario"]: s for s in rows if s["method"] == m}
+        xs = np.arange(len(scenarios)) + (k - (len(methods) - 1) / 2) * width
+        ys = [100 * by[s]["success_rate"] if s in by else np.nan for s in scenarios]
+        es = [100 * by[s].get("success_std", 0.0) if s in by else 0.0 for s in scenarios]
+        ax.bar(xs, ys, width, yerr=es, capsize=2, label=m)
+    ax.set_xticks(range(len(scenarios)), scenarios)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, ncol=min(len(methods), 5), loc="lower center")
+    if title:
+        ax.set_title(title, fontsize=10)
+    return _save(fig, out)
+
+
+def _save(fig: Any, out: Path) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+    _pyplot().close(fig)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="uav-plot", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("lidar", "trajectories"):
+        sp = sub.add_parser(name)
+        sp.add_argument("--scenario", default="d")
+        sp.add_argument("--instance", type=int, default=0)
+        sp.add_argument("--seed", type=int, default=0)
+        sp.add_argument("--split", default="test", choices=["train", "validation", "test"])
+        sp.add_argument("--weights", default=None, help="weights for 'proposed'")
+        sp.add_argument("--out", type=Path, required=True)
+    sub.choices["lidar"].add_argument("--method", default="proposed")
+    sub.choices["lidar"].add_argument("--step", type=int, default=60, help="decision step to show")
+    sub.choices["trajectories"].add_argument("--methods", default="proposed,goal-shield,apf,rrt-dwa")
+    tp = sub.add_parser("training")
+    tp.add_argument("--logs", type=Path, action="append", required=True, help="progress.csv (repeatable)")
+    tp.add_argument("--label", action="append", help="legend label per --logs")
+    tp.add_argument("--out", type=Path, required=True)
+    bp = sub.add_parser("bars")
+    bp.add_argument("--summary", type=Path, required=True, help="uav-eval --out's summary.json")
+    bp.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "lidar":
+            tr = fly_traced(args.method, args.scenario, args.instance, args.seed, split=args.split,
+                            weights=args.weights, keep_observations=True)
+            k = min(max(args.step, 0), len(tr.observations) - 1)
+            path = plot_lidar(tr.observations[k], args.out,
+                              f"{args.scenario} instance {args.instance} seed {args.seed}, step {k} ({tr.method})")
+        elif args.cmd == "trajectories":
+            methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+            traces = [fly_traced(m, args.scenario, args.instance, args.seed, split=args.split,
+                                 weights=args.weights) for m in methods]
+            path = plot_trajectories(traces, args.out,
+                                     f"scenario {args.scenario}, instance {args.instance}, seed {args.seed}")
+            for tr in traces:
+                print(f"{tr.method}: {tr.outcome}, {len(tr.positions_enu_m) - 1} steps")
+        elif args.cmd == "training":
+            if args.label and len(args.label) != len(args.logs):
+                raise CompanionError("uav-plot training: give one --label per --logs")
+            path = plot_training(args.logs, args.out, args.label)
+        else:
+            try:
+                data = json.loads(args.summary.read_text())
+            except (OSError, json.JSONDecodeError) as exc:
+                raise CompanionError(f"uav-plot: cannot read {args.summary}: {exc}") from exc
+            rows = data["summary"] if isinstance(data, dict) else data
+            path = plot_bars(rows, args.out)
+    except CompanionError as exc:
+        print(f"uav-plot: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
