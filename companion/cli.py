@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
     ap.add_argument("--max-flight-s", type=float, help="ask for Hold if the goal is not reached in time")
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
+    ap.add_argument("--signing-key", type=Path, metavar="FILE",
+                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
     ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here")
     ap.add_argument("--config", type=Path, help="TOML file with the sections of CompanionConfig")
     ap.add_argument("--result-json", type=Path, help="write the outcome as JSON here")
@@ -66,6 +68,7 @@ _FLAG_FIELDS = {
     "policy": ("policy", "name"),
     "backend": ("policy", "backend"),
     "log_dir": ("log", "log_dir"),
+    "signing_key": ("link", "signing_key"),
     "log_level": ("log", "level"),
 }
 
@@ -94,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     log.info("event=config resolved=%s", cfg.model_dump_json())
     # Imported here so `companion --help` and config errors stay fast.
     from companion.control import Companion
+    from companion.core.signing import load_signing_key
     from companion.decision_log import DecisionLog
     from companion.lidar_source import UdpLidarSource
     from companion.link import MavlinkLink
@@ -107,7 +111,9 @@ def main(argv: list[str] | None = None) -> int:
             tlog = TlogWriter(cfg.log.log_dir / "flight.tlog")
             decisions = DecisionLog(cfg.log.log_dir / "decisions.jsonl")
         lidar = UdpLidarSource(cfg.lidar.url)
-        link = MavlinkLink(cfg.link.connect, cfg.link.source_system, cfg.link.source_component, tlog)
+        key = load_signing_key(cfg.link.signing_key, "--signing-key") if cfg.link.signing_key else None
+        link = MavlinkLink(cfg.link.connect, cfg.link.source_system, cfg.link.source_component, tlog,
+                           signing_key=key)
         link.start()
         signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
         result = Companion(cfg, link, lidar, policy, decisions).run()

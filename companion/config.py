@@ -25,6 +25,9 @@ class LinkConfig(_Frozen):
     heartbeat_timeout_s: float = Field(30.0, gt=0, description="wait this long for the first HEARTBEAT (the companion often boots before the autopilot)")
     command_timeout_s: float = Field(1.0, gt=0, description="wait per COMMAND_ACK")
     command_retries: int = Field(3, ge=1)
+    signing_key: Path | None = Field(
+        None, description="MAVLink 2 signing key file (32 bytes raw or 64 hex digits, mode 600); "
+                          "when set, everything we send is signed and unsigned or forged input is refused")
 
 
 class LidarConfig(_Frozen):

@@ -373,5 +373,7 @@ class Companion:
         log.info("event=finished outcome=%s reason=%r decisions=%d flight_s=%.1f counters=%s lidar=%s",
                  outcome, reason, self._n_decisions, flight, self.counters, self.lidar.stats)
         self.phase = Phase.DONE
+        link_stats = {"signature_rejects": int(getattr(self.link, "signature_rejects", 0)),
+                      "signing": bool(getattr(self.link, "signing", False))}
         return FlightResult(outcome, reason, self._n_decisions, flight,
-                            {**self.counters, **vars(self.lidar.stats)})
+                            {**self.counters, **vars(self.lidar.stats), **link_stats})

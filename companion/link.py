@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core import px4
+from companion.core.signing import enable_signing, is_signature_reject
 from companion.errors import LinkError
 from companion.mavlink import mavlink2, mavutil
 from companion.tlog import TlogWriter
@@ -62,7 +63,7 @@ class MavlinkLink:
     """pymavlink connection + threads. ``url`` is any pymavlink connection string."""
 
     def __init__(self, url: str, source_system: int = 1, source_component: int = px4.ONBOARD_COMPID,
-                 tlog: TlogWriter | None = None) -> None:
+                 tlog: TlogWriter | None = None, signing_key: bytes | None = None) -> None:
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=source_system,
                                                    source_component=source_component,
@@ -79,6 +80,10 @@ class MavlinkLink:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.rx_errors = 0
+        self.signature_rejects = 0
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            enable_signing(self.conn.mav, signing_key, sign_outgoing=True)
         if tlog is not None:
             self.conn.mav.set_send_callback(self._on_send)
 
@@ -139,6 +144,13 @@ class MavlinkLink:
         now = time.monotonic()
         src_sys, src_comp = msg.get_srcSystem(), msg.get_srcComponent()
         st = self.state
+        if t == "BAD_DATA":
+            if is_signature_reject(str(getattr(msg, "reason", ""))):
+                self.signature_rejects += 1
+                if self.signature_rejects in (1, 10, 100) or self.signature_rejects % 1000 == 0:
+                    log.warning("event=signature_rejected count=%d (unsigned, forged or replayed frame)",
+                                self.signature_rejects)
+            return
         if t == "HEARTBEAT":
             if msg.type in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER) or \
                     msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:

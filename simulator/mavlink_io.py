@@ -16,6 +16,7 @@ import socket
 from dataclasses import dataclass
 
 from companion.core.errors import ConfigError
+from companion.core.signing import enable_signing, is_signature_reject
 from companion.mavlink import mavlink2
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_commands import Outgoing, Source
@@ -67,7 +68,8 @@ def parse_datagram(mav: mavlink2.MAVLink, data: bytes) -> tuple[list, list[tuple
     for m in parsed:
         t = m.get_type()
         if t == "BAD_DATA":
-            errors.append(("bad_data", str(getattr(m, "reason", ""))))
+            reason = str(getattr(m, "reason", ""))
+            errors.append(("bad_signature" if is_signature_reject(reason) else "bad_data", reason))
         elif t == "UNKNOWN" or t.startswith("UNKNOWN_"):
             errors.append(("unknown_msgid", f"id {m.get_msgId()}"))
         else:
@@ -141,14 +143,20 @@ class MavlinkEndpoint:
 class MavlinkLinks:
     """All links of the autopilot; ``poll`` reads and decodes, ``send`` packs per link."""
 
-    def __init__(self, urls: list[tuple[str, str]], rejects: RejectLog, clock) -> None:
+    def __init__(self, urls: list[tuple[str, str]], rejects: RejectLog, clock,
+                 signing_key: bytes | None = None) -> None:
         self.endpoints: list[MavlinkEndpoint] = []
         try:
             for field, url in urls:
-                self.endpoints.append(MavlinkEndpoint(url, len(self.endpoints), field))
+                ep = MavlinkEndpoint(url, len(self.endpoints), field)
+                self.endpoints.append(ep)
+                if signing_key is not None:
+                    enable_signing(ep.packer, signing_key, sign_outgoing=True, link_id=ep.index)
+                    enable_signing(ep.parser, signing_key, sign_outgoing=False)
         except ConfigError:
             self.close()
             raise
+        self.signing = signing_key is not None
         self.rejects = rejects
         self.clock = clock  # wall clock, for peer expiry
         self.datagrams = 0

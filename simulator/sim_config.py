@@ -41,6 +41,9 @@ class LinksConfig(_Frozen):
     gcs: str | None = Field(None, description="optional second link, e.g. udpout:127.0.0.1:14550")
     lidar_out: str = Field("127.0.0.1:14600", description="HOST:PORT the LiDAR datagrams go to")
     max_datagrams_per_tick: int = Field(64, gt=0, le=10_000, description="input read per physics tick at most")
+    signing_key: Path | None = Field(
+        None, description="MAVLink 2 signing key file (32 raw bytes or 64 hex digits, mode 600): sign "
+                          "everything sent, refuse unsigned/forged/replayed input except HEARTBEAT, RADIO_STATUS")
 
     @field_validator("mavlink", "gcs")
     @classmethod

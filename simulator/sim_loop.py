@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from companion.core import frames
+from companion.core.signing import load_signing_key
 from companion.core.spec import LIDAR
 from simulator.autopilot import Autopilot, ControlOutput, VehicleSample
 from simulator.episode import EpisodeTracker, write_outcome
@@ -82,7 +83,8 @@ class SimRunner:
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
                                       on_setpoint=self._on_setpoint)
         urls = [("links.mavlink", cfg.links.mavlink)] + ([("links.gcs", cfg.links.gcs)] if cfg.links.gcs else [])
-        self.links = MavlinkLinks(urls, self.rejects, clock)
+        key = load_signing_key(cfg.links.signing_key, "links.signing_key") if cfg.links.signing_key else None
+        self.links = MavlinkLinks(urls, self.rejects, clock, signing_key=key)
         self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m))
         self.tracker = EpisodeTracker(self.episode, arena, e.max_decisions, t.decision_hz)
         self.tick = 0

@@ -43,6 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
     g = ap.add_argument_group("links")
     g.add_argument("--mavlink", help="offboard link [udpout:127.0.0.1:14540]")
     g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550")
+    g.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
     g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams [127.0.0.1:14600]")
     g = ap.add_argument_group("timing")
     g.add_argument("--lockstep", action="store_true", default=None,
@@ -61,7 +63,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "episode": {"scenario": args.scenario, "instance": args.instance, "episode_seed": args.episode_seed,
                     "split": args.split, "outcome_json": args.outcome_json,
                     "exit_after_episode": args.exit_after_episode},
-        "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out},
+        "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
+                  "signing_key": args.signing_key},
         "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
     }
     out: dict[str, Any] = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in sections.items()}

@@ -59,10 +59,10 @@ def test_mcnemar_rows_match_episodes_by_scenario_instance_and_seed() -> None:
 
 @pytest.mark.slow
 def test_one_worker_and_two_give_identical_episodes(tmp_path: Path) -> None:
-    def run(workers: int) -> list[dict]:
-        out = tmp_path / f"w{workers}"
+    def run(workers: int, *extra: str) -> list[dict]:
+        out = tmp_path / f"w{workers}{'-'.join(extra)}"
         args = ["--methods", "goal-shield,apf", "--scenarios", "empty,a", "--instances", "1",
-                "--episodes", "2", "--workers", str(workers), "--out", str(out), "--no-progress"]
+                "--episodes", "2", "--workers", str(workers), "--out", str(out), "--no-progress", *extra]
         assert main(args, out=io.StringIO()) == 0
         with open(out / "episodes.csv") as f:
             rows = list(csv.DictReader(f))
@@ -75,3 +75,13 @@ def test_one_worker_and_two_give_identical_episodes(tmp_path: Path) -> None:
     one, two = run(1), run(2)
     assert len(one) == 8
     assert one == two
+    pytest.importorskip("ray")
+    assert run(2, "--ray", "local") == one
+
+
+def test_unreachable_ray_cluster_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("ray")
+    rc = main(["--methods", "goal-shield", "--scenarios", "empty", "--instances", "1", "--episodes", "1",
+               "--ray", "127.0.0.1:1", "--no-progress"], out=io.StringIO())
+    assert rc == 2
+    assert "--ray 127.0.0.1:1" in capsys.readouterr().err
