@@ -74,6 +74,14 @@ class PolicyConfig(_Frozen):
     shield: bool = True
 
 
+class ObstacleOutputConfig(_Frozen):
+    """OBSTACLE_DISTANCE (msg 330) from the middle LiDAR layer, for a GCS and PX4's collision prevention."""
+
+    rate_hz: float = Field(10.0, ge=0.0, le=30.0, description="messages per second; 0 = off")
+    frame: Literal["body", "north"] = Field(
+        "body", description="body: MAV_FRAME_BODY_FRD (from the nose); north: MAV_FRAME_LOCAL_NED")
+
+
 class LogConfig(_Frozen):
     log_dir: Path | None = Field(None, description="write flight.tlog and decisions.jsonl here")
     level: str = "INFO"
@@ -87,6 +95,7 @@ class CompanionConfig(_Frozen):
     watchdog: WatchdogConfig = WatchdogConfig()
     mission: MissionConfig = MissionConfig()
     policy: PolicyConfig = PolicyConfig()
+    obstacle_distance: ObstacleOutputConfig = ObstacleOutputConfig()
     log: LogConfig = LogConfig()
 
     @classmethod

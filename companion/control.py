@@ -24,7 +24,8 @@ import numpy as np
 
 from companion.config import CompanionConfig
 from companion.core import px4
-from companion.core.lidar import fill_invalid
+from companion.core.lidar import fill_invalid, pool_sectors
+from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
 from companion.core.types import VehicleState
 from companion.decision_log import DecisionLog
@@ -120,7 +121,10 @@ class Companion:
         self._we_set_mode: int | None = None
         self._seen_status = 0
         self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
-                         "stack_resets": 0}
+                         "stack_resets": 0, "obstacle_distance_sent": 0}
+        od = config.obstacle_distance
+        self._od_period = 1.0 / od.rate_hz if od.rate_hz > 0 else None
+        self._od_next = 0.0
 
     # -- helpers --------------------------------------------------------------------
     def _boot_ms(self) -> int:
@@ -194,6 +198,9 @@ class Companion:
             return self._finish(*outcome)
         if rf is not None:
             self._last_frame = rf
+            if self._od_period is not None and now >= self._od_next:
+                self._publish_obstacles(rf)
+                self._od_next = now + self._od_period
         if self.phase == Phase.OFFBOARD:
             return self._tick_offboard(rf, st, now)
         if rf is not None:  # answer every frame, in every phase (lockstep), zero velocity
@@ -350,6 +357,15 @@ class Companion:
                                  action=a, velocity_ned_m_s=v_ned, shield_correction_m_s=cmd.shield_correction_m_s,
                                  shield_sectors=cmd.shield_sectors, latency_ms=latency_ms, watchdog="ok",
                                  invalid_rays=n_bad, gap=rf.gap)
+
+    def _publish_obstacles(self, rf: ReceivedFrame) -> None:
+        """OBSTACLE_DISTANCE from this frame's middle layer (invalid rays count as unknown)."""
+        frame = rf.frame
+        ranges = np.asarray(frame.ranges_or_max(), dtype=np.float64)
+        pooled = pool_sectors(ranges)
+        od = obstacle_distance(pooled, frame.yaw_ned_rad, self.cfg.obstacle_distance.frame)
+        self.link.send_obstacle_distance(od, frame.stamp_us)
+        self.counters["obstacle_distance_sent"] += 1
 
     def _send_zero(self, time_boot_ms: int, yaw_ned_rad: float) -> None:
         self.counters["zero_setpoints"] += self.phase == Phase.OFFBOARD

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core import px4
+from companion.core.obstacle_distance import ObstacleDistance
 from companion.core.signing import enable_signing, is_signature_reject
 from companion.errors import LinkError
 from companion.mavlink import mavlink2, mavutil
@@ -264,6 +265,12 @@ class MavlinkLink:
                    st.sysid or 1, st.compid or 1, mavlink2.MAV_FRAME_LOCAL_NED,
                    px4.TYPE_MASK_VELOCITY_YAW, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0,
                    float(yaw_ned_rad), 0.0)
+
+    def send_obstacle_distance(self, od: ObstacleDistance, time_usec: int) -> None:
+        """OBSTACLE_DISTANCE (330) with the extension fields (increment_f, angle_offset, frame)."""
+        self._send(self.conn.mav.obstacle_distance_send, int(time_usec), od.sensor_type,
+                   [int(v) for v in od.distances_cm], od.increment_deg, od.min_distance_cm,
+                   od.max_distance_cm, float(od.increment_f_deg), float(od.angle_offset_deg), od.frame)
 
     def send_statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
         self._send(self.conn.mav.statustext_send, severity, text[:50].encode())
