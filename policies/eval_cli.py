@@ -84,6 +84,41 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
     return rows
 
 
+def _pool_map(calls: list[tuple], workers: int):
+    """Run chunk calls on a local process pool; yields each chunk's rows as it finishes."""
+    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
+        futs = [pool.submit(fn, *a) for fn, *a in calls]
+        for f in as_completed(futs):
+            yield f.result()
+
+
+def _ray_map(calls: list[tuple], address: str, workers: int):
+    """Run chunk calls as Ray tasks (one CPU each); yields each chunk's rows as it finishes.
+
+    Every chunk is fixed by its seeds, so the rows are the same as from the process pool."""
+    try:
+        import ray
+    except ImportError as exc:
+        raise RuntimeError('--ray needs Ray: pip install -e ".[ray]"') from exc
+    kw = {"num_cpus": max(1, workers)} if address == "local" else {"address": address}
+    try:
+        ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False, **kw)
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        raise RuntimeError(f"--ray {address}: cannot reach the cluster: {exc}") from exc
+    try:
+        task = ray.remote(num_cpus=1)(_call)
+        pending = [task.remote(fn, *a) for fn, *a in calls]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        ray.shutdown()
+
+
+def _call(fn, *args):
+    return fn(*args)
+
+
 def summarize(rows: list[Row]) -> list[dict]:
     """Mean ± std over instances per (method, transport, scenario)."""
     groups: dict[tuple, dict[int, list[Row]]] = defaultdict(lambda: defaultdict(list))
@@ -142,6 +177,19 @@ def mcnemar_rows(rows: list[Row]) -> list[dict]:
     return out
 
 
+def _figures(folder: Path, summary: list[dict], methods: list[str], scenarios: list[str],
+             weights: str | None, out: TextIO) -> None:
+    """Success bars, and each scenario's first test episode (instance 0, seed 0) flown by
+    every in-process method, as PNGs in ``folder``."""
+    from policies.plots import fly_traced, plot_bars, plot_trajectories
+
+    print(f"figure {plot_bars(summary, folder / 'success.png')}", file=out)
+    for sc in scenarios:
+        traces = [fly_traced(m, sc, 0, 0, weights=weights) for m in methods]
+        path = plot_trajectories(traces, folder / f"trajectories-{sc}.png", f"scenario {sc}, instance 0, seed 0")
+        print(f"figure {path}", file=out)
+
+
 def _table(summary: list[dict], out: TextIO) -> None:
     print(f"{'method':12s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
           f"{'timeout %':>12s} {'path m':>7s} {'ms p50':>7s}", file=out)
@@ -165,6 +213,12 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap.add_argument("--weights", default=None, help="weights for 'proposed' (default: shipped)")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
     ap.add_argument("--out", type=Path, help="directory for episodes.csv and summary.json")
+    ap.add_argument("--ray", metavar="ADDRESS", default=None,
+                    help="fan out over a Ray cluster: its address, 'auto' (the running cluster) or "
+                         "'local' (start one on this machine with --workers CPUs); default: a local "
+                         "process pool")
+    ap.add_argument("--figures", type=Path, metavar="DIR",
+                    help="also write success bars and one trajectory comparison per scenario (PNG)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -183,13 +237,16 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
 
     bar = tqdm(total=len(jobs) and sum(len(j[4]) for j in jobs), unit="ep", disable=args.no_progress,
                file=sys.stderr)
-    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        futs = {pool.submit(_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, s, i,
-                            [int(x) for x in chunk], args.weights): len(chunk)
-                for t, m, s, i, chunk in jobs}
-        for f in as_completed(futs):
-            rows += f.result()
-            bar.update(futs[f])
+    calls = [(_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, sc, i, [int(x) for x in chunk],
+              args.weights) for t, m, sc, i, chunk in jobs]
+    try:
+        for part in (_ray_map(calls, args.ray, args.workers) if args.ray else _pool_map(calls, args.workers)):
+            rows += part
+            bar.update(len(part))
+    except RuntimeError as exc:
+        bar.close()
+        print(f"uav-eval: {exc}", file=sys.stderr)
+        return 2
     bar.close()
     rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
     summary = summarize(rows)
@@ -212,6 +269,8 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
                 w.writerow(asdict(r))
         (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree,
                                                                 "mcnemar": tests}, indent=2))
+    if args.figures:
+        _figures(args.figures, summary, methods, scenarios, args.weights, out)
     if args.json:
         # the bare summary rows (the documented --json shape); agreement / McNemar go to --out
         payload = json.dumps(summary if not agree else {"summary": summary, "agreement": agree}, indent=2)

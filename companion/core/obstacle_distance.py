@@ -64,8 +64,8 @@ def obstacle_distance(pooled_m: np.ndarray, yaw_ned_rad: float = 0.0, frame: Obs
     middle = pooled[geometry.middle_layer]
     order = (-np.arange(n)) % n
     r = middle[order]
-    min_cm = int(round(geometry.min_range_m * 100))
-    max_cm = int(round(geometry.max_range_m * 100))
+    min_cm = round(geometry.min_range_m * 100)
+    max_cm = round(geometry.max_range_m * 100)
     cm = np.full(n, UNKNOWN, dtype=np.uint16)
     ok = np.isfinite(r)
     vals = np.clip(np.round(r[ok] * 100.0), min_cm, max_cm)
@@ -81,4 +81,4 @@ def obstacle_distance(pooled_m: np.ndarray, yaw_ned_rad: float = 0.0, frame: Obs
     else:
         raise ValueError(f"obstacle distance frame must be 'body' or 'north', got {frame!r}")
     offset = (offset + 180.0) % 360.0 - 180.0
-    return ObstacleDistance(cm, int(round(step)), step, min_cm, max_cm, offset, mav_frame)
+    return ObstacleDistance(cm, round(step), step, min_cm, max_cm, offset, mav_frame)
