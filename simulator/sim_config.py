@@ -102,6 +102,23 @@ class AutopilotConfig(_Frozen):
     origin_lon_deg: float = Field(8.545594, ge=-180.0, le=180.0)
     origin_alt_amsl_m: float = Field(488.0, ge=-500.0, le=9000.0)
     params: dict[str, float] = Field(default_factory=dict, description="PX4 parameter overrides")
+    stream_rates_hz: dict[str, float] = Field(
+        default_factory=dict,
+        description="telemetry rate overrides by message name, e.g. {LOCAL_POSITION_NED = 0} (0 = off), "
+                    "as a PX4 link in another MAV_x_MODE would stream")
+
+    @field_validator("stream_rates_hz")
+    @classmethod
+    def _rates(cls, v: dict[str, float]) -> dict[str, float]:
+        from simulator.telemetry import MAX_RATE_HZ, stream_ids
+
+        known = stream_ids()
+        for name, hz in v.items():
+            if name not in known:
+                raise ValueError(f"{name}: not a telemetry stream (known: {', '.join(sorted(known))})")
+            if not 0.0 <= float(hz) <= MAX_RATE_HZ:
+                raise ValueError(f"{name}: rate must be within 0-{MAX_RATE_HZ:g} Hz, got {hz}")
+        return v
 
     @field_validator("params")
     @classmethod

@@ -78,7 +78,7 @@ class SimRunner:
         self.ap = Autopilot(self.params, self.sample)
         a = cfg.autopilot
         self.origin = GeoOrigin(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_amsl_m)
-        self.telemetry = Telemetry(self.ap, self.origin)
+        self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz)
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
                                       on_setpoint=self._on_setpoint)

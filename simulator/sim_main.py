@@ -52,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "stamp_us // 1000) or after --lockstep-timeout-s")
     g.add_argument("--lockstep-timeout-s", type=float, help="wall seconds to wait for the answer [0.5]")
     g.add_argument("--speed", type=float, help="real-time factor without lockstep [1.0]")
+    ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
+                    help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
     ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
     ap.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="[INFO]")
     return ap
@@ -68,6 +70,15 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
     }
     out: dict[str, Any] = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in sections.items()}
+    if args.stream_rate:
+        rates: dict[str, Any] = {}
+        for item in args.stream_rate:
+            name, sep, hz = item.partition("=")
+            try:
+                rates[name.strip()] = float(hz) if sep else hz
+            except ValueError:
+                rates[name.strip()] = hz  # pydantic names the bad value
+        out["autopilot"] = {"stream_rates_hz": rates}
     if args.gui is not None:
         out["gui"] = args.gui
     if args.log_level is not None:

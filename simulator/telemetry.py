@@ -46,6 +46,11 @@ DEFAULT_RATES_HZ: dict[int, float] = {
 }
 
 
+def stream_ids() -> dict[str, int]:
+    """Telemetry stream name -> MAVLink message id."""
+    return {MSG.mavlink_map[i].msgname: i for i in DEFAULT_RATES_HZ}
+
+
 @dataclass(frozen=True)
 class GeoOrigin:
     """Geodetic position of the local NED origin (arena centre, on the ground)."""
@@ -69,7 +74,8 @@ def _ms(now_s: float) -> int:
 class Telemetry:
     """Builds the autopilot's messages from its state and schedules them by sim time."""
 
-    def __init__(self, autopilot: Autopilot, origin: GeoOrigin = GeoOrigin()) -> None:
+    def __init__(self, autopilot: Autopilot, origin: GeoOrigin = GeoOrigin(),
+                 rates_hz: dict[str, float] | None = None) -> None:
         self.ap = autopilot
         self.origin = origin
         self._builders = {
@@ -86,6 +92,9 @@ class Telemetry:
             MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
         }
         self._rates = dict(DEFAULT_RATES_HZ)
+        ids = stream_ids()
+        for name, hz in (rates_hz or {}).items():
+            self._rates[ids[name]] = min(float(hz), MAX_RATE_HZ)
         self._next_due = {m: 0.0 for m in self._rates}
         self._earliest = 0.0  # the soonest next_due of any enabled stream
 

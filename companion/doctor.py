@@ -1,0 +1,324 @@
+"""``companion doctor``: is this autopilot link (and LiDAR stream) fit for the companion?
+
+    companion doctor --connect udp:0.0.0.0:14540
+    companion doctor --connect /dev/ttyACM0,921600 --lidar udp:0.0.0.0:14600 --json -
+
+Listens for ``--duration`` seconds as the companion would (MAVLink 2, onboard computer
+191, heartbeat at 1 Hz) and reports, each with a status and — for every problem — the PX4
+parameter or setting that fixes it:
+
+* heartbeat: an autopilot answers; its ids and type (PX4 expected: the companion uses PX4
+  custom modes);
+* ATTITUDE and LOCAL_POSITION_NED rates (the watchdogs zero the velocity when either is
+  older than 100 ms, so each needs >= 20 Hz) and whether the local position is valid;
+* offboard readiness: COM_OF_LOSS_T (offboard-loss timeout) and COM_OBL_RC_ACT (what the
+  vehicle does then), read with PARAM_REQUEST_READ;
+* signing: whether the autopilot signs, and whether its frames verify with ``--signing-key``;
+* the LiDAR stream on ``--lidar``: frames per second, decode errors, gaps.
+
+Exit code 0 when nothing failed (warnings allowed), 1 otherwise, 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from companion.core.errors import ConfigError
+from companion.mavlink import mavlink2, mavutil
+
+OK, WARN, FAIL = "ok", "warn", "fail"
+MIN_STATE_HZ = 20.0
+MIN_LIDAR_HZ = 25.0
+PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT")
+OBL_ACTIONS = {0: "Hold (RC off) / Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land",
+               5: "Hold", 6: "Terminate", 7: "Disarm"}
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    status: str
+    detail: str
+    fix: str = ""
+
+
+@dataclass
+class _Seen:
+    heartbeat: Any = None
+    counts: dict[str, int] | None = None
+    first: dict[str, float] | None = None
+    last: dict[str, float] | None = None
+    local_position: Any = None
+    params: dict[str, float] | None = None
+    signed: int = 0
+    unsigned: int = 0
+    sig_rejects: int = 0
+
+    def __post_init__(self) -> None:
+        self.counts, self.first, self.last, self.params = {}, {}, {}, {}
+
+    def rate_hz(self, t: str) -> float:
+        n = self.counts.get(t, 0)
+        if n < 2:
+            return 0.0
+        span = self.last[t] - self.first[t]
+        return (n - 1) / span if span > 0 else 0.0
+
+
+def _is_autopilot(m) -> bool:
+    return m.autopilot != mavlink2.MAV_AUTOPILOT_INVALID and m.type not in (
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER)
+
+
+def _listen(conn, seen: _Seen, duration_s: float, heartbeat_timeout_s: float) -> None:
+    """Read the link; heartbeat at 1 Hz; ask for the parameters once the autopilot is known."""
+    next_hb = 0.0
+    asked = False
+    t_end: float | None = None
+    deadline = time.monotonic() + heartbeat_timeout_s
+    while True:
+        now = time.monotonic()
+        if t_end is None and now > deadline:
+            return
+        if t_end is not None and now > t_end:
+            return
+        if now >= next_hb:
+            conn.mav.heartbeat_send(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID,
+                                    0, 0, mavlink2.MAV_STATE_ACTIVE)
+            next_hb = now + 1.0
+        try:
+            m = conn.recv_match(blocking=True, timeout=0.05)
+        except Exception:  # hostile bytes on the link: the doctor keeps listening
+            continue
+        if m is None:
+            continue
+        t = m.get_type()
+        if t == "BAD_DATA":
+            if "signature" in str(getattr(m, "reason", "")).lower():
+                seen.sig_rejects += 1
+            continue
+        if seen.heartbeat is None:
+            if t == "HEARTBEAT" and _is_autopilot(m):
+                seen.heartbeat = m
+                t_end = time.monotonic() + duration_s
+            else:
+                continue
+        if (m.get_srcSystem(), m.get_srcComponent()) != (seen.heartbeat.get_srcSystem(),
+                                                         seen.heartbeat.get_srcComponent()):
+            continue
+        header = getattr(m, "_header", None)
+        if t != "HEARTBEAT" and header is not None:
+            if getattr(header, "incompat_flags", 0) & mavlink2.MAVLINK_IFLAG_SIGNED:
+                seen.signed += 1
+            else:
+                seen.unsigned += 1
+        seen.counts[t] = seen.counts.get(t, 0) + 1
+        seen.first.setdefault(t, now)
+        seen.last[t] = now
+        if t == "LOCAL_POSITION_NED":
+            seen.local_position = m
+        elif t == "PARAM_VALUE":
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+            seen.params[name.rstrip("\x00")] = float(m.param_value)
+        if not asked:
+            asked = True
+            for name in PARAMS:
+                conn.mav.param_request_read_send(m.get_srcSystem(), m.get_srcComponent(), name.encode(), -1)
+
+
+def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: threading.Event) -> None:
+    from companion.lidar_source import UdpLidarSource
+
+    try:
+        src = UdpLidarSource(url)
+    except ConfigError as exc:
+        out["error"] = str(exc)
+        return
+    try:
+        first = last = None
+        n = invalid = rays = 0
+        t_end = time.monotonic() + duration_s
+        while time.monotonic() < t_end and not stop.is_set():
+            rf = src.poll(0.05)
+            if rf is None:
+                continue
+            n += 1
+            first = first or rf.received_s
+            last = rf.received_s
+            r = rf.frame.ranges_m
+            invalid += int((r != r).sum())
+            rays += r.size
+        out.update(frames=n, rate_hz=(n - 1) / (last - first) if n > 1 and last > first else 0.0,
+                   invalid_fraction=invalid / rays if rays else 0.0, **{
+                       k: v for k, v in asdict(src.stats).items() if k != "frames"})
+    finally:
+        src.close()
+
+
+def diagnose(seen: _Seen, lidar: dict[str, Any] | None, url: str, lidar_url: str | None,
+             signing: bool, duration_s: float) -> list[Check]:
+    """Turn what was seen into checks (pure: unit-testable without a link)."""
+    checks: list[Check] = []
+    hb = seen.heartbeat
+    if hb is None:
+        checks.append(Check("heartbeat", FAIL, f"no autopilot HEARTBEAT on {url}",
+                            "check the URL: PX4 SITL sends its offboard link to UDP 14540 (udp:0.0.0.0:14540); "
+                            "on hardware enable MAVLink on the TELEM port the companion uses "
+                            "(MAV_1_CONFIG = TELEM 2, SER_TEL2_BAUD = 921600) or use the USB port"))
+        return checks
+    ids = f"sysid {hb.get_srcSystem()} compid {hb.get_srcComponent()}, MAV_TYPE {hb.type}"
+    if hb.autopilot == mavlink2.MAV_AUTOPILOT_PX4:
+        checks.append(Check("heartbeat", OK, f"PX4 autopilot, {ids}"))
+    else:
+        checks.append(Check("heartbeat", WARN, f"autopilot type {hb.autopilot} (not PX4), {ids}",
+                            "the companion speaks PX4 custom modes (OFFBOARD, AUTO.LOITER); other "
+                            "autopilots need a mode mapping"))
+    for t in ("ATTITUDE", "LOCAL_POSITION_NED"):
+        hz = seen.rate_hz(t)
+        fix = (f"stream {t} at >= {MIN_STATE_HZ:g} Hz: set MAV_1_MODE = Onboard (ATTITUDE 100 Hz, "
+               f"LOCAL_POSITION_NED 30 Hz), or in the PX4 shell `mavlink stream -d /dev/ttyS2 -s {t} -r 50`, "
+               "or send MAV_CMD_SET_MESSAGE_INTERVAL")
+        if hz >= MIN_STATE_HZ:
+            checks.append(Check(f"rate {t}", OK, f"{hz:.1f} Hz"))
+        elif seen.counts.get(t, 0) == 0:
+            checks.append(Check(f"rate {t}", FAIL, f"{t} never arrived in {duration_s:g} s", fix))
+        else:
+            checks.append(Check(f"rate {t}", WARN, f"{hz:.1f} Hz (the 100 ms watchdog needs >= {MIN_STATE_HZ:g})",
+                                fix))
+    lp = seen.local_position
+    if lp is None:
+        checks.append(Check("local position", FAIL, "no LOCAL_POSITION_NED: no local position estimate",
+                            "EKF2 needs a position source: GPS (EKF2_GPS_CTRL) or vision / flow "
+                            "(EKF2_EV_CTRL, EKF2_OF_CTRL); offboard velocity control needs it"))
+    elif not all(math.isfinite(v) for v in (lp.x, lp.y, lp.z, lp.vx, lp.vy, lp.vz)):
+        checks.append(Check("local position", FAIL, "LOCAL_POSITION_NED holds NaN/inf",
+                            "the estimator has not converged; wait for EKF2 or fix its position source"))
+    else:
+        checks.append(Check("local position", OK, f"NED ({lp.x:.2f}, {lp.y:.2f}, {lp.z:.2f}) m"))
+    loss = seen.params.get("COM_OF_LOSS_T")
+    if loss is None:
+        checks.append(Check("offboard loss timeout", WARN, "COM_OF_LOSS_T not answered",
+                            "the parameter protocol did not answer on this link; check COM_OF_LOSS_T <= 1 s "
+                            "in a ground station"))
+    elif loss <= 1.0:
+        checks.append(Check("offboard loss timeout", OK, f"COM_OF_LOSS_T = {loss:g} s"))
+    else:
+        checks.append(Check("offboard loss timeout", WARN, f"COM_OF_LOSS_T = {loss:g} s: the vehicle keeps "
+                            "the last velocity this long after the companion stops", "set COM_OF_LOSS_T to 0.5-1.0 s"))
+    act = seen.params.get("COM_OBL_RC_ACT")
+    if act is None:
+        checks.append(Check("offboard loss action", WARN, "COM_OBL_RC_ACT not answered",
+                            "check COM_OBL_RC_ACT in a ground station (5 = Hold is the safe choice)"))
+    else:
+        what = OBL_ACTIONS.get(int(act), f"value {act:g}")
+        status = OK if int(act) in (0, 5, 4, 3) else WARN
+        checks.append(Check("offboard loss action", status, f"COM_OBL_RC_ACT = {int(act)} ({what})",
+                            "" if status == OK else "set COM_OBL_RC_ACT = 5 (Hold) or 4 (Land)"))
+    if signing:
+        if seen.sig_rejects and not seen.signed:
+            checks.append(Check("signing", FAIL, f"{seen.sig_rejects} autopilot frames refused: unsigned or "
+                                "another key", "enable signing on PX4 (MAV_SIGN_CFG = 1) with this key "
+                                "(provisioned by SETUP_SIGNING), or drop --signing-key"))
+        elif seen.sig_rejects:
+            checks.append(Check("signing", WARN, f"{seen.signed} signed frames verified, {seen.sig_rejects} refused",
+                                "another sender on the link is not signing with this key"))
+        else:
+            checks.append(Check("signing", OK, f"on: {seen.signed} autopilot frames verified"))
+    elif seen.signed:
+        checks.append(Check("signing", FAIL, "the autopilot signs its frames but no --signing-key was given: "
+                            "it will refuse the companion's setpoints", "pass --signing-key FILE (the same key)"))
+    else:
+        checks.append(Check("signing", OK, "off (enable with --signing-key on both ends where others can "
+                            "reach the link)"))
+    if lidar_url is not None:
+        lidar = lidar or {}
+        if "error" in lidar:
+            checks.append(Check("lidar", FAIL, lidar["error"], "free the port or pick another --lidar URL"))
+        elif lidar.get("frames", 0) == 0:
+            checks.append(Check("lidar", FAIL, f"no LiDAR datagrams on {lidar_url} in {duration_s:g} s",
+                                "point the LiDAR driver at this host:port (uav-sim: --lidar-out) and check "
+                                "firewalls; the companion expects ULD1 datagrams (docs/protocol.md)"))
+        else:
+            hz = lidar.get("rate_hz", 0.0)
+            detail = (f"{hz:.1f} frames/s, {lidar.get('decode_errors', 0)} decode errors, "
+                      f"{lidar.get('missing', 0)} frames missing, {100 * lidar.get('invalid_fraction', 0):.1f} % "
+                      "invalid rays")
+            bad = hz < MIN_LIDAR_HZ or lidar.get("decode_errors", 0) > 0
+            checks.append(Check("lidar", WARN if bad else OK, detail,
+                                "" if not bad else f"the policy decides per frame and expects ~30 Hz "
+                                f"(>= {MIN_LIDAR_HZ:g}) of well-formed frames"))
+    return checks
+
+
+def run(url: str, lidar_url: str | None, duration_s: float, heartbeat_timeout_s: float,
+        signing_key: bytes | None) -> list[Check]:
+    try:
+        conn = mavutil.mavlink_connection(url, source_system=1, source_component=191, dialect="common")
+    except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError
+        return [Check("connect", FAIL, f"cannot open {url!r}: {exc}", "check the URL and the device/port")]
+    if signing_key is not None:
+        from companion.core.signing import enable_signing
+
+        enable_signing(conn.mav, signing_key, sign_outgoing=True)
+    lidar: dict[str, Any] = {}
+    stop = threading.Event()
+    th = None
+    if lidar_url is not None:
+        th = threading.Thread(target=_lidar_listen, args=(lidar_url, duration_s + 0.5, lidar, stop), daemon=True)
+        th.start()
+    seen = _Seen()
+    try:
+        _listen(conn, seen, duration_s, heartbeat_timeout_s)
+    finally:
+        stop.set()
+        if th is not None:
+            th.join(timeout=3.0)
+        conn.close()
+    return diagnose(seen, lidar if lidar_url else None, url, lidar_url, signing_key is not None, duration_s)
+
+
+def main(argv: list[str] | None = None, out=None) -> int:
+    out = out or sys.stdout
+    ap = argparse.ArgumentParser(prog="companion doctor", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap.add_argument("--connect", default="udp:0.0.0.0:14540", help="autopilot link (pymavlink URL)")
+    ap.add_argument("--lidar", default=None, help="also check the LiDAR stream on udp:HOST:PORT")
+    ap.add_argument("--duration", type=float, default=3.0, help="seconds to measure after the first heartbeat")
+    ap.add_argument("--heartbeat-timeout", type=float, default=10.0, help="seconds to wait for the autopilot")
+    ap.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file")
+    ap.add_argument("--json", metavar="PATH", help="also write the checks as JSON ('-' = stdout)")
+    args = ap.parse_args(argv)
+    try:
+        key = None
+        if args.signing_key is not None:
+            from companion.core.signing import load_signing_key
+
+            key = load_signing_key(args.signing_key, "--signing-key")
+        if not (0.5 <= args.duration <= 600):
+            raise ConfigError("--duration: must lie within 0.5-600 s")
+    except ConfigError as exc:
+        print(f"companion doctor: {exc}", file=sys.stderr)
+        return 2
+    checks = run(args.connect, args.lidar, args.duration, args.heartbeat_timeout, key)
+    for c in checks:
+        print(f"{c.status.upper():4s}  {c.name:24s} {c.detail}", file=out)
+        if c.fix:
+            print(f"      {'':22s} -> {c.fix}", file=out)
+    failed = any(c.status == FAIL for c in checks)
+    print(f"doctor: {'FAIL' if failed else 'all checks passed'} "
+          f"({sum(c.status == WARN for c in checks)} warnings)", file=out)
+    if args.json:
+        payload = json.dumps([asdict(c) for c in checks], indent=2)
+        if args.json == "-":
+            print(payload, file=out)
+        else:
+            Path(args.json).write_text(payload + "\n")
+    return 1 if failed else 0

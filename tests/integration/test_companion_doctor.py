@@ -1,0 +1,61 @@
+"""``companion doctor`` against the real uav-sim: all green, and each problem named with its fix."""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import pytest
+
+from companion.doctor import _Seen, diagnose, main
+from simulator.fly import free_udp_port
+
+from .hil import spawn, stop
+
+pytestmark = pytest.mark.slow
+
+
+def _doctor(tmp_path: Path, *sim_args: str, doctor_args: tuple[str, ...] = ()) -> tuple[int, str]:
+    mav, lidar = free_udp_port(), free_udp_port()
+    sim = spawn("uav-sim", "--scenario", "a", "--mavlink", f"udpout:127.0.0.1:{mav}",
+                "--lidar-out", f"127.0.0.1:{lidar}", "--log-level", "WARNING", *sim_args, log=tmp_path / "sim.log")
+    try:
+        out = io.StringIO()
+        rc = main(["--connect", f"udpin:127.0.0.1:{mav}", "--lidar", f"udp:127.0.0.1:{lidar}",
+                   "--duration", "2", "--heartbeat-timeout", "30", *doctor_args], out=out)
+    finally:
+        stop(sim)
+    return rc, out.getvalue()
+
+
+def test_doctor_reports_all_green_against_uav_sim(tmp_path: Path) -> None:
+    rc, text = _doctor(tmp_path)
+    assert rc == 0, text
+    lines = [ln for ln in text.splitlines() if ln[:4].strip() in ("OK", "WARN", "FAIL")]
+    assert len(lines) == 8 and all(ln.startswith("OK") for ln in lines), text
+    assert "all checks passed" in text
+
+
+def test_doctor_names_a_missing_stream_and_its_px4_fix(tmp_path: Path) -> None:
+    rc, text = _doctor(tmp_path, "--stream-rate", "LOCAL_POSITION_NED=0")
+    assert rc == 1, text
+    assert "FAIL  rate LOCAL_POSITION_NED" in text and "never arrived" in text
+    assert "MAV_1_MODE = Onboard" in text
+    assert "FAIL  local position" in text and "EKF2" in text
+    assert "OK    rate ATTITUDE" in text
+
+
+def test_doctor_sees_a_signing_autopilot_without_our_key(tmp_path: Path) -> None:
+    key = tmp_path / "k"
+    key.write_text("ab" * 32)
+    os.chmod(key, 0o600)
+    rc, text = _doctor(tmp_path, "--signing-key", str(key))
+    assert rc == 1 and "FAIL  signing" in text and "--signing-key" in text, text
+    rc, text = _doctor(tmp_path, "--signing-key", str(key), doctor_args=("--signing-key", str(key)))
+    assert rc == 0 and "OK    signing" in text and "verified" in text, text
+
+
+def test_no_autopilot_is_one_failure_with_the_ports_to_check() -> None:
+    (c,) = diagnose(_Seen(), None, "udp:0.0.0.0:14540", None, False, 3.0)
+    assert c.status == "fail" and "14540" in c.fix and "MAV_1_CONFIG" in c.fix
