@@ -84,6 +84,62 @@ class LidarRelay:
         self.sock.close()
 
 
+class LossyLink:
+    """A UDP relay for the MAVLink link: sim (udpout) → relay → companion (udpin), replies back.
+
+    Each datagram is dropped with probability ``drop``; with probability ``reorder`` it is
+    held back and sent after the next one (so pairs swap order). Seeded: a run is repeatable
+    up to thread timing."""
+
+    def __init__(self, companion_port: int, drop: float = 0.1, reorder: float = 0.1, seed: int = 0) -> None:
+        import random
+
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.port = int(self.sock.getsockname()[1])
+        self.companion = ("127.0.0.1", companion_port)
+        self.sim: tuple[str, int] | None = None
+        self.drop, self.reorder = drop, reorder
+        self.rng = random.Random(seed)
+        self.counts = {"in": 0, "dropped": 0, "reordered": 0}
+        self._held: dict[tuple[str, int], bytes] = {}
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (TimeoutError, OSError):
+                continue
+            if addr != self.companion:
+                self.sim = addr
+                dest = self.companion
+            elif self.sim is not None:
+                dest = self.sim
+            else:
+                continue
+            self.counts["in"] += 1
+            if self.rng.random() < self.drop:
+                self.counts["dropped"] += 1
+                continue
+            held = self._held.pop(dest, None)
+            if held is None and self.rng.random() < self.reorder:
+                self._held[dest] = data
+                self.counts["reordered"] += 1
+                continue
+            self.sock.sendto(data, dest)
+            if held is not None:
+                self.sock.sendto(held, dest)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(timeout=1.0)
+        self.sock.close()
+
+
 class Gcs:
     """A second pymavlink client on uav-sim's --gcs link (a pilot's ground station)."""
 
@@ -122,12 +178,17 @@ class Gcs:
 
 @contextmanager
 def hil(tmp: Path, scenario: str = "empty", companion_args: tuple[str, ...] = (), lockstep: bool = False,
-        goal: str | None = None, sim_args: tuple[str, ...] = ()) -> Iterator[dict]:
-    """uav-sim + a LiDAR relay + companion (--takeoff) + a GCS client, all on free ports."""
+        goal: str | None = None, sim_args: tuple[str, ...] = (),
+        lossy_link: dict | None = None) -> Iterator[dict]:
+    """uav-sim + a LiDAR relay + companion (--takeoff) + a GCS client, all on free ports.
+
+    ``lossy_link``: put a :class:`LossyLink` (these kwargs) between the sim and the companion."""
     mav, lidar_comp, gcs_port = free_port(), free_port(), free_port()
     relay = LidarRelay(lidar_comp)
     gcs = Gcs(gcs_port)
-    sim = spawn("uav-sim", "--scenario", scenario, "--mavlink", f"udpout:127.0.0.1:{mav}",
+    lossy = LossyLink(mav, **lossy_link) if lossy_link is not None else None
+    sim_target = lossy.port if lossy is not None else mav
+    sim = spawn("uav-sim", "--scenario", scenario, "--mavlink", f"udpout:127.0.0.1:{sim_target}",
                 "--gcs", f"udpout:127.0.0.1:{gcs_port}", "--lidar-out", f"127.0.0.1:{relay.port}",
                 "--outcome-json", str(tmp / "outcome.json"), "--log-level", "INFO",
                 *(["--lockstep"] if lockstep else []), *sim_args, log=tmp / "sim.log")
@@ -135,9 +196,11 @@ def hil(tmp: Path, scenario: str = "empty", companion_args: tuple[str, ...] = ()
                  "--takeoff", "--log-dir", str(tmp / "logs"), "--result-json", str(tmp / "result.json"),
                  *([f"--goal={goal}"] if goal else []), *companion_args, log=tmp / "companion.log")
     try:
-        yield {"sim": sim, "companion": comp, "relay": relay, "gcs": gcs, "tmp": tmp}
+        yield {"sim": sim, "companion": comp, "relay": relay, "gcs": gcs, "tmp": tmp, "lossy": lossy}
     finally:
         stop(comp)
         stop(sim)
         relay.close()
         gcs.close()
+        if lossy is not None:
+            lossy.close()
