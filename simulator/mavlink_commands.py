@@ -10,11 +10,12 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from companion.mavlink import mavlink2
 from simulator.autopilot import ACCEPTED, DENIED, FORCE_MAGIC, SEV_WARNING, UNSUPPORTED, Autopilot
 from simulator.input_rejects import RejectLog
+from simulator.mavlink_types import Outgoing, Source
+from simulator.mission import MissionServer
 from simulator.params import ParamStore, decode_value, encode_value
 from simulator.px4_modes import AUTOPILOT_COMPID, AUTOPILOT_SYSID, mode_from_set_mode
 from simulator.setpoints import Rejected, decode_setpoint
@@ -27,35 +28,19 @@ MSG = mavlink2
 _RELATIVE_FRAMES = {MSG.MAV_FRAME_GLOBAL_RELATIVE_ALT, MSG.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 
 
-@dataclass(frozen=True)
-class Source:
-    """Where a message came from: link index, UDP address, and its MAVLink ids."""
-
-    link: int
-    address: tuple[str, int]
-    system: int
-    component: int
-
-
-@dataclass(frozen=True)
-class Outgoing:
-    """A reply; ``to`` None means every link (and every peer on it)."""
-
-    msg: object
-    to: Source | None
-
-
 class MessageHandler:
     """Dispatches one message at a time to the autopilot, the parameters and telemetry."""
 
     def __init__(self, autopilot: Autopilot, params: ParamStore, telemetry: Telemetry, rejects: RejectLog,
-                 origin_alt_amsl_m: float, on_setpoint: Callable[[int], None] | None = None) -> None:
+                 origin_alt_amsl_m: float, on_setpoint: Callable[[int], None] | None = None,
+                 mission: MissionServer | None = None) -> None:
         self.ap = autopilot
         self.params = params
         self.telemetry = telemetry
         self.rejects = rejects
         self.origin_alt_amsl_m = origin_alt_amsl_m
         self.on_setpoint = on_setpoint  # lockstep: called with time_boot_ms of each addressed setpoint
+        self.mission = mission if mission is not None else MissionServer()
         self.setpoints_accepted = 0
         self._handlers = {
             "COMMAND_LONG": self._command_long,
@@ -66,6 +51,7 @@ class MessageHandler:
             "PARAM_REQUEST_READ": self._param_read,
             "PARAM_SET": self._param_set,
             "TIMESYNC": self._timesync,
+            **{t: self._mission for t in MissionServer.HANDLED},
         }
 
     # -- entry --------------------------------------------------------------------------
@@ -87,6 +73,9 @@ class MessageHandler:
         sysid = getattr(msg, "target_system", 0)
         compid = getattr(msg, "target_component", 0)
         return sysid in (0, AUTOPILOT_SYSID) and compid in (0, AUTOPILOT_COMPID)
+
+    def _mission(self, msg, src: Source, now_s: float) -> list[Outgoing]:
+        return self.mission.handle(msg, src, now_s)
 
     def _ack(self, command: int, result: int, src: Source) -> Outgoing:
         return Outgoing(MSG.MAVLink_command_ack_message(command, result, 0, 0, src.system, src.component), src)
@@ -113,6 +102,12 @@ class MessageHandler:
     def _run_command(self, command: int, p: tuple, frame: int | None, src: Source, now_s: float,
                      out: list[Outgoing]) -> int:
         ap = self.ap
+        if command == MSG.MAV_CMD_DO_SET_MISSION_CURRENT:
+            seq = p[0]
+            if not (isinstance(seq, int | float) and math.isfinite(seq)) or not 0 <= int(seq) < len(self.mission.items):
+                return DENIED
+            out.extend(self.mission.set_current(int(seq)))
+            return ACCEPTED
         if command == MSG.MAV_CMD_COMPONENT_ARM_DISARM:
             force = p[1] == FORCE_MAGIC
             if p[0] == 1:

@@ -28,6 +28,7 @@ from simulator.lidar import AnalyticLidar
 from simulator.lidar_stream import LidarStream
 from simulator.mavlink_commands import MessageHandler, Outgoing
 from simulator.mavlink_io import MavlinkLinks
+from simulator.mission import MissionServer
 from simulator.obstacles import ObstacleField
 from simulator.params import ParamStore
 from simulator.px4_modes import OFFBOARD
@@ -78,10 +79,11 @@ class SimRunner:
         self.ap = Autopilot(self.params, self.sample)
         a = cfg.autopilot
         self.origin = GeoOrigin(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_amsl_m)
-        self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz)
+        self.mission = MissionServer()
+        self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz, mission=self.mission)
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
-                                      on_setpoint=self._on_setpoint)
+                                      on_setpoint=self._on_setpoint, mission=self.mission)
         urls = [("links.mavlink", cfg.links.mavlink)] + ([("links.gcs", cfg.links.gcs)] if cfg.links.gcs else [])
         key = load_signing_key(cfg.links.signing_key, "links.signing_key") if cfg.links.signing_key else None
         self.links = MavlinkLinks(urls, self.rejects, clock, signing_key=key)
@@ -138,6 +140,8 @@ class SimRunner:
                 continue
             for r in replies:
                 self.links.send(r)
+        for r in self.mission.tick(now):
+            self.links.send(r)
         self._drain_autopilot()
 
     def _drain_autopilot(self) -> None:

@@ -43,6 +43,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     MSG.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     MSG.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
     MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0.0,
+    MSG.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 
 
@@ -75,9 +76,10 @@ class Telemetry:
     """Builds the autopilot's messages from its state and schedules them by sim time."""
 
     def __init__(self, autopilot: Autopilot, origin: GeoOrigin = GeoOrigin(),
-                 rates_hz: dict[str, float] | None = None) -> None:
+                 rates_hz: dict[str, float] | None = None, mission=None) -> None:
         self.ap = autopilot
         self.origin = origin
+        self.mission = mission
         self._builders = {
             MSG.MAVLINK_MSG_ID_HEARTBEAT: self.heartbeat,
             MSG.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -90,6 +92,7 @@ class Telemetry:
             MSG.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
             MSG.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
             MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
+            MSG.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
         }
         self._rates = dict(DEFAULT_RATES_HZ)
         ids = stream_ids()
@@ -211,6 +214,11 @@ class Telemetry:
         x, y, z = (float(c) for c in home)
         return MSG.MAVLink_home_position_message(_deg_e7(lat), _deg_e7(lon), round(alt * 1000.0), x, y, z,
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(now_s * 1e6))
+
+    def mission_current(self, now_s: float = 0.0):
+        if self.mission is None:
+            return MSG.MAVLink_mission_current_message(0, 0, MSG.MISSION_STATE_NO_MISSION, 0)
+        return self.mission.mission_current()
 
     def gps_global_origin(self, now_s: float = 0.0):
         o = self.origin
