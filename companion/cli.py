@@ -24,7 +24,9 @@ from companion.core.errors import CompanionError, ConfigError
 log = logging.getLogger("companion")
 
 
-def _goal(text: str) -> tuple[float, float, float]:
+def _goal(text: str) -> tuple[float, float, float] | str:
+    if text.strip().lower() == "mission":
+        return "mission"
     try:
         n, e, d = (float(v) for v in text.split(","))
     except ValueError as exc:
@@ -37,7 +39,8 @@ def _parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--connect", help="autopilot link (pymavlink URL); default udp:127.0.0.1:14540")
     ap.add_argument("--lidar", help="LiDAR stream to bind, udp:HOST:PORT; default udp:0.0.0.0:14600")
-    ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2)")
+    ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2), or 'mission': fly the "
+                         "autopilot's mission waypoints (a new upload moves the goal)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
     ap.add_argument("--backend", choices=["torch", "onnx", "onnx-int8", "auto"],
@@ -81,6 +84,9 @@ def _overrides(args: argparse.Namespace) -> dict:
             o.setdefault(section, {})[field] = value
     if args.takeoff:
         o.setdefault("mission", {})["takeoff"] = True
+    if o.get("mission", {}).get("goal_ned_m") == "mission":
+        o["mission"].pop("goal_ned_m")
+        o["mission"]["goal_source"] = "mission"
     if args.no_shield:
         o.setdefault("policy", {})["shield"] = False
     return o

@@ -55,6 +55,10 @@ class WatchdogConfig(_Frozen):
 
 class MissionConfig(_Frozen):
     goal_ned_m: tuple[float, float, float] | None = Field(None, description="goal, local NED metres")
+    goal_source: Literal["fixed", "mission"] = Field(
+        "fixed", description="fixed: goal_ned_m; mission: the autopilot's mission waypoints, kept current")
+    wait_mission_s: float = Field(15.0, gt=0, description="mission: wait this long for waypoints before offboard")
+    mission_refresh_s: float = Field(2.0, gt=0, description="mission: download again this often")
     goal_radius_m: float = Field(0.3, gt=0)
     takeoff: bool = Field(False, description="arm, take off, then start offboard")
     takeoff_altitude_m: float | None = Field(None, gt=0, description="None: the autopilot's MIS_TAKEOFF_ALT")

@@ -25,6 +25,7 @@ import numpy as np
 from companion.config import CompanionConfig
 from companion.core import px4
 from companion.core.lidar import fill_invalid, pool_sectors
+from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
 from companion.core.types import VehicleState
@@ -32,6 +33,7 @@ from companion.decision_log import DecisionLog
 from companion.lidar_source import LidarSource, ReceivedFrame
 from companion.link import MavlinkLink
 from companion.mavlink import mavlink2
+from companion.mission import MissionClient
 from companion.policy import Policy
 
 log = logging.getLogger(__name__)
@@ -122,6 +124,13 @@ class Companion:
         self._seen_status = 0
         self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
                          "stack_resets": 0, "obstacle_distance_sent": 0}
+        self.mission: MissionClient | None = None
+        if config.mission.goal_source == "mission":
+            self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s)
+        self._wp_index = 0
+        self._wp_version = -1
+        self._ap_seq: int | None = None
+        self._set_seq_t = -math.inf
         od = config.obstacle_distance
         self._od_period = 1.0 / od.rate_hz if od.rate_hz > 0 else None
         self._od_next = 0.0
@@ -175,6 +184,8 @@ class Companion:
         except Exception as exc:
             return FlightResult("link_lost", str(exc))
         log.info("event=connected sysid=%d compid=%d mode=%s armed=%s", st.sysid, st.compid, st.mode, st.armed)
+        if self.mission is not None:
+            self.mission.start()
         self._enter(Phase.ARM if self.cfg.mission.takeoff else Phase.WAIT_AIRBORNE)
         while True:
             rf = self.lidar.poll(0.02)
@@ -261,6 +272,12 @@ class Companion:
                 self._stream_since = now
             if now - self._stream_since < m.prestream_s:
                 return None
+            if self.mission is not None and not self.mission.snapshot().waypoints:
+                if in_phase > m.wait_mission_s:
+                    snap = self.mission.snapshot()
+                    why = snap.error or ("; ".join(snap.notes) if snap.notes else "the mission is empty")
+                    return self._finish("rejected", f"no mission waypoints after {m.wait_mission_s:.0f} s: {why}")
+                return None
             if self._pending is None:
                 self._hold_yaw = st.yaw_ned_rad
                 self._set_mode(px4.OFFBOARD)
@@ -304,7 +321,11 @@ class Companion:
         if state_age > wd.state_hold_s:
             self._request_hold()
             return self._finish("state_lost", f"vehicle state {state_age:.2f} s old; asked for Hold")
-        if self.goal_ned is not None and np.linalg.norm(self.goal_ned - st.position_ned_m) < m.goal_radius_m:
+        if self.mission is not None:
+            done = self._mission_step(st, now)
+            if done is not None:
+                return done
+        elif self.goal_ned is not None and np.linalg.norm(self.goal_ned - st.position_ned_m) < m.goal_radius_m:
             if m.on_goal == "land":
                 self._issue(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), "land")
             else:
@@ -325,6 +346,47 @@ class Companion:
             return None
         self._decide(rf, st)
         return None
+
+    def _mission_step(self, st, now: float) -> FlightResult | None:
+        """Pick the waypoint to fly (a new mission or a current item set by someone else moves
+        it), advance on arrival, finish after the last one."""
+        m = self.cfg.mission
+        snap = self.mission.snapshot()
+        wps = snap.waypoints
+        if not wps:
+            return None  # keep the last goal (or hover) until a mission arrives
+        ap_seq = st.mission_current[0] if st.mission_current else None
+        if snap.version != self._wp_version:
+            first = self._wp_version < 0
+            self._wp_version = snap.version
+            self._wp_index = index_for_current(list(wps), ap_seq or 0)
+            log.info("event=mission_goal reason=%s index=%d seq=%d goal_ned=%s", "start" if first else
+                     "mission_changed", self._wp_index, wps[self._wp_index].seq, list(wps[self._wp_index].ned_m))
+        elif ap_seq is not None and ap_seq != self._ap_seq and now - self._set_seq_t > 1.0 \
+                and ap_seq != wps[self._wp_index].seq:
+            self._wp_index = index_for_current(list(wps), ap_seq)
+            log.info("event=mission_goal reason=current_changed index=%d seq=%d goal_ned=%s", self._wp_index,
+                     wps[self._wp_index].seq, list(wps[self._wp_index].ned_m))
+        if ap_seq is not None and now - self._set_seq_t > 1.0:
+            self._ap_seq = ap_seq
+        wp = wps[self._wp_index]
+        self.goal_ned = as_array(wp)
+        radius = wp.acceptance_m or m.goal_radius_m
+        if np.linalg.norm(self.goal_ned - st.position_ned_m) >= radius:
+            return None
+        if self._wp_index + 1 < len(wps):
+            self._wp_index += 1
+            nxt = wps[self._wp_index]
+            self.mission.set_current(nxt.seq)
+            self._set_seq_t, self._ap_seq = now, nxt.seq
+            self.goal_ned = as_array(nxt)
+            log.info("event=waypoint_reached seq=%d next_seq=%d goal_ned=%s", wp.seq, nxt.seq, list(nxt.ned_m))
+            return None
+        if wp.land or m.on_goal == "land":
+            self._issue(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), "land")
+            return self._finish("goal", f"mission complete ({len(wps)} waypoints); land")
+        self._request_hold()
+        return self._finish("goal", f"mission complete ({len(wps)} waypoints); hold")
 
     def _decide(self, rf: ReceivedFrame, st) -> None:
         frame = rf.frame
@@ -378,6 +440,8 @@ class Companion:
             log.error("event=hold_request_failed error=%s", exc)
 
     def _finish(self, outcome: str, reason: str) -> FlightResult:
+        if self.mission is not None:
+            self.mission.close()
         # a Hold or Land we just asked for: see it acknowledged (we no longer command)
         deadline = time.monotonic() + self.cfg.link.command_timeout_s * self.cfg.link.command_retries
         while self._pending is not None and time.monotonic() < deadline:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import threading
 import time
 from collections import deque
@@ -50,6 +51,10 @@ class AutopilotState:
     position_time: float = -math.inf
     landed_state: int = 0
     statustext: deque = field(default_factory=lambda: deque(maxlen=64))
+    #: HOME_POSITION as (lat deg, lon deg, alt m AMSL, (x, y, z) local NED), or None
+    home: tuple | None = None
+    #: MISSION_CURRENT (seq, total) and when it last changed
+    mission_current: tuple[int, int] | None = None
 
     @property
     def mode(self) -> str:
@@ -81,6 +86,8 @@ class MavlinkLink:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.rx_errors = 0
+        #: mission-protocol replies for :class:`companion.mission.MissionClient` (bounded)
+        self.mission_inbox: queue.Queue = queue.Queue(maxsize=1000)
         self.signature_rejects = 0
         self.signing = signing_key is not None
         if signing_key is not None:
@@ -185,6 +192,20 @@ class MavlinkLink:
                     st.position_time = now
         elif t == "EXTENDED_SYS_STATE":
             st.landed_state = int(msg.landed_state)
+        elif t == "HOME_POSITION":
+            vals = (msg.latitude, msg.longitude, msg.altitude, msg.x, msg.y, msg.z)
+            if all(math.isfinite(v) for v in vals):
+                with self._state_lock:
+                    st.home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3,
+                               (float(msg.x), float(msg.y), float(msg.z)))
+        elif t == "MISSION_CURRENT":
+            with self._state_lock:
+                st.mission_current = (int(msg.seq), int(msg.total))
+            self._to_mission(msg)
+        elif t in ("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK"):
+            if getattr(msg, "target_system", 0) in (0, self.conn.mav.srcSystem) and \
+                    getattr(msg, "target_component", 0) in (0, self.conn.mav.srcComponent):
+                self._to_mission(msg)
         elif t == "COMMAND_ACK":
             with self._ack_cv:
                 self._acks[int(msg.command)] = (int(msg.result), now)
@@ -194,6 +215,16 @@ class MavlinkLink:
             st.statustext.append((now, int(msg.severity), text.rstrip("\x00")))
             log.info("event=statustext severity=%d text=%r", msg.severity, text)
 
+    def _to_mission(self, msg) -> None:
+        try:
+            self.mission_inbox.put_nowait(msg)
+        except queue.Full:  # nobody is reading (no --goal mission) or a flood: drop the oldest
+            try:
+                self.mission_inbox.get_nowait()
+                self.mission_inbox.put_nowait(msg)
+            except (queue.Empty, queue.Full):
+                pass
+
     # -- queries --------------------------------------------------------------------
     def snapshot(self) -> AutopilotState:
         with self._state_lock:
@@ -201,7 +232,8 @@ class MavlinkLink:
             return AutopilotState(st.sysid, st.compid, st.autopilot, st.heartbeat_time, st.custom_mode,
                                   st.base_mode, st.armed, st.yaw_ned_rad, st.attitude_time,
                                   st.position_ned_m.copy(), st.velocity_ned_m_s.copy(), st.position_time,
-                                  st.landed_state, deque(st.statustext, maxlen=64))
+                                  st.landed_state, deque(st.statustext, maxlen=64), st.home,
+                                  st.mission_current)
 
     def wait_heartbeat(self, timeout_s: float) -> AutopilotState:
         deadline = time.monotonic() + timeout_s
@@ -271,6 +303,12 @@ class MavlinkLink:
         self._send(self.conn.mav.obstacle_distance_send, int(time_usec), od.sensor_type,
                    [int(v) for v in od.distances_cm], od.increment_deg, od.min_distance_cm,
                    od.max_distance_cm, float(od.increment_f_deg), float(od.angle_offset_deg), od.frame)
+
+    def send_mission(self, name: str, *fields) -> None:
+        """A mission-protocol message to the autopilot: ``send_mission("mission_request_list", 0)``
+        sends MISSION_REQUEST_LIST(target, mission_type 0)."""
+        st = self.state
+        self._send(getattr(self.conn.mav, f"{name}_send"), st.sysid or 1, st.compid or 1, *fields)
 
     def send_statustext(self, text: str, severity: int = mavlink2.MAV_SEVERITY_INFO) -> None:
         self._send(self.conn.mav.statustext_send, severity, text[:50].encode())

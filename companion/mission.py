@@ -1,0 +1,149 @@
+"""``--goal mission``: the autopilot's mission, kept current in a background thread.
+
+:class:`MissionClient` downloads the mission (MISSION_REQUEST_LIST → MISSION_COUNT →
+MISSION_REQUEST_INT per item → MISSION_ITEM_INT, then MISSION_ACK), converts it to local
+NED waypoints with the home position (:mod:`companion.core.mission`), and downloads it again
+whenever MISSION_CURRENT's item count changes and every ``refresh_s`` (an upload of the same
+length is caught by the periodic check), so a mission uploaded in flight moves the goal.
+The control loop reads :meth:`snapshot` and never waits on the link.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+from companion.core.mission import Home, MissionItem, Waypoint, waypoints
+from companion.link import MavlinkLink
+
+log = logging.getLogger(__name__)
+MISSION = 0
+
+
+class MissionDownloadError(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class MissionSnapshot:
+    version: int = 0  # bumped whenever the waypoints change
+    waypoints: tuple[Waypoint, ...] = ()
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    error: str | None = None
+
+
+class MissionClient:
+    def __init__(self, link: MavlinkLink, refresh_s: float = 2.0, timeout_s: float = 0.5, retries: int = 4) -> None:
+        self.link = link
+        self.refresh_s = refresh_s
+        self.timeout_s = timeout_s
+        self.retries = retries
+        self._lock = threading.Lock()
+        self._snap = MissionSnapshot()
+        self._items: list[MissionItem] | None = None
+        self._home_used: tuple | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.downloads = 0
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="mission", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def snapshot(self) -> MissionSnapshot:
+        with self._lock:
+            return self._snap
+
+    def set_current(self, seq: int) -> None:
+        """Tell the autopilot (and so the ground station) which item we fly now."""
+        self.link.send_mission("mission_set_current", int(seq))
+
+    # -- the thread -----------------------------------------------------------------
+    def _run(self) -> None:
+        last_total: int | None = None
+        next_refresh = 0.0
+        while not self._stop.is_set():
+            st = self.link.snapshot()
+            total = st.mission_current[1] if st.mission_current else None
+            now = time.monotonic()
+            due = now >= next_refresh or (total is not None and total != last_total) or (
+                st.home is not None and st.home != self._home_used and self._items is not None)
+            if st.sysid and due:
+                last_total = total
+                next_refresh = now + self.refresh_s
+                try:
+                    items = self.download()
+                    self._publish(items, st.home)
+                except MissionDownloadError as exc:
+                    log.warning("event=mission_download_failed error=%s", exc)
+                    with self._lock:
+                        self._snap = MissionSnapshot(self._snap.version, self._snap.waypoints,
+                                                     self._snap.notes, str(exc))
+            self._stop.wait(0.1)
+
+    def _publish(self, items: list[MissionItem], home_raw: tuple | None) -> None:
+        home = None if home_raw is None else Home(home_raw[0], home_raw[1], home_raw[2], tuple(home_raw[3]))
+        if items == self._items and home_raw == self._home_used:
+            return
+        wps, notes = waypoints(items, home)
+        self._items, self._home_used = items, home_raw
+        with self._lock:
+            changed = tuple(wps) != self._snap.waypoints
+            version = self._snap.version + int(changed)
+            self._snap = MissionSnapshot(version, tuple(wps), tuple(notes), None)
+        if changed:
+            log.info("event=mission_loaded version=%d waypoints=%d items=%d notes=%s", version, len(wps),
+                     len(items), list(notes))
+
+    def _expect(self, types: tuple[str, ...], cond=lambda m: True):
+        deadline = time.monotonic() + self.timeout_s
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                m = self.link.mission_inbox.get(timeout=left)
+            except queue.Empty:
+                return None
+            if m.get_type() in types and cond(m):
+                return m
+        return None
+
+    def download(self) -> list[MissionItem]:
+        """One complete download (raises :class:`MissionDownloadError`)."""
+        inbox = self.link.mission_inbox
+        while not inbox.empty():
+            try:
+                inbox.get_nowait()
+            except queue.Empty:
+                break
+        for _ in range(self.retries):
+            self.link.send_mission("mission_request_list", MISSION)
+            cnt = self._expect(("MISSION_COUNT",), lambda m: getattr(m, "mission_type", 0) == MISSION)
+            if cnt is not None:
+                break
+        else:
+            raise MissionDownloadError("no MISSION_COUNT answer to MISSION_REQUEST_LIST")
+        items: list[MissionItem] = []
+        for seq in range(int(cnt.count)):
+            for _ in range(self.retries):
+                self.link.send_mission("mission_request_int", seq, MISSION)
+                m = self._expect(("MISSION_ITEM_INT", "MISSION_ACK"), lambda m, s=seq: m.get_type() == "MISSION_ACK"
+                                 or m.seq == s)
+                if m is not None and m.get_type() == "MISSION_ACK":
+                    raise MissionDownloadError(f"autopilot ended the download at item {seq} (MISSION_ACK {m.type})")
+                if m is not None:
+                    items.append(MissionItem(int(m.seq), int(m.frame), int(m.command), float(m.param1),
+                                             float(m.param2), float(m.param3), float(m.param4), int(m.x),
+                                             int(m.y), float(m.z)))
+                    break
+            else:
+                raise MissionDownloadError(f"no MISSION_ITEM_INT {seq} after {self.retries} requests")
+        self.link.send_mission("mission_ack", 0, MISSION)  # MAV_MISSION_ACCEPTED
+        self.downloads += 1
+        return items
