@@ -153,6 +153,14 @@ class MissionServer:
             return self.set_current(int(msg.seq))
         return []
 
+    def preload_local(self, points_ned_m: list[tuple[float, float, float]]) -> None:
+        """Store NAV_WAYPOINTs at local NED points (the episode goal, ``--goal-mission``)."""
+        self.items = [Item(i, MSG.MAV_FRAME_LOCAL_NED, MSG.MAV_CMD_NAV_WAYPOINT, int(i == 0), 1, 0.0, 0.0, 0.0,
+                           math.nan, round(n * 1e4), round(e * 1e4), float(d))
+                      for i, (n, e, d) in enumerate(points_ned_m)]
+        self.current = 0
+        self.version += 1
+
     def set_current(self, seq: int) -> list[Outgoing]:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT; an invalid index changes nothing."""
         if not 0 <= seq < len(self.items):

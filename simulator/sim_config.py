@@ -87,6 +87,8 @@ class EpisodeConfig(_Frozen):
     split: Literal["train", "validation", "test"] = "test"
     max_decisions: int = Field(1000, gt=0)
     exit_after_episode: bool = False
+    goal_mission: bool = Field(False, description="preload the episode goal as a one-waypoint mission "
+                                                  "(LOCAL_NED), for `companion --goal mission`")
     outcome_json: Path | None = None
 
     @field_validator("scenario")

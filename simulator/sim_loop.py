@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from companion.core import frames
+from companion.core.errors import ConfigError
 from companion.core.signing import load_signing_key
 from companion.core.spec import LIDAR
 from simulator.autopilot import Autopilot, ControlOutput, VehicleSample
@@ -80,6 +81,10 @@ class SimRunner:
         a = cfg.autopilot
         self.origin = GeoOrigin(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_amsl_m)
         self.mission = MissionServer()
+        if e.goal_mission:
+            if self.episode is None:
+                raise ConfigError("episode.goal_mission: scenario 'empty' has no goal")
+            self.mission.preload_local([tuple(frames.enu_to_ned(self.episode.goal_enu_m))])
         self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz, mission=self.mission)
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,

@@ -37,6 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--instance", type=int, help="static layout seed [0]")
     g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles [0]")
     g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream [test]")
+    g.add_argument("--goal-mission", action="store_true", default=None,
+                   help="preload the episode's goal as a one-waypoint mission (companion --goal mission)")
     g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM)")
     g.add_argument("--exit-after-episode", action="store_true", default=None,
                    help="exit 0 once the outcome is written")
@@ -64,7 +66,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     sections = {
         "episode": {"scenario": args.scenario, "instance": args.instance, "episode_seed": args.episode_seed,
                     "split": args.split, "outcome_json": args.outcome_json,
-                    "exit_after_episode": args.exit_after_episode},
+                    "exit_after_episode": args.exit_after_episode, "goal_mission": args.goal_mission},
         "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
                   "signing_key": args.signing_key},
         "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
