@@ -16,8 +16,9 @@ rounds is kept and the network is trained on it with
   (normalised by the returns' standard deviation), so PPO starts with a useful baseline.
 
 Training sees episodes in chunks of ``seq_len`` steps; each chunk starts from the LSTM
-state the learner had at that step when the data was collected (as RecurrentPPO does
-with its rollout buffer), so the LSTM learns on states it will meet in flight.
+state the *current* network has at that step: before every epoch the states are recomputed
+by running each episode from its start (:func:`refresh_states`), so the LSTM learns on
+states it will meet in flight, not on stale ones from the network that collected the data.
 
 Writes to ``--out`` (default ``runs/pretrain``): ``resume/`` (a train-state directory whose
 config is the PPO fine-tuning config: continue with ``uav-train --resume <out>/resume``),
@@ -79,9 +80,10 @@ class PretrainConfig(BaseModel):
     expert_fraction: tuple[float, ...] = Field(
         (1.0, 0.5, 0.25, 0.0), description="probability an episode is flown by the expert, per round")
     epochs_per_round: tuple[int, ...] = (2, 1, 1, 1)
-    seq_len: int = Field(128, ge=1, description="BPTT chunk length")
+    seq_len: int = Field(32, ge=1, description="BPTT chunk length")
+    refresh_states: bool = Field(True, description="recompute the chunks' initial LSTM states before each epoch")
     batch_sequences: int = Field(16, ge=1, description="chunks per gradient step")
-    learning_rate: float = Field(3e-4, gt=0.0, lt=1.0)
+    learning_rate: float = Field(5e-4, gt=0.0, lt=1.0)
     value_coef: float = Field(0.5, ge=0.0)
     gamma: float = Field(0.99, gt=0.0, le=1.0)
     max_grad_norm: float = Field(1.0, gt=0.0)
@@ -196,8 +198,9 @@ def _obs_tensors(obs: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
 @torch.no_grad()
 def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
             expert_fraction: float, cfg: PretrainConfig, rng: np.random.Generator
-            ) -> tuple[list[Chunk], RoundStats]:
-    """Fly ``steps`` env steps over ``envs``; every step labelled by that env's expert."""
+            ) -> tuple[list[list[Chunk]], RoundStats]:
+    """Fly ``steps`` env steps over ``envs``; every step labelled by that env's expert.
+    Returns the data as episodes, each a list of consecutive chunks."""
     policy.set_training_mode(False)
     n = len(envs)
     hidden = policy.lstm_actor.hidden_size
@@ -208,7 +211,7 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
         _begin(expert, env)
     episodes = [_Episode(bool(rng.random() < expert_fraction)) for _ in envs]
     starts = torch.ones(n)
-    chunks: list[Chunk] = []
+    chunks: list[list[Chunk]] = []
     outcomes: list[tuple[bool, str]] = []
     for _ in range(math.ceil(steps / n)):
         obs_t = _obs_tensors(obs)
@@ -228,7 +231,7 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
             obs[i], reward, terminated, truncated, info = env.step(action)
             ep.reward.append(float(reward))
             if terminated or truncated:
-                chunks.extend(ep.chunks(cfg.seq_len, cfg.gamma))
+                chunks.append(ep.chunks(cfg.seq_len, cfg.gamma))
                 outcomes.append((ep.expert_driven, str(info["outcome"])))
                 obs[i] = env.reset()[0]
                 _begin(experts[i], env)
@@ -239,10 +242,10 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
     # unfinished episodes: keep their steps as data (returns truncated at the cut)
     for ep in episodes:
         if ep.reward:
-            chunks.extend(ep.chunks(cfg.seq_len, cfg.gamma))
+            chunks.append(ep.chunks(cfg.seq_len, cfg.gamma))
     learner_runs = [o for e, o in outcomes if not e]
     stats = RoundStats(
-        steps=int(sum(len(c) for c in chunks)), episodes=len(outcomes),
+        steps=int(sum(len(c) for ep in chunks for c in ep)), episodes=len(outcomes),
         expert_episodes=sum(e for e, _ in outcomes),
         success_rate=float(np.mean([o == "goal" for _, o in outcomes])) if outcomes else float("nan"),
         collision_rate=float(np.mean([o == "collision" for _, o in outcomes])) if outcomes else float("nan"),
@@ -289,9 +292,41 @@ def policy_outputs(policy: Any, batch: dict[str, torch.Tensor]) -> tuple[torch.T
     return mean, value
 
 
-def train_epochs(policy: Any, chunks: list[Chunk], epochs: int, cfg: PretrainConfig,
+@torch.no_grad()
+def refresh_states(policy: Any, episodes: list[list[Chunk]], seq_len: int) -> None:
+    """Recompute every chunk's initial LSTM state with the *current* network (R2D2's
+    "stored state" made fresh): run each episode's chunks in order from the zero state. The
+    states stored at collection time come from an older network; training on them teaches
+    the LSTM to start from states it will never produce in flight."""
+    policy.set_training_mode(False)
+    hidden = policy.lstm_actor.hidden_size
+    n = len(episodes)
+    states = [torch.zeros(1, n, hidden) for _ in range(4)]
+    longest = max((len(e) for e in episodes), default=0)
+    for k in range(longest):
+        idx = [i for i, e in enumerate(episodes) if len(e) > k]
+        chunks = [episodes[i][k] for i in idx]
+        sel = torch.tensor(idx)
+        for c, i in zip(chunks, idx, strict=True):
+            c.h0 = np.stack([states[j][0, i].numpy() for j in range(4)]).astype(np.float32)
+        if k + 1 == longest:
+            break
+        b = _batch(chunks, seq_len)
+        features = policy.extract_features({"lidar": b["lidar"], "state": b["state"]}, policy.features_extractor)
+        seq = features.reshape(len(idx), seq_len, -1).swapaxes(0, 1)
+        for lstm, (hj, cj) in ((policy.lstm_actor, (0, 1)), (policy.lstm_critic, (2, 3))):
+            h0 = states[hj][:, sel].contiguous()
+            c0 = states[cj][:, sel].contiguous()
+            _, (h1, c1) = lstm(seq, (h0, c0))  # a short last chunk's state is never used
+            states[hj][:, sel] = h1
+            states[cj][:, sel] = c1
+
+
+def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: PretrainConfig,
                  rng: np.random.Generator) -> dict[str, float]:
-    """``epochs`` passes over ``chunks``; returns the last epoch's mean losses."""
+    """``epochs`` passes over the data (each after :func:`refresh_states`); returns the last
+    epoch's mean losses."""
+    chunks = [c for e in episodes for c in e]
     if not chunks or epochs == 0:
         return {}
     policy.set_training_mode(True)
@@ -302,6 +337,12 @@ def train_epochs(policy: Any, chunks: list[Chunk], epochs: int, cfg: PretrainCon
     ret_mean, ret_std = float(all_ret.mean()), float(all_ret.std()) + 1e-6
     stats: dict[str, float] = {}
     for epoch in range(epochs):
+        if cfg.refresh_states:
+            t_r = time.perf_counter()
+            refresh_states(policy, episodes, cfg.seq_len)
+            policy.set_training_mode(True)
+            logger.info("pretrain refreshed LSTM states of %d chunks in %.1f s", len(chunks),
+                        time.perf_counter() - t_r)
         order = rng.permutation(len(chunks))
         sums = {"actor_mse": 0.0, "value_mse_norm": 0.0}
         batches = 0
@@ -356,7 +397,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
         raise ConfigError("pretrain.variant: the DAgger warm start needs an LSTM variant")
     policy = model.policy
     experts = [_expert(cfg.expert) for _ in envs]
-    data: list[Chunk] = []
+    data: list[list[Chunk]] = []
     rounds: list[dict[str, Any]] = []
     try:
         for k, (steps, frac, epochs) in enumerate(zip(cfg.steps_per_round, cfg.expert_fraction,
@@ -371,7 +412,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
             losses = train_epochs(policy, data, epochs, cfg, rng)
             t2 = time.perf_counter()
             record: dict[str, Any] = {"round": k, "expert_fraction": frac, "collected": vars(cstats),
-                                      "dataset_steps": int(sum(len(c) for c in data)),
+                                      "dataset_steps": int(sum(len(c) for e in data for c in e)),
                                       "losses": losses, "collect_s": t1 - t0, "train_s": t2 - t1}
             with torch.no_grad():
                 policy.log_std.fill_(cfg.init_log_std)

@@ -62,15 +62,17 @@ def test_collection_labels_with_the_expert_and_training_fits_it() -> None:
 
     torch.manual_seed(0)
     cfg = load_pretrain_config(None, ["seq_len=16", "batch_sequences=8", "learning_rate=0.001"])
+    # (refresh_states on by default: each epoch starts from the current network's states)
     policy = build_policy(variant_spec("proposed"))
     envs = [gym.make("UAVNav-v0", scenario="empty", instance=None, split="train", max_steps=60)
             for _ in range(2)]
     rng = np.random.default_rng(0)
     try:
-        chunks, stats = collect(policy, envs, [make_policy("goal-shield") for _ in envs], 240, 1.0, cfg, rng)
+        episodes, stats = collect(policy, envs, [make_policy("goal-shield") for _ in envs], 240, 1.0, cfg, rng)
     finally:
         for e in envs:
             e.close()
+    chunks = [c for e in episodes for c in e]
     assert stats.steps == sum(len(c) for c in chunks) >= 240
     assert all(len(c) <= 16 for c in chunks)
     # the label is the expert's action on the observation stored with it
@@ -87,8 +89,27 @@ def test_collection_labels_with_the_expert_and_training_fits_it() -> None:
             return float((((mean - b["target"]) ** 2).sum(-1) * b["mask"]).sum() / b["mask"].sum())
 
     before = mse()
-    train_epochs(policy, chunks, 6, cfg, rng)
+    train_epochs(policy, episodes, 6, cfg, rng)
     assert mse() < 0.5 * before
+
+    # refreshed states are what the current network carries into each chunk
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+    from policies.imitation import refresh_states
+
+    ep = max(episodes, key=len)
+    assert len(ep) >= 3
+    refresh_states(policy, episodes, cfg.seq_len)
+    z = torch.zeros(1, 1, policy.lstm_actor.hidden_size)
+    st = RNNStates((z, z.clone()), (z.clone(), z.clone()))
+    with torch.no_grad():
+        for t in range(2 * cfg.seq_len):
+            c = ep[t // cfg.seq_len]
+            obs = {"lidar": torch.from_numpy(c.lidar[t % cfg.seq_len][None]),
+                   "state": torch.from_numpy(c.state[t % cfg.seq_len][None])}
+            _, _, _, st = policy(obs, st, torch.tensor([float(t == 0)]), deterministic=True)
+    np.testing.assert_allclose(ep[2].h0[0], st.pi[0][0, 0].numpy(), atol=1e-5)
+    np.testing.assert_allclose(ep[2].h0[3], st.vf[1][0, 0].numpy(), rtol=1e-5, atol=1e-4)
 
 
 @pytest.mark.slow
