@@ -44,7 +44,7 @@ class Row:
 
 
 def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int],
-                     weights: str | None) -> list[Row]:
+                     weights: str | None, perturb: dict | None = None) -> list[Row]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -54,7 +54,8 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
 
     torch.set_num_threads(1)
     policy = make_policy(method, weights)
-    env = UAVNavEnv(scenario=scenario, split="test", frame_stack=getattr(policy, "frames", 2) == 2)
+    env = UAVNavEnv(scenario=scenario, split="test", frame_stack=getattr(policy, "frames", 2) == 2,
+                    **(perturb or {}))
     rows = []
     try:
         for seed in seeds:
@@ -66,7 +67,8 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     return rows
 
 
-def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None) -> list[Row]:
+def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None,
+                   perturb: dict | None = None) -> list[Row]:
     from simulator.fly import fly
 
     rows = []
@@ -213,6 +215,13 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap.add_argument("--weights", default=None, help="weights for 'proposed' (default: shipped)")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
     ap.add_argument("--out", type=Path, help="directory for episodes.csv and summary.json")
+    g = ap.add_argument_group("robustness (in-process only)")
+    g.add_argument("--lidar-noise", type=float, default=0.0, metavar="SIGMA_M",
+                   help="Gaussian range noise on every return, sigma in metres")
+    g.add_argument("--lidar-dropout", type=float, default=0.0, metavar="FRACTION",
+                   help="fraction of rays whose return is lost (reads as no return)")
+    g.add_argument("--control-delay-ms", type=float, default=0.0, metavar="MS",
+                   help="setpoint transport delay (physics-tick resolution, 4.2 ms)")
     ap.add_argument("--ray", metavar="ADDRESS", default=None,
                     help="fan out over a Ray cluster: its address, 'auto' (the running cluster) or "
                          "'local' (start one on this machine with --workers CPUs); default: a local "
@@ -228,6 +237,19 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
         if t not in ("inprocess", "mavlink"):
             print(f"uav-eval: --transport: unknown transport {t!r}", file=sys.stderr)
             return 2
+    perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
+                                 ("control_delay_ms", args.control_delay_ms)) if v}
+    if perturb and "mavlink" in transports:
+        print("uav-eval: --lidar-noise/--lidar-dropout/--control-delay-ms apply to --transport inprocess only",
+              file=sys.stderr)
+        return 2
+    try:
+        from simulator.env import EnvConfig
+
+        EnvConfig(**perturb)
+    except Exception as exc:  # pydantic names the bad value
+        print(f"uav-eval: bad perturbation: {exc}", file=sys.stderr)
+        return 2
     seeds = list(range(args.episodes))
     jobs = [(t, m, s, i, chunk) for t in transports for m in methods for s in scenarios
             for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers))
@@ -238,7 +260,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     bar = tqdm(total=len(jobs) and sum(len(j[4]) for j in jobs), unit="ep", disable=args.no_progress,
                file=sys.stderr)
     calls = [(_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, sc, i, [int(x) for x in chunk],
-              args.weights) for t, m, sc, i, chunk in jobs]
+              args.weights, perturb) for t, m, sc, i, chunk in jobs]
     try:
         for part in (_ray_map(calls, args.ray, args.workers) if args.ray else _pool_map(calls, args.workers)):
             rows += part
@@ -250,6 +272,10 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     bar.close()
     rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
     summary = summarize(rows)
+    condition = {"lidar_noise_m": args.lidar_noise, "lidar_dropout": args.lidar_dropout,
+                 "control_delay_ms": args.control_delay_ms}
+    for srow in summary:
+        srow.update(condition)
     _table(summary, out)
     agree = agreement(rows) if len(transports) > 1 else []
     for a in agree:
@@ -268,7 +294,8 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
             for r in rows:
                 w.writerow(asdict(r))
         (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree,
-                                                                "mcnemar": tests}, indent=2))
+                                                                "mcnemar": tests, "condition": condition},
+                                                               indent=2))
     if args.figures:
         _figures(args.figures, summary, methods, scenarios, args.weights, out)
     if args.json:

@@ -15,6 +15,12 @@ rounds is kept and the network is trained on it with
 * the critic regressed on the discounted Monte-Carlo return of the flown episode
   (normalised by the returns' standard deviation), so PPO starts with a useful baseline.
 
+The executed action carries Gaussian noise (``action_noise``, DART, Laskey et al. 2017)
+while the label stays the expert's clean action. Without it the observation's previous
+action equals the previous label on expert-driven steps, and the network learns to copy it
+(the "copycat" shortcut of behaviour cloning with action history): a low training loss,
+and in closed loop a policy that repeats itself instead of following the goal.
+
 Training sees episodes in chunks of ``seq_len`` steps; each chunk starts from the LSTM
 state the *current* network has at that step: before every epoch the states are recomputed
 by running each episode from its start (:func:`refresh_states`), so the LSTM learns on
@@ -88,6 +94,9 @@ class PretrainConfig(BaseModel):
     gamma: float = Field(0.99, gt=0.0, le=1.0)
     max_grad_norm: float = Field(1.0, gt=0.0)
     init_log_std: float = Field(-1.0, description="log std of the Gaussian handed to PPO")
+    action_noise: float = Field(
+        0.3, ge=0.0, le=2.0, description="std of Gaussian noise on the executed action (DART); the label "
+                                         "stays clean. Breaks the copy-the-previous-action shortcut")
     max_episode_steps: int = Field(1000, gt=0)
     seed: int = Field(0, ge=0)
     torch_threads: int = Field(2, ge=1, le=64)
@@ -228,6 +237,8 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
             ep.state.append(obs[i]["state"].astype(np.float32))
             ep.target.append(label)
             action = label if ep.expert_driven else learner[i]
+            if cfg.action_noise > 0.0:
+                action = np.clip(action + rng.normal(0.0, cfg.action_noise, 3), -1.0, 1.0)
             obs[i], reward, terminated, truncated, info = env.step(action)
             ep.reward.append(float(reward))
             if terminated or truncated:

@@ -5,6 +5,8 @@
         --methods proposed,goal-shield,apf,rrt-dwa --out docs/figures/trajectories-d.png
     uav-plot training --logs runs/proposed/logs/progress.csv --out docs/figures/training.png
     uav-plot bars --summary docs/results/summary.json --out docs/figures/success.png
+    uav-plot robustness --axis lidar_noise_m --summary n0/summary.json --summary n05/summary.json \
+        --out docs/figures/robustness-noise.png
 
 ``lidar`` is paper Fig. 1 (the two stacked pooled frames as heatmaps, layers × sectors);
 ``trajectories`` Fig. 11 (top view of one episode flown by each method, static cylinders
@@ -229,6 +231,37 @@ def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> 
     return _save(fig, out)
 
 
+ROBUSTNESS_AXES = {"lidar_noise_m": "LiDAR range noise σ (m)", "lidar_dropout": "lost returns (fraction)",
+                   "control_delay_ms": "control delay (ms)"}
+
+
+def plot_robustness(summaries: Sequence[Sequence[dict[str, Any]]], out: Path, axis: str) -> Path:
+    """Success rate against one perturbation, a line per method (and scenario if several)."""
+    plt = _pyplot()
+    if axis not in ROBUSTNESS_AXES:
+        raise CompanionError(f"uav-plot robustness: --axis must be one of {', '.join(ROBUSTNESS_AXES)}")
+    series: dict[str, list[tuple[float, float, float]]] = {}
+    for rows in summaries:
+        by: dict[str, list[dict[str, Any]]] = {}
+        for r in rows:
+            by.setdefault(r["method"], []).append(r)
+        for method, rs in by.items():  # averaged over the scenarios of that run
+            x = float(rs[0].get(axis, 0.0))
+            series.setdefault(method, []).append((x, float(np.mean([r["success_rate"] for r in rs])),
+                                                  float(np.mean([r.get("success_std", 0.0) for r in rs]))))
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for method, pts in series.items():
+        pts.sort()
+        xs, ys, es = zip(*pts, strict=True)
+        ax.errorbar(xs, [100 * y for y in ys], yerr=[100 * e for e in es], marker="o", capsize=3, label=method)
+    ax.set_xlabel(ROBUSTNESS_AXES[axis])
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out)
+
+
 def _save(fig: Any, out: Path) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -256,6 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     tp.add_argument("--logs", type=Path, action="append", required=True, help="progress.csv (repeatable)")
     tp.add_argument("--label", action="append", help="legend label per --logs")
     tp.add_argument("--out", type=Path, required=True)
+    rp = sub.add_parser("robustness")
+    rp.add_argument("--summary", type=Path, action="append", required=True,
+                    help="summary.json of one uav-eval run per perturbation level (repeatable)")
+    rp.add_argument("--axis", default="lidar_noise_m", choices=["lidar_noise_m", "lidar_dropout", "control_delay_ms"])
+    rp.add_argument("--out", type=Path, required=True)
     bp = sub.add_parser("bars")
     bp.add_argument("--summary", type=Path, required=True, help="uav-eval --out's summary.json")
     bp.add_argument("--out", type=Path, required=True)
@@ -279,6 +317,15 @@ def main(argv: list[str] | None = None) -> int:
             if args.label and len(args.label) != len(args.logs):
                 raise CompanionError("uav-plot training: give one --label per --logs")
             path = plot_training(args.logs, args.out, args.label)
+        elif args.cmd == "robustness":
+            runs = []
+            for f in args.summary:
+                try:
+                    data = json.loads(f.read_text())
+                except (OSError, json.JSONDecodeError) as exc:
+                    raise CompanionError(f"uav-plot: cannot read {f}: {exc}") from exc
+                runs.append(data["summary"] if isinstance(data, dict) else data)
+            path = plot_robustness(runs, args.out, args.axis)
         else:
             try:
                 data = json.loads(args.summary.read_text())

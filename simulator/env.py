@@ -11,6 +11,7 @@ the same code the flight service runs.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from time import perf_counter
 from typing import Any, ClassVar, Literal
 
@@ -63,6 +64,12 @@ class EnvConfig(BaseModel):
     reward_terms_in_info: bool = False
     timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
+    # robustness evaluation (the paper's future work): perturb what the policy sees and does
+    lidar_noise_m: float = Field(0.0, ge=0.0, le=1.0, description="Gaussian range noise (sigma, m) on returns")
+    lidar_dropout: float = Field(0.0, ge=0.0, le=1.0, description="fraction of rays whose return is lost "
+                                                                  "(read as no return: max range)")
+    control_delay_ms: float = Field(0.0, ge=0.0, le=1000.0, description="setpoint transport delay, "
+                                                                        "applied at physics-tick resolution")
 
 
 class UAVNavEnv(gym.Env):
@@ -101,6 +108,10 @@ class UAVNavEnv(gym.Env):
         self._layouts: dict[tuple[str, int], StaticLayout] = {}
         self.timings: dict[str, float] = dict.fromkeys(("physics", "lidar", "observation", "shield", "reward"), 0.0)
         self.episode: Episode | None = None
+        self._perturbed = cfg.lidar_noise_m > 0.0 or cfg.lidar_dropout > 0.0
+        self._delay_ticks = round(cfg.control_delay_ms * 1e-3 * cfg.physics_hz)
+        self._pending: deque[np.ndarray] = deque()
+        self._noise_rng = np.random.default_rng(0)
         self._reset_counters()
 
     # -- configuration --------------------------------------------------------------
@@ -180,15 +191,33 @@ class UAVNavEnv(gym.Env):
         self._reset_counters()
         self.core.reset()
         self._prev_action = np.zeros(3)
+        self._noise_rng = np.random.default_rng([episode_seed, instance, 0x5E75])
+        self._pending = deque([np.zeros(3)] * self._delay_ticks)
         obs = self._observe()
         info = {"scenario": cfg.name, "instance": instance, "episode_seed": episode_seed}
         return obs, info
+
+    def _perturb(self, ranges: np.ndarray) -> np.ndarray:
+        """Range noise and lost returns (robustness evaluation); seeded per episode."""
+        cfg = self.config
+        rng = self._noise_rng
+        lo, hi = LIDAR.min_range_m, LIDAR.max_range_m
+        r = ranges.copy()
+        hit = r < hi
+        if cfg.lidar_noise_m > 0.0:
+            r[hit] = np.clip(r[hit] + rng.normal(0.0, cfg.lidar_noise_m, int(hit.sum())), lo, hi)
+        if cfg.lidar_dropout > 0.0:
+            r[rng.random(r.shape) < cfg.lidar_dropout] = hi
+        return r
 
     def _observe(self) -> dict[str, np.ndarray]:
         t0 = perf_counter() if self.config.timing else 0.0
         snap = self.world.snapshot()
         self._position = snap.position_enu_m
-        ranges = quantize_mm(self.lidar.scan(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles))
+        ranges = self.lidar.scan(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles)
+        if self._perturbed:
+            ranges = self._perturb(ranges)
+        ranges = quantize_mm(ranges)
         if self.config.timing:
             t1 = perf_counter()
             self.timings["lidar"] += t1 - t0
@@ -220,7 +249,10 @@ class UAVNavEnv(gym.Env):
             self.shield_correction_total += cmd.shield_correction_m_s
         v_enu = frames.heading_to_enu(cmd.velocity_heading_m_s, self._yaw_enu)
         pos_before = self._position
-        hit = self.world.step(v_enu, self.substeps, altitude_band=self._band)
+        if self._delay_ticks:
+            hit = self._step_delayed(v_enu)
+        else:
+            hit = self.world.step(v_enu, self.substeps, altitude_band=self._band)
         if timing:
             self.timings["physics"] += perf_counter() - t0
         obs = self._observe()
@@ -271,6 +303,16 @@ class UAVNavEnv(gym.Env):
                 shield_correction_total=self.shield_correction_total,
             )
         return obs, float(terms.total), terminated, truncated, info
+
+    def _step_delayed(self, v_enu: np.ndarray):
+        """Each tick flies the command sent ``control_delay_ms`` earlier (hover before the first)."""
+        hit = None
+        for _ in range(self.substeps):
+            self._pending.append(v_enu)
+            hit = self.world.step(self._pending.popleft(), 1, altitude_band=self._band)
+            if hit is not None:
+                break
+        return hit
 
     @property
     def position_enu_m(self) -> np.ndarray:
