@@ -15,6 +15,12 @@ rounds is kept and the network is trained on it with
 * the critic regressed on the discounted Monte-Carlo return of the flown episode
   (normalised by the returns' standard deviation), so PPO starts with a useful baseline.
 
+The fused layer after the CNN sees 5,760 LiDAR features and 15 state values (goal, velocity,
+previous action, aux) under one default initialisation, so the goal starts as a whisper: a
+clone trained that way flew "forward-ish" whatever the goal said (seen: goal behind → full
+speed ahead; goal above → no climb). ``state_init_gain`` scales the state columns of that
+layer's initial weights (an initialisation only; architecture and parameter count unchanged).
+
 The executed action carries Gaussian noise (``action_noise``, DART, Laskey et al. 2017)
 while the label stays the expert's clean action. Without it the observation's previous
 action equals the previous label on expert-driven steps, and the network learns to copy it
@@ -100,6 +106,10 @@ class PretrainConfig(BaseModel):
     max_episode_steps: int = Field(1000, gt=0)
     seed: int = Field(0, ge=0)
     torch_threads: int = Field(2, ge=1, le=64)
+    state_init_gain: float = Field(
+        10.0, gt=0.0, le=100.0,
+        description="scale of the initial weights from the 15 state inputs into the first fused layer; "
+                    "beside 5,760 CNN features they start too small for BC to find the goal (see module doc)")
     validation: bool = Field(True, description="fly the uav-train validation set after each round")
 
     @model_validator(mode="after")
@@ -383,6 +393,15 @@ def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: Pre
     return stats
 
 
+def scale_state_inputs(policy: Any, gain: float) -> None:
+    """Multiply the initial weights from the state vector into the extractor's first fused
+    layer by ``gain``: an initialisation choice, the network is unchanged."""
+    enc = policy.features_extractor
+    first = enc.mlp[0]
+    with torch.no_grad():
+        first.weight[:, enc.cnn_dim:] *= gain
+
+
 # ------------------------------------------------------------------------------ the command
 
 def finetune_config(cfg: PretrainConfig, path: Path | None) -> TrainConfig:
@@ -407,6 +426,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
     if spec.lstm_hidden == 0:
         raise ConfigError("pretrain.variant: the DAgger warm start needs an LSTM variant")
     policy = model.policy
+    scale_state_inputs(policy, cfg.state_init_gain)
     experts = [_expert(cfg.expert) for _ in envs]
     data: list[list[Chunk]] = []
     rounds: list[dict[str, Any]] = []

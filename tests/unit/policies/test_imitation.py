@@ -133,3 +133,17 @@ def test_uav_pretrain_writes_a_runner_file_and_a_resume_dir(tmp_path: Path) -> N
     # log std handed to PPO is the configured one
     std = runner.actor.state_dict()["log_std"]
     assert torch.allclose(std, torch.full_like(std, -1.0))
+
+
+def test_state_init_gain_scales_only_the_state_columns() -> None:
+    from policies.imitation import scale_state_inputs
+
+    torch.manual_seed(0)
+    policy = build_policy(variant_spec("proposed"))
+    enc = policy.features_extractor
+    w = enc.mlp[0].weight.detach().clone()
+    scale_state_inputs(policy, 10.0)
+    w2 = enc.mlp[0].weight.detach()
+    assert torch.equal(w2[:, :enc.cnn_dim], w[:, :enc.cnn_dim])
+    assert torch.allclose(w2[:, enc.cnn_dim:], 10.0 * w[:, enc.cnn_dim:])
+    assert w2.shape[1] - enc.cnn_dim == 15
