@@ -192,6 +192,25 @@ def _figures(folder: Path, summary: list[dict], methods: list[str], scenarios: l
         print(f"figure {path}", file=out)
 
 
+def markdown_table(summary: list[dict]) -> str:
+    """The summary as a markdown table (mean ± std over instances), the shape of docs/results.md."""
+    lines = ["| config | method | success % | collision % | timeout % | path m | ms p50 |",
+             "|---|---|---|---|---|---|---|"]
+    for s in sorted(summary, key=lambda r: (r["scenario"], -r["success_rate"])):
+        lines.append(f"| {s['scenario']} | {s['method']} | {100 * s['success_rate']:.2f} ± {100 * s['success_std']:.2f} "
+                     f"| {100 * s['collision_rate']:.2f} ± {100 * s['collision_std']:.2f} "
+                     f"| {100 * s['timeout_rate']:.2f} ± {100 * s['timeout_std']:.2f} "
+                     f"| {s['path_length_m']:.2f} | {s['decision_ms_p50']:.3f} |")
+    methods = sorted({s["method"] for s in summary})
+    for m in methods:
+        rows = [s for s in summary if s["method"] == m]
+        lines.append(f"| **average** | {m} | **{100 * np.mean([r['success_rate'] for r in rows]):.2f}** "
+                     f"| {100 * np.mean([r['collision_rate'] for r in rows]):.2f} "
+                     f"| {100 * np.mean([r['timeout_rate'] for r in rows]):.2f} "
+                     f"| {np.nanmean([r['path_length_m'] for r in rows]):.2f} | |")
+    return "\n".join(lines) + "\n"
+
+
 def _table(summary: list[dict], out: TextIO) -> None:
     print(f"{'method':12s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
           f"{'timeout %':>12s} {'path m':>7s} {'ms p50':>7s}", file=out)
@@ -214,7 +233,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap.add_argument("--transport", default="inprocess", help="inprocess, mavlink, or both comma-separated")
     ap.add_argument("--weights", default=None, help="weights for 'proposed' (default: shipped)")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
-    ap.add_argument("--out", type=Path, help="directory for episodes.csv and summary.json")
+    ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md")
     g = ap.add_argument_group("robustness (in-process only)")
     g.add_argument("--lidar-noise", type=float, default=0.0, metavar="SIGMA_M",
                    help="Gaussian range noise on every return, sigma in metres")
@@ -293,6 +312,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
             w.writeheader()
             for r in rows:
                 w.writerow(asdict(r))
+        (args.out / "summary.md").write_text(markdown_table(summary))
         (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree,
                                                                 "mcnemar": tests, "condition": condition},
                                                                indent=2))

@@ -70,6 +70,7 @@ def test_one_worker_and_two_give_identical_episodes(tmp_path: Path) -> None:
             r.pop("decision_ms")  # wall-clock
         summary = json.loads((out / "summary.json").read_text())
         assert {t["first"] for t in summary["mcnemar"]} == {"apf"}
+        assert "| **average** | apf |" in (out / "summary.md").read_text()
         return rows
 
     one, two = run(1), run(2)
