@@ -103,6 +103,16 @@ def _ray_map(calls: list[tuple], address: str, workers: int):
     except ImportError as exc:
         raise RuntimeError('--ray needs Ray: pip install -e ".[ray]"') from exc
     kw = {"num_cpus": max(1, workers)} if address == "local" else {"address": address}
+    host, sep, port = address.rpartition(":")
+    if sep and port.isdigit() and address not in ("local", "auto"):
+        # ray.init keeps retrying an unreachable GCS for minutes; fail fast with a clear error
+        import socket
+
+        try:
+            with socket.create_connection((host.removeprefix("ray://") or "127.0.0.1", int(port)), timeout=3.0):
+                pass
+        except OSError as exc:
+            raise RuntimeError(f"--ray {address}: cannot reach the cluster: {exc}") from exc
     try:
         ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False, **kw)
     except (ConnectionError, ValueError, RuntimeError) as exc:
