@@ -71,7 +71,7 @@ from policies.export import export_actor
 from policies.model import actor_from_policy, build_model, variant_spec
 from policies.network import Variant
 from policies.rollout import Policy
-from policies.train_state import TrainState, save_train_state
+from policies.train_state import TrainState, load_policy_weights, save_train_state
 
 logger = logging.getLogger(__name__)
 
@@ -110,6 +110,9 @@ class PretrainConfig(BaseModel):
         10.0, gt=0.0, le=100.0,
         description="scale of the initial weights from the 15 state inputs into the first fused layer; "
                     "beside 5,760 CNN features they start too small for BC to find the goal (see module doc)")
+    init_from: Path | None = Field(
+        None, description="start from this train-state directory's policy (e.g. an earlier uav-pretrain's "
+                          "resume/) instead of a fresh network; state_init_gain is then not applied")
     validation: bool = Field(True, description="fly the uav-train validation set after each round")
 
     @model_validator(mode="after")
@@ -426,7 +429,11 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
     if spec.lstm_hidden == 0:
         raise ConfigError("pretrain.variant: the DAgger warm start needs an LSTM variant")
     policy = model.policy
-    scale_state_inputs(policy, cfg.state_init_gain)
+    if cfg.init_from is not None:
+        load_policy_weights(policy, cfg.init_from, cfg.variant)
+        logger.info("pretrain init_from=%s", cfg.init_from)
+    else:
+        scale_state_inputs(policy, cfg.state_init_gain)
     experts = [_expert(cfg.expert) for _ in envs]
     data: list[list[Chunk]] = []
     rounds: list[dict[str, Any]] = []

@@ -296,6 +296,26 @@ def _read_tensors(out_dir: Path, entry: Any, name: str) -> dict[str, torch.Tenso
         raise PolicyLoadError(f"train state: {path} unreadable: {exc}") from exc
 
 
+def load_policy_weights(policy: torch.nn.Module, out_dir: Path | str, variant: str) -> int:
+    """Load only the policy tensors of a train-state directory into ``policy`` (no optimizer,
+    no step count); returns the directory's ``num_timesteps``."""
+    out_dir = Path(out_dir)
+    meta = read_train_state_meta(out_dir)
+    if meta.get("variant") != variant:
+        raise ConfigError(f"train.variant: {variant!r} requested but {out_dir} holds {meta.get('variant')!r}")
+    tensors = _read_tensors(out_dir, meta.get("policy"), "policy")
+    full = dict(tensors)
+    for alias, canonical in meta["policy"].get("aliases", {}).items():
+        if canonical not in tensors:
+            raise PolicyLoadError(f"train state: alias {alias!r} -> missing tensor {canonical!r}")
+        full[alias] = tensors[canonical]
+    try:
+        policy.load_state_dict(full, strict=True)
+    except (RuntimeError, ValueError, KeyError) as exc:
+        raise PolicyLoadError(f"train state: {out_dir} does not fit the {variant!r} network: {exc}") from exc
+    return int(meta["num_timesteps"])
+
+
 def load_train_state(out_dir: Path | str, venv: VecEnv, *, cfg: TrainConfig | None = None
                      ) -> tuple[BaseAlgorithm, TrainState, TrainConfig]:
     """Rebuild model, TrainState and config from ``out_dir`` on ``venv``.

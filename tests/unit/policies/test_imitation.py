@@ -147,3 +147,27 @@ def test_state_init_gain_scales_only_the_state_columns() -> None:
     assert torch.equal(w2[:, :enc.cnn_dim], w[:, :enc.cnn_dim])
     assert torch.allclose(w2[:, enc.cnn_dim:], 10.0 * w[:, enc.cnn_dim:])
     assert w2.shape[1] - enc.cnn_dim == 15
+
+
+def test_load_policy_weights_restores_a_saved_policy(tmp_path: Path) -> None:
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import simulator  # noqa: F401
+    from companion.core.errors import ConfigError as CfgError
+    from policies.config import load_config
+    from policies.model import build_model
+    from policies.train_state import TrainState, load_policy_weights, save_train_state
+
+    torch.manual_seed(0)
+    venv = DummyVecEnv([lambda: gym.make("UAVNav-v0", scenario="empty", max_steps=10)])
+    a = build_model(variant_spec("proposed"), venv, seed=0)
+    save_train_state(a, TrainState(), load_config(None, ["n_envs=1", "rollout_steps=64"]), tmp_path / "s")
+    torch.manual_seed(1)
+    b = build_policy(variant_spec("proposed"))
+    assert load_policy_weights(b, tmp_path / "s", "proposed") == 0
+    for (k, va), (_, vb) in zip(a.policy.state_dict().items(), b.state_dict().items(), strict=True):
+        assert torch.equal(va, vb), k
+    with pytest.raises(CfgError, match="variant"):
+        load_policy_weights(b, tmp_path / "s", "no-stack")
+    venv.close()
