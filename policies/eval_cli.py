@@ -131,6 +131,18 @@ def _call(fn, *args):
     return fn(*args)
 
 
+def read_rows(paths: list[Path]) -> list[Row]:
+    """Rows of earlier runs' episodes.csv files (the columns ``Row`` writes)."""
+    rows: list[Row] = []
+    for path in paths:
+        with open(path, newline="") as f:
+            for d in csv.DictReader(f):
+                rows.append(Row(d["method"], d["transport"], d["scenario"], int(d["instance"]), int(d["seed"]),
+                                d["outcome"], float(d["path_length_m"]), int(d["steps"]),
+                                int(d["shield_activations"]), float(d["decision_ms"])))
+    return rows
+
+
 def summarize(rows: list[Row]) -> list[dict]:
     """Mean ± std over instances per (method, transport, scenario)."""
     groups: dict[tuple, dict[int, list[Row]]] = defaultdict(lambda: defaultdict(list))
@@ -257,6 +269,9 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
                          "process pool")
     ap.add_argument("--figures", type=Path, metavar="DIR",
                     help="also write success bars and one trajectory comparison per scenario (PNG)")
+    ap.add_argument("--from-csv", type=Path, action="append", metavar="CSV",
+                    help="summarise (and McNemar-compare) episodes.csv files of earlier runs instead of flying; "
+                         "repeatable")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -284,6 +299,15 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
             for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers))
             if len(chunk)]
     rows: list[Row] = []
+    if args.from_csv:
+        try:
+            rows = read_rows(args.from_csv)
+        except (OSError, KeyError, ValueError) as exc:
+            print(f"uav-eval: --from-csv: {exc}", file=sys.stderr)
+            return 2
+        jobs = []
+        methods = sorted({r.method for r in rows})
+        scenarios = sorted({r.scenario for r in rows})
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs) and sum(len(j[4]) for j in jobs), unit="ep", disable=args.no_progress,

@@ -76,6 +76,13 @@ def test_one_worker_and_two_give_identical_episodes(tmp_path: Path) -> None:
     one, two = run(1), run(2)
     assert len(one) == 8
     assert one == two
+    # re-summarising the CSV gives the same summary, without flying
+    out = tmp_path / "again"
+    assert main(["--from-csv", str(tmp_path / "w1" / "episodes.csv"), "--out", str(out), "--no-progress"],
+                out=io.StringIO()) == 0
+    a = json.loads((tmp_path / "w1" / "summary.json").read_text())
+    b = json.loads((out / "summary.json").read_text())
+    assert a["summary"] == b["summary"] and a["mcnemar"] == b["mcnemar"]
     pytest.importorskip("ray")
     assert run(2, "--ray", "local") == one
 
