@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
         return 2
     seeds = list(range(args.episodes))
     jobs = [(t, m, s, i, chunk) for t in transports for m in methods for s in scenarios
-            for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers))
+            for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers) * 4)
             if len(chunk)]
     rows: list[Row] = []
     if args.from_csv:
