@@ -53,3 +53,13 @@ def test_unreadable_inputs_exit_2_with_a_message(tmp_path: Path, content: str,
     cmd = ["training", "--logs"] if not content else ["bars", "--summary"]
     assert main([*cmd, str(bad), "--out", str(tmp_path / "x.png")]) == 2
     assert "uav-plot:" in capsys.readouterr().err
+
+
+def test_uav_eval_figures_writes_bars_and_trajectories(tmp_path: Path) -> None:
+    import io
+
+    from policies.eval_cli import main as eval_main
+
+    assert eval_main(["--methods", "goal-shield", "--scenarios", "empty", "--instances", "1", "--episodes", "1",
+                      "--workers", "1", "--no-progress", "--figures", str(tmp_path)], out=io.StringIO()) == 0
+    assert _is_png(tmp_path / "success.png") and _is_png(tmp_path / "trajectories-empty.png")
