@@ -296,19 +296,30 @@ def _read_tensors(out_dir: Path, entry: Any, name: str) -> dict[str, torch.Tenso
         raise PolicyLoadError(f"train state: {path} unreadable: {exc}") from exc
 
 
-def load_policy_weights(policy: torch.nn.Module, out_dir: Path | str, variant: str) -> int:
-    """Load only the policy tensors of a train-state directory into ``policy`` (no optimizer,
-    no step count); returns the directory's ``num_timesteps``."""
-    out_dir = Path(out_dir)
-    meta = read_train_state_meta(out_dir)
+def _check_variant(meta: dict[str, Any], variant: str, out_dir: Path) -> None:
     if meta.get("variant") != variant:
-        raise ConfigError(f"train.variant: {variant!r} requested but {out_dir} holds {meta.get('variant')!r}")
+        raise ConfigError(f"train.variant: {variant!r} requested but {out_dir} holds "
+                          f"{meta.get('variant')!r}")
+
+
+def _policy_state_dict(out_dir: Path, meta: dict[str, Any]) -> dict[str, torch.Tensor]:
+    """The saved policy tensors with every alias filled in (the full SB3 state dict)."""
     tensors = _read_tensors(out_dir, meta.get("policy"), "policy")
     full = dict(tensors)
     for alias, canonical in meta["policy"].get("aliases", {}).items():
         if canonical not in tensors:
             raise PolicyLoadError(f"train state: alias {alias!r} -> missing tensor {canonical!r}")
         full[alias] = tensors[canonical]
+    return full
+
+
+def load_policy_weights(policy: torch.nn.Module, out_dir: Path | str, variant: str) -> int:
+    """Load only the policy tensors of a train-state directory into ``policy`` (no optimizer,
+    no step count); returns the directory's ``num_timesteps``."""
+    out_dir = Path(out_dir)
+    meta = read_train_state_meta(out_dir)
+    _check_variant(meta, variant, out_dir)
+    full = _policy_state_dict(out_dir, meta)
     try:
         policy.load_state_dict(full, strict=True)
     except (RuntimeError, ValueError, KeyError) as exc:
@@ -328,21 +339,13 @@ def load_train_state(out_dir: Path | str, venv: VecEnv, *, cfg: TrainConfig | No
     meta = read_train_state_meta(out_dir)
     if cfg is None:
         cfg = load_config(None, [], base=meta.get("config") or {})
-    if meta.get("variant") != cfg.variant:
-        raise ConfigError(f"train.variant: {cfg.variant!r} requested but {out_dir} holds "
-                          f"{meta.get('variant')!r}")
+    _check_variant(meta, cfg.variant, out_dir)
     if venv.num_envs != cfg.n_envs:
         raise ConfigError(f"train.n_envs: the env has {venv.num_envs} envs but the config "
                           f"says {cfg.n_envs}")
-    p_tensors = _read_tensors(out_dir, meta.get("policy"), "policy")
+    full = _policy_state_dict(out_dir, meta)
     o_tensors = _read_tensors(out_dir, meta.get("optimizer"), "optimizer")
     model = build_model(variant_spec(cfg.variant), venv, seed=cfg.seed, **ppo_kwargs(cfg))
-    aliases = meta["policy"].get("aliases", {})
-    full = dict(p_tensors)
-    for alias, canonical in aliases.items():
-        if canonical not in p_tensors:
-            raise PolicyLoadError(f"train state: alias {alias!r} -> missing tensor {canonical!r}")
-        full[alias] = p_tensors[canonical]
     try:
         model.policy.load_state_dict(full, strict=True)
         model.policy.optimizer.load_state_dict(

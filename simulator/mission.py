@@ -21,6 +21,7 @@ import logging
 import math
 from dataclasses import dataclass, replace
 
+from companion.core.mission import MissionItem
 from companion.mavlink import mavlink2
 from simulator.mavlink_types import Outgoing, Source
 
@@ -34,28 +35,16 @@ FRAMES = {MSG.MAV_FRAME_GLOBAL, MSG.MAV_FRAME_GLOBAL_INT, MSG.MAV_FRAME_GLOBAL_R
           MSG.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MSG.MAV_FRAME_LOCAL_NED, MSG.MAV_FRAME_MISSION}
 
 
-@dataclass(frozen=True)
-class Item:
-    """One MISSION_ITEM_INT (x, y: degE7 in global frames, metres x 1e4 in local ones)."""
+#: uav-sim stores the items as the companion's core reads them
+Item = MissionItem
 
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
 
-    def message(self, target: Source):
-        return MSG.MAVLink_mission_item_int_message(
-            target.system, target.component, self.seq, self.frame, self.command, self.current,
-            self.autocontinue, self.param1, self.param2, self.param3, self.param4, self.x, self.y,
-            self.z, MISSION)
+def item_message(item: Item, target: Source):
+    """``item`` as MISSION_ITEM_INT addressed to ``target``."""
+    return MSG.MAVLink_mission_item_int_message(
+        target.system, target.component, item.seq, item.frame, item.command, item.current,
+        item.autocontinue, item.param1, item.param2, item.param3, item.param4, item.x, item.y,
+        item.z, MISSION)
 
 
 def item_from_message(msg) -> Item | str:
@@ -76,8 +65,8 @@ def item_from_message(msg) -> Item | str:
         return "non-finite altitude"
     if any(isinstance(v, float) and math.isinf(v) for v in vals):
         return "infinite parameter"
-    return Item(int(msg.seq), frame, int(msg.command), int(msg.current), int(msg.autocontinue),
-                float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4), x, y, float(msg.z))
+    return Item(int(msg.seq), frame, int(msg.command), float(msg.param1), float(msg.param2), float(msg.param3),
+                float(msg.param4), x, y, float(msg.z), current=int(msg.current), autocontinue=int(msg.autocontinue))
 
 
 @dataclass
@@ -138,7 +127,7 @@ class MissionServer:
                 return [self._ack(src, MSG.MAV_MISSION_INVALID_SEQUENCE, mission_type)]
             item = self.items[seq]
             if t == "MISSION_REQUEST_INT":
-                return [Outgoing(item.message(src), src)]
+                return [Outgoing(item_message(item, src), src)]
             return [Outgoing(self._legacy(item, src), src)]
         if t == "MISSION_ACK":
             return []  # the end of a download; nothing to release
@@ -155,8 +144,8 @@ class MissionServer:
 
     def preload_local(self, points_ned_m: list[tuple[float, float, float]]) -> None:
         """Store NAV_WAYPOINTs at local NED points (the episode goal, ``--goal-mission``)."""
-        self.items = [Item(i, MSG.MAV_FRAME_LOCAL_NED, MSG.MAV_CMD_NAV_WAYPOINT, int(i == 0), 1, 0.0, 0.0, 0.0,
-                           math.nan, round(n * 1e4), round(e * 1e4), float(d))
+        self.items = [Item(i, MSG.MAV_FRAME_LOCAL_NED, MSG.MAV_CMD_NAV_WAYPOINT, 0.0, 0.0, 0.0, math.nan,
+                           round(n * 1e4), round(e * 1e4), float(d), current=int(i == 0), autocontinue=1)
                       for i, (n, e, d) in enumerate(points_ned_m)]
         self.current = 0
         self.version += 1

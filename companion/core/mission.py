@@ -31,6 +31,9 @@ _WAYPOINTS = {NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TURNS, NAV_LOITER_TIME,
 
 @dataclass(frozen=True)
 class MissionItem:
+    """One MISSION_ITEM_INT's fields (x, y: degE7 in global frames, metres x 1e4 in local ones);
+    uav-sim stores its mission as these too."""
+
     seq: int
     frame: int
     command: int
@@ -41,6 +44,8 @@ class MissionItem:
     x: int
     y: int
     z: float
+    current: int = 0
+    autocontinue: int = 1
 
 
 @dataclass(frozen=True)
