@@ -306,11 +306,9 @@ def policy_outputs(policy: Any, batch: dict[str, torch.Tensor]) -> tuple[torch.T
     obs = {"lidar": batch["lidar"], "state": batch["state"]}
     features = policy.extract_features(obs, policy.features_extractor)
     h0 = batch["h0"]
-    n_seq = h0.shape[1]
     starts = torch.zeros(features.shape[0])
     latent_pi, _ = policy._process_sequence(features, (h0[0:1], h0[1:2]), starts, policy.lstm_actor)
     latent_vf, _ = policy._process_sequence(features, (h0[2:3], h0[3:4]), starts, policy.lstm_critic)
-    assert latent_pi.shape[0] == features.shape[0] and n_seq > 0
     mean = policy.action_net(policy.mlp_extractor.forward_actor(latent_pi))
     value = policy.value_net(policy.mlp_extractor.forward_critic(latent_vf)).squeeze(-1)
     return mean, value

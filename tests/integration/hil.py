@@ -44,39 +44,41 @@ def stop(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
             p.wait()
 
 
-class LidarRelay:
-    """Sits between uav-sim's LiDAR stream and the companion: forwards, drops, or injects."""
+async def until(check, timeout_s: float, every_s: float = 0.1):
+    """Poll the coroutine function ``check`` until it returns a truthy value; that value, or None
+    (for the MAVSDK tests)."""
+    import asyncio
 
-    def __init__(self, target_port: int) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = await check()
+        if value:
+            return value
+        await asyncio.sleep(every_s)
+    return None
+
+
+class _UdpRelay:
+    """A loopback UDP socket on a free port whose thread hands each datagram to ``_on_datagram``."""
+
+    def __init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.05)
         self.port = int(self.sock.getsockname()[1])
-        self.target = ("127.0.0.1", target_port)
-        self.forwarding = True
-        self.forwarded = 0
-        #: optional hook: datagram in, datagrams out (drop, corrupt, reorder, duplicate)
-        self.mutate = None
-        self.last: bytes | None = None
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
 
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
-                data = self.sock.recv(65535)
+                data, addr = self.sock.recvfrom(65535)
             except (TimeoutError, OSError):
                 continue
-            self.last = data
-            if self.forwarding:
-                out = [data] if self.mutate is None else self.mutate(data)
-                for d in out:
-                    self.sock.sendto(d, self.target)
-                self.forwarded += 1
+            self._on_datagram(data, addr)
 
-    def inject(self, data: bytes) -> None:
-        self.sock.sendto(data, self.target)
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        raise NotImplementedError
 
     def close(self) -> None:
         self._stop.set()
@@ -84,7 +86,32 @@ class LidarRelay:
         self.sock.close()
 
 
-class LossyLink:
+class LidarRelay(_UdpRelay):
+    """Sits between uav-sim's LiDAR stream and the companion: forwards, drops, or injects."""
+
+    def __init__(self, target_port: int) -> None:
+        super().__init__()
+        self.target = ("127.0.0.1", target_port)
+        self.forwarding = True
+        self.forwarded = 0
+        #: optional hook: datagram in, datagrams out (drop, corrupt, reorder, duplicate)
+        self.mutate = None
+        self.last: bytes | None = None
+        self._t.start()
+
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.last = data
+        if self.forwarding:
+            out = [data] if self.mutate is None else self.mutate(data)
+            for d in out:
+                self.sock.sendto(d, self.target)
+            self.forwarded += 1
+
+    def inject(self, data: bytes) -> None:
+        self.sock.sendto(data, self.target)
+
+
+class LossyLink(_UdpRelay):
     """A UDP relay for the MAVLink link: sim (udpout) → relay → companion (udpin), replies back.
 
     Each datagram is dropped with probability ``drop``; with probability ``reorder`` it is
@@ -94,50 +121,35 @@ class LossyLink:
     def __init__(self, companion_port: int, drop: float = 0.1, reorder: float = 0.1, seed: int = 0) -> None:
         import random
 
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.05)
-        self.port = int(self.sock.getsockname()[1])
+        super().__init__()
         self.companion = ("127.0.0.1", companion_port)
         self.sim: tuple[str, int] | None = None
         self.drop, self.reorder = drop, reorder
         self.rng = random.Random(seed)
         self.counts = {"in": 0, "dropped": 0, "reordered": 0}
         self._held: dict[tuple[str, int], bytes] = {}
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (TimeoutError, OSError):
-                continue
-            if addr != self.companion:
-                self.sim = addr
-                dest = self.companion
-            elif self.sim is not None:
-                dest = self.sim
-            else:
-                continue
-            self.counts["in"] += 1
-            if self.rng.random() < self.drop:
-                self.counts["dropped"] += 1
-                continue
-            held = self._held.pop(dest, None)
-            if held is None and self.rng.random() < self.reorder:
-                self._held[dest] = data
-                self.counts["reordered"] += 1
-                continue
-            self.sock.sendto(data, dest)
-            if held is not None:
-                self.sock.sendto(held, dest)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._t.join(timeout=1.0)
-        self.sock.close()
+    def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        if addr != self.companion:
+            self.sim = addr
+            dest = self.companion
+        elif self.sim is not None:
+            dest = self.sim
+        else:
+            return
+        self.counts["in"] += 1
+        if self.rng.random() < self.drop:
+            self.counts["dropped"] += 1
+            return
+        held = self._held.pop(dest, None)
+        if held is None and self.rng.random() < self.reorder:
+            self._held[dest] = data
+            self.counts["reordered"] += 1
+            return
+        self.sock.sendto(data, dest)
+        if held is not None:
+            self.sock.sendto(held, dest)
 
 
 class Gcs:

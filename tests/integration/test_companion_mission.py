@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +20,7 @@ from companion.core.frames import ned_to_geodetic  # noqa: E402
 from simulator.fly import free_udp_port  # noqa: E402
 from simulator.sim_config import AutopilotConfig  # noqa: E402
 
-from .hil import spawn, stop  # noqa: E402
+from .hil import spawn, stop, until  # noqa: E402
 
 pytestmark = pytest.mark.slow
 ORIGIN = AutopilotConfig()
@@ -39,16 +38,6 @@ def _items(points_ne: list[tuple[float, float]]) -> list[MissionItem]:
     return out
 
 
-async def _until(fn, timeout_s: float, every_s: float = 0.1):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        v = await fn()
-        if v:
-            return v
-        await asyncio.sleep(every_s)
-    return None
-
-
 async def _scenario(gcs_port: int, start_companion) -> dict:
     seen: dict = {}
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
@@ -62,7 +51,7 @@ async def _scenario(gcs_port: int, start_companion) -> dict:
         seen["downloaded"] = [(i.seq, i.x, i.y, i.z) for i in down]
         proc = start_companion()
         # the companion reaches item 0 and moves the autopilot's current item to 1
-        prog = await _until(lambda: _progress_at_least(mission, 1), 60.0, 0.2)
+        prog = await until(lambda: _progress_at_least(mission, 1), 60.0, 0.2)
         assert prog is not None, "the companion never advanced the current mission item"
         seen["current_after_first"] = prog
         # a new mission in flight: one waypoint somewhere else

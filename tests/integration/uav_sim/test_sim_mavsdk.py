@@ -4,7 +4,6 @@ take off, offboard velocity, hold, land, disarmed."""
 from __future__ import annotations
 
 import asyncio
-import time
 
 import pytest
 
@@ -16,18 +15,9 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryA
 
 from simulator.fly import free_udp_port  # noqa: E402 - the launcher's helper: one definition
 
+from ..hil import until  # noqa: E402
+
 pytestmark = pytest.mark.slow
-
-
-async def until(check, timeout_s: float, every_s: float = 0.1):
-    """Poll the coroutine function ``check`` until it returns a truthy value; that value, or None."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = await check()
-        if value:
-            return value
-        await asyncio.sleep(every_s)
-    return None
 
 
 async def flight(port: int) -> dict:
