@@ -7,6 +7,11 @@ pymavlink can (``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``/dev/ttyACM0,921600``)
 the LiDAR stream (``--lidar udp:0.0.0.0:14600``). Exit code 0 when the goal was reached;
 otherwise non-zero with the reason printed (3 collision, 4 timeout, 5 yielded to the
 pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot, 2 bad configuration).
+
+Back to back (``--flights N``, e.g. a soak against ``uav-sim --episodes N --goal-mission``):
+each flight takes off, flies and ends; the next waits for the vehicle to be disarmed, then
+takes off again. A goal, collision or timeout goes on to the next flight; anything else
+ends the run. Exit code 0 only if every flight reached its goal.
 """
 
 from __future__ import annotations
@@ -16,12 +21,17 @@ import json
 import logging
 import signal
 import sys
+import time
 from pathlib import Path
 
 from companion.config import CompanionConfig
 from companion.core.errors import CompanionError, ConfigError
 
 log = logging.getLogger("companion")
+
+#: flight outcomes after which back-to-back flights go on (the vehicle is still ours to fly);
+#: a lost link or sensor, a refusal or an error ends the run
+REPEATABLE = ("goal", "collision", "timeout")
 
 
 def _goal(text: str) -> tuple[float, float, float] | str:
@@ -48,6 +58,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
     ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
+    ap.add_argument("--flights", type=int, help="fly N times back to back (0: until stopped), waiting for the "
+                                                "disarm between flights, e.g. against uav-sim --episodes; "
+                                                "needs --takeoff (default 1)")
     ap.add_argument("--max-flight-s", type=float, help="ask for Hold if the goal is not reached in time")
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
@@ -66,6 +79,7 @@ _FLAG_FIELDS = {
     "goal": ("mission", "goal_ned_m"),
     "takeoff_alt": ("mission", "takeoff_altitude_m"),
     "on_goal": ("mission", "on_goal"),
+    "flights": ("mission", "flights"),
     "max_flight_s": ("mission", "max_flight_s"),
     "weights": ("policy", "weights"),
     "policy": ("policy", "name"),
@@ -116,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     from companion.tlog import TlogWriter
 
     tlog = decisions = link = lidar = None
+    results: list = []
+    interrupted = False
     try:
         policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
         if cfg.log.log_dir is not None:
@@ -127,10 +143,21 @@ def main(argv: list[str] | None = None) -> int:
                            signing_key=key)
         link.start()
         signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-        result = Companion(cfg, link, lidar, policy, decisions).run()
+        t0 = time.monotonic()
+        flights = cfg.mission.flights
+        while flights == 0 or len(results) < flights:
+            result = Companion(cfg, link, lidar, policy, decisions, t0=t0, after_flight=bool(results)).run()
+            results.append(result)
+            if flights != 1:
+                print(f"flight={len(results)} outcome={result.outcome} reason={result.reason!r} "
+                      f"decisions={result.decisions} flight_s={result.flight_s:.1f}", flush=True)
+            if result.outcome not in REPEATABLE:
+                break
     except KeyboardInterrupt:
-        print("companion: interrupted", file=sys.stderr)
-        return 130
+        interrupted = True
+        if not results:
+            print("companion: interrupted", file=sys.stderr)
+            return 130
     except CompanionError as exc:
         print(f"companion: {exc}", file=sys.stderr)
         return 2
@@ -138,13 +165,27 @@ def main(argv: list[str] | None = None) -> int:
         for closer in (link, lidar, decisions, tlog):
             if closer is not None:
                 closer.close()
-    print(f"outcome={result.outcome} reason={result.reason!r} decisions={result.decisions} "
-          f"flight_s={result.flight_s:.1f}")
+    result = results[-1]
+    summary = {"outcome": result.outcome, "reason": result.reason, "decisions": result.decisions,
+               "flight_s": result.flight_s, "stats": result.stats}
+    if cfg.mission.flights != 1:
+        counts: dict[str, int] = {}
+        for r in results:
+            counts[r.outcome] = counts.get(r.outcome, 0) + 1
+        summary["flights"] = {"flown": len(results), "outcomes": counts, "interrupted": interrupted,
+                              "list": [{"outcome": r.outcome, "reason": r.reason, "decisions": r.decisions,
+                                        "flight_s": r.flight_s} for r in results]}
+        print(f"flights={len(results)} " + " ".join(f"{k}={v}" for k, v in sorted(counts.items())))
+    else:
+        print(f"outcome={result.outcome} reason={result.reason!r} decisions={result.decisions} "
+              f"flight_s={result.flight_s:.1f}")
     if args.result_json:
-        args.result_json.write_text(json.dumps({"outcome": result.outcome, "reason": result.reason,
-                                                "decisions": result.decisions, "flight_s": result.flight_s,
-                                                "stats": result.stats}, indent=2))
-    return result.exit_code
+        args.result_json.write_text(json.dumps(summary, indent=2))
+    if interrupted:
+        return 130
+    # back to back: 0 only if every flight reached its goal, else the last failure's code
+    failed = [r for r in results if r.exit_code != 0]
+    return failed[-1].exit_code if failed else 0
 
 
 if __name__ == "__main__":

@@ -66,6 +66,17 @@ class MissionConfig(_Frozen):
     prestream_s: float = Field(1.2, ge=1.0, description="setpoints streamed before asking for OFFBOARD")
     max_flight_s: float | None = Field(None, gt=0, description="give up (Hold) after this long in offboard")
     wait_offboard_s: float = Field(30.0, gt=0, description="without --takeoff: wait for an airborne vehicle")
+    flights: int = Field(1, ge=0, description="flights back to back (0: until stopped), each from the ground: "
+                                               "after a goal, collision or timeout wait for the vehicle to be "
+                                               "disarmed (uav-sim --episodes resets it), then take off again")
+    wait_disarmed_s: float = Field(120.0, gt=0, description="flights > 1: wait this long for the disarm "
+                                                           "between flights")
+
+    @model_validator(mode="after")
+    def _flights_take_off(self) -> MissionConfig:
+        if self.flights != 1 and not self.takeoff:
+            raise ValueError("flights: back-to-back flights start from the ground and need takeoff (--takeoff)")
+        return self
 
 
 class PolicyConfig(_Frozen):

@@ -3,7 +3,10 @@
 One thread, driven by LiDAR frames (every frame is answered, in every phase, so a
 lockstep simulator never waits on us), with commands issued without blocking. Phases:
 
-    connect → [arm → takeoff → climb] | wait_airborne → prestream → offboard → done
+    connect → [wait_disarmed →] [arm → takeoff → climb] | wait_airborne → prestream → offboard → done
+
+(``wait_disarmed`` starts the second and later of back-to-back flights, ``mission.flights``:
+the vehicle must be disarmed — landed, or reset by ``uav-sim --episodes`` — before arming again.)
 
 Graded watchdogs while in offboard (thresholds in :class:`~companion.config.WatchdogConfig`):
 LiDAR or state older than 100 ms → zero-velocity setpoints and a warning; older than 1 s
@@ -43,6 +46,7 @@ MAX_INVALID_FRACTION = 0.2  # a scan with more invalid rays than this is not flo
 
 class Phase(StrEnum):
     CONNECT = "connect"
+    WAIT_DISARMED = "wait_disarmed"
     ARM = "arm"
     TAKEOFF = "takeoff"
     CLIMB = "climb"
@@ -96,10 +100,16 @@ class _Pending:
 
 
 class Companion:
-    """Flies one mission; :meth:`run` returns a :class:`FlightResult`."""
+    """Flies one mission; :meth:`run` returns a :class:`FlightResult`.
+
+    ``t0``: the process's boot time (``time_boot_ms`` of our messages counts from it; pass the
+    same one to every flight of a run). ``after_flight``: this flight follows another on the
+    same link, so it starts by waiting for the vehicle to be disarmed.
+    """
 
     def __init__(self, config: CompanionConfig, link: MavlinkLink, lidar: LidarSource, policy: Policy,
-                 decisions: DecisionLog | None = None) -> None:
+                 decisions: DecisionLog | None = None, t0: float | None = None,
+                 after_flight: bool = False) -> None:
         self.cfg = config
         self.link = link
         self.lidar = lidar
@@ -110,8 +120,9 @@ class Companion:
         goal = config.mission.goal_ned_m
         self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)
         self.phase = Phase.CONNECT
-        self.t0 = time.monotonic()
-        self._phase_t = self.t0
+        self.t0 = time.monotonic() if t0 is None else t0
+        self._after_flight = after_flight
+        self._phase_t = time.monotonic()
         self._pending: _Pending | None = None
         self._stream_since: float | None = None
         self._offboard_t: float | None = None
@@ -121,7 +132,7 @@ class Companion:
         self._warned: dict[str, float] = {}
         self._n_decisions = 0
         self._we_set_mode: int | None = None
-        self._seen_status = 0
+        self._seen_status = link.snapshot().statustext_count  # earlier flights' texts are not ours
         self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
                          "stack_resets": 0, "obstacle_distance_sent": 0}
         self.mission: MissionClient | None = None
@@ -186,7 +197,10 @@ class Companion:
         log.info("event=connected sysid=%d compid=%d mode=%s armed=%s", st.sysid, st.compid, st.mode, st.armed)
         if self.mission is not None:
             self.mission.start()
-        self._enter(Phase.ARM if self.cfg.mission.takeoff else Phase.WAIT_AIRBORNE)
+        if self._after_flight:
+            self._enter(Phase.WAIT_DISARMED)
+        else:
+            self._enter(Phase.ARM if self.cfg.mission.takeoff else Phase.WAIT_AIRBORNE)
         while True:
             rf = self.lidar.poll(0.02)
             try:
@@ -222,8 +236,9 @@ class Companion:
         """uav-sim announces the end of an episode as STATUSTEXT "Episode <outcome>…: …"
         (a real PX4 never sends it). A collision or timeout ends our flight too."""
         texts = list(st.statustext)
-        new = texts[self._seen_status:] if self._seen_status <= len(texts) else texts
-        self._seen_status = len(texts)
+        n_new = min(st.statustext_count - self._seen_status, len(texts))
+        new = texts[len(texts) - n_new:] if n_new > 0 else []
+        self._seen_status = st.statustext_count
         for _t, _sev, text in new:
             words = text.lower().replace(":", " ").split()
             if len(words) >= 2 and words[0] == "episode" and words[1] in ("collision", "timeout"):
@@ -234,7 +249,13 @@ class Companion:
     def _tick_setup(self, st, now: float) -> FlightResult | None:
         m = self.cfg.mission
         in_phase = now - self._phase_t
-        if self.phase == Phase.ARM:
+        if self.phase == Phase.WAIT_DISARMED:
+            if not st.armed:
+                self._enter(Phase.ARM if m.takeoff else Phase.WAIT_AIRBORNE)
+            elif in_phase > m.wait_disarmed_s:
+                return self._finish("rejected", f"vehicle still armed {m.wait_disarmed_s:.0f} s after the "
+                                                "last flight")
+        elif self.phase == Phase.ARM:
             if st.armed:
                 self._enter(Phase.TAKEOFF)
             elif self._pending is None:

@@ -55,6 +55,8 @@ class AutopilotState:
     home: tuple | None = None
     #: MISSION_CURRENT (seq, total) and when it last changed
     mission_current: tuple[int, int] | None = None
+    #: STATUSTEXTs received in all (the deque keeps the last 64): what is new since a count
+    statustext_count: int = 0
 
     @property
     def mode(self) -> str:
@@ -213,6 +215,7 @@ class MavlinkLink:
         elif t == "STATUSTEXT":
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(errors="replace")
             st.statustext.append((now, int(msg.severity), text.rstrip("\x00")))
+            st.statustext_count += 1
             log.info("event=statustext severity=%d text=%r", msg.severity, text)
 
     def _to_mission(self, msg) -> None:
@@ -233,7 +236,7 @@ class MavlinkLink:
                                   st.base_mode, st.armed, st.yaw_ned_rad, st.attitude_time,
                                   st.position_ned_m.copy(), st.velocity_ned_m_s.copy(), st.position_time,
                                   st.landed_state, deque(st.statustext, maxlen=64), st.home,
-                                  st.mission_current)
+                                  st.mission_current, st.statustext_count)
 
     def wait_heartbeat(self, timeout_s: float) -> AutopilotState:
         deadline = time.monotonic() + timeout_s

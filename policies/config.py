@@ -88,6 +88,15 @@ class TrainConfig(_Frozen):
     ent_coef: float = Field(0.015, ge=0.0)
     vf_coef: float = Field(0.5, ge=0.0)
     max_grad_norm: float = Field(0.5, gt=0.0)
+    target_kl: float | None = Field(
+        None, gt=0.0, description="stop an update's epochs once the approx. KL passes this "
+                                  "(SB3 target_kl); unset: always run n_epochs")
+    reward_scale: float = Field(
+        1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
+                                 "under a different scale rescales the critic's value head")
+    warm_start_log_std: float | None = Field(
+        None, description="set the policy log-std to this when training starts from a step-0 "
+                          "warm start (a uav-pretrain resume directory); unset: keep its own")
     torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
     rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
     max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")
@@ -126,7 +135,7 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "n_steps": cfg.n_steps, "batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs,
         "learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
         "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
-        "max_grad_norm": cfg.max_grad_norm,
+        "max_grad_norm": cfg.max_grad_norm, "target_kl": cfg.target_kl,
     }
 
 

@@ -47,7 +47,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.utils import set_random_seed
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core.errors import ConfigError
@@ -101,11 +101,50 @@ class _EnvFactory:
         return Monitor(gym.make("UAVNav-v0", **self.kwargs))
 
 
+class ScaleReward(VecEnvWrapper):
+    """Multiply the rewards PPO learns from by ``scale``; the per-env Monitors underneath
+    still log raw episode returns, so ``rollout/ep_rew_mean`` keeps the paper's units."""
+
+    def __init__(self, venv: VecEnv, scale: float) -> None:
+        super().__init__(venv)
+        self.scale = float(scale)
+
+    def reset(self) -> Any:
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, rewards * self.scale, dones, infos
+
+
 def make_vec_env(cfg: TrainConfig) -> VecEnv:
     fns = [_EnvFactory(env_kwargs(cfg)) for _ in range(cfg.n_envs)]
     if cfg.vec_env == "subproc" and cfg.n_envs > 1:
-        return SubprocVecEnv(fns, start_method="forkserver")
-    return DummyVecEnv(fns)
+        venv: VecEnv = SubprocVecEnv(fns, start_method="forkserver")
+    else:
+        venv = DummyVecEnv(fns)
+    return ScaleReward(venv, cfg.reward_scale) if cfg.reward_scale != 1.0 else venv
+
+
+def adapt_resumed(model: Any, cfg: TrainConfig, saved: dict[str, Any]) -> None:
+    """Make a model loaded from a resume directory fit ``cfg`` where the saved config differs.
+
+    * ``reward_scale`` changed: the critic predicts returns in the saved scale, so the value
+      head's last layer is multiplied by new/old (values scale linearly with rewards).
+    * ``warm_start_log_std`` set and the state is a step-0 warm start: the Gaussian's log-std
+      is set to it (a clone's deterministic actions are good; PPO's exploration noise around
+      them is this knob).
+    """
+    ratio = cfg.reward_scale / float(saved.get("reward_scale", 1.0))
+    with torch.no_grad():
+        if ratio != 1.0:
+            model.policy.value_net.weight.mul_(ratio)
+            model.policy.value_net.bias.mul_(ratio)
+            logger.info("value head rescaled by %g (reward_scale %g -> %g)", ratio,
+                        saved.get("reward_scale", 1.0), cfg.reward_scale)
+        if cfg.warm_start_log_std is not None and model.num_timesteps == 0:
+            model.policy.log_std.fill_(cfg.warm_start_log_std)
+            logger.info("warm start: log_std set to %g", cfg.warm_start_log_std)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -190,6 +229,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     if resume is not None and resume.is_dir():
         try:
             model, state, _ = load_train_state(resume, venv, cfg=cfg)
+            adapt_resumed(model, cfg, read_train_state_meta(resume).get("config") or {})
         except BaseException:
             venv.close()
             raise

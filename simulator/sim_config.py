@@ -86,7 +86,13 @@ class EpisodeConfig(_Frozen):
     episode_seed: int = Field(0, ge=0)
     split: Literal["train", "validation", "test"] = "test"
     max_decisions: int = Field(1000, gt=0)
-    exit_after_episode: bool = False
+    exit_after_episode: bool = Field(False, description="exit 0 once the (last) outcome is written")
+    episodes: int = Field(1, ge=0, description="back-to-back episodes with seeds episode_seed, episode_seed+1, "
+                                               "...; 0: until stopped. reset_after_s after each outcome the "
+                                               "vehicle is put back, landed and disarmed, at the next start "
+                                               "(a simulator reset, not PX4 behaviour)")
+    reset_after_s: float = Field(1.0, ge=0.0, le=60.0, description="sim seconds from an outcome to the reset "
+                                                                  "that starts the next episode")
     goal_mission: bool = Field(False, description="preload the episode goal as a one-waypoint mission "
                                                   "(LOCAL_NED), for `companion --goal mission`")
     outcome_json: Path | None = None
@@ -97,6 +103,12 @@ class EpisodeConfig(_Frozen):
         if v not in PRESETS:
             raise ValueError(f"unknown scenario {v!r}; known: {', '.join(sorted(PRESETS))}")
         return v
+
+    @model_validator(mode="after")
+    def _episodes_need_a_goal(self) -> EpisodeConfig:
+        if self.episodes != 1 and self.scenario == "empty":
+            raise ValueError("episodes: scenario 'empty' is free flight, it has no episodes to repeat")
+        return self
 
 
 class AutopilotConfig(_Frozen):

@@ -53,26 +53,15 @@ class SimRunner:
         t = cfg.timing
         self.dt_s = 1.0 / t.physics_hz
         self.substeps = t.physics_hz // t.decision_hz
-        scen = resolve(cfg.episode.scenario)
+        scen = self.scenario = resolve(cfg.episode.scenario)
         arena = scen.arena
         e = cfg.episode
-        if scen.name == "empty":
-            self.episode = None
-            spawn_xy, yaw_enu, takeoff_alt = np.zeros(2), FREE_FLIGHT_YAW_ENU_RAD, arena.goal_altitude_m
-            obstacles = ObstacleField.empty()
-        else:
-            layout = sample_layout(scen, e.instance, e.split)
-            self.episode = sample_episode(scen, layout, e.instance, e.episode_seed, e.split)
-            spawn_xy, yaw_enu = self.episode.start_enu_m[:2], self.episode.start_yaw_enu_rad
-            takeoff_alt = float(self.episode.start_enu_m[2])
-            obstacles = self.episode.obstacles
+        self.episode_index = 0
+        self.layout = None if scen.name == "empty" else sample_layout(scen, e.instance, e.split)
         self.world = World(arena=arena, physics_hz=t.physics_hz, gui=cfg.gui, mirror_obstacles=cfg.gui)
-        self.world.set_obstacles(obstacles)
-        rest_z = self.world.quad.collision_height_m / 2.0
-        spawn = np.array([spawn_xy[0], spawn_xy[1], rest_z])
+        self.episode, spawn, yaw_enu, takeoff_alt = self._place(e.episode_seed)
         # One throw-away tick loads the jitted physics from numba's cache now, not on the first
         # live tick (~0.4 s, which would delay the first COMMAND_ACK); then start clean.
-        self.world.reset_vehicle(spawn, yaw_enu)
         self.world.step(np.zeros(3), 1, move_obstacles=False, thrust_enabled=False)
         self.world.reset_vehicle(spawn, yaw_enu)
         self.params = ParamStore({"MIS_TAKEOFF_ALT": takeoff_alt, **cfg.autopilot.params})
@@ -84,7 +73,7 @@ class SimRunner:
         if e.goal_mission:
             if self.episode is None:
                 raise ConfigError("episode.goal_mission: scenario 'empty' has no goal")
-            self.mission.preload_local([tuple(frames.enu_to_ned(self.episode.goal_enu_m))])
+            self._preload_goal()
         self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz, mission=self.mission)
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
@@ -100,6 +89,8 @@ class SimRunner:
         self._answered = False
         self._hit: str | None = None
         self._hit_pos: np.ndarray | None = None
+        self.outcomes: list[dict[str, Any]] = []  # one small record per finished episode
+        self._reset_at_s: float | None = None
         self.stats: dict[str, Any] = dict(late_ticks=0, resyncs=0, max_lag_ms=0.0, lockstep_answered=0,
                                           lockstep_timeouts=0, lidar_frames=0, handler_errors=0)
         self._late_logged_at = -1e9
@@ -115,6 +106,52 @@ class SimRunner:
                                                                         snap.angular_velocity_enu_rad_s.tolist())
         return VehicleSample(frames.enu_to_ned(snap.position_enu_m), frames.enu_to_ned(snap.velocity_enu_m_s),
                              roll, pitch, yaw, (p, q, r))
+
+    def _place(self, episode_seed: int) -> tuple[Any, np.ndarray, float, float]:
+        """Sample episode ``episode_seed`` of the run's layout, set its obstacles and put the
+        vehicle on the ground below its start: (episode or None, spawn ENU, yaw ENU, takeoff altitude)."""
+        scen, e = self.scenario, self.cfg.episode
+        if self.layout is None:
+            episode, spawn_xy, yaw_enu = None, np.zeros(2), FREE_FLIGHT_YAW_ENU_RAD
+            takeoff_alt, obstacles = scen.arena.goal_altitude_m, ObstacleField.empty()
+        else:
+            episode = sample_episode(scen, self.layout, e.instance, episode_seed, e.split)
+            spawn_xy, yaw_enu = episode.start_enu_m[:2], episode.start_yaw_enu_rad
+            takeoff_alt, obstacles = float(episode.start_enu_m[2]), episode.obstacles
+        self.world.set_obstacles(obstacles)
+        spawn = np.array([spawn_xy[0], spawn_xy[1], self.world.quad.collision_height_m / 2.0])
+        self.world.reset_vehicle(spawn, yaw_enu)
+        return episode, spawn, float(yaw_enu), takeoff_alt
+
+    def _preload_goal(self) -> None:
+        self.mission.preload_local([tuple(frames.enu_to_ned(self.episode.goal_enu_m))])
+
+    def _next_episode(self) -> None:
+        """Back-to-back mode: the next seed's episode, the vehicle landed and disarmed at its
+        start, a fresh autopilot (modes, failsafes, setpoint stream) and tracker; the mission
+        becomes the new goal when ``goal_mission`` is set."""
+        e, t = self.cfg.episode, self.cfg.timing
+        self.episode_index += 1
+        seed = e.episode_seed + self.episode_index
+        self.episode, _spawn, _yaw, takeoff_alt = self._place(seed)
+        self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
+        self.sample = self._sample()
+        self.ap = Autopilot(self.params, self.sample)
+        self.ap.changed = True
+        self.handler.ap = self.telemetry.ap = self.ap
+        self.tracker = EpisodeTracker(self.episode, self.scenario.arena, e.max_decisions, t.decision_hz)
+        self._hit = self._hit_pos = None
+        if e.goal_mission:
+            self._preload_goal()
+        log.info("event=episode_reset index=%d seed=%d start_enu=%s goal_enu=%s", self.episode_index, seed,
+                 np.round(self.episode.start_enu_m, 3).tolist(), np.round(self.episode.goal_enu_m, 3).tolist())
+        self.links.send(Outgoing(self.telemetry.statustext(6, f"Simulator reset: episode {self.episode_index} "
+                                                              f"seed {seed}"), None))
+        self._drain_autopilot()
+
+    def _episodes_done(self) -> bool:
+        n = self.cfg.episode.episodes
+        return n != 0 and len(self.outcomes) >= n
 
     @property
     def now_s(self) -> float:
@@ -199,11 +236,20 @@ class SimRunner:
                 if outcome == "collision":
                     self.ap.hold_after_crash(now, tr.collision_kind or "obstacle")
                     self._drain_autopilot()
+                s = tr.summary(pos)
+                self.outcomes.append({k: s.get(k) for k in ("episode_seed", "outcome", "collision_kind",
+                                                            "decisions", "path_length_m")})
                 self._write_outcome()
-                if self.cfg.episode.exit_after_episode:
-                    self.stop_reason = f"episode {outcome}"
+                if self._episodes_done():
+                    if self.cfg.episode.exit_after_episode:
+                        self.stop_reason = f"episode {outcome}"
+                else:
+                    self._reset_at_s = now + self.cfg.episode.reset_after_s
         elif tr.state == "waiting" and self.ap.mode == OFFBOARD and not self.ap.on_ground:
             tr.begin(pos, now)
+        if self._reset_at_s is not None and now >= self._reset_at_s:
+            self._reset_at_s = None
+            self._next_episode()
         self._frame()
 
     def _pace(self, wait: bool) -> None:
@@ -237,7 +283,6 @@ class SimRunner:
                  None if ep is None else np.round(ep.goal_enu_m, 3).tolist())
         lockstep = cfg.timing.lockstep
         world = self.world
-        tr = self.tracker
         for m in self.telemetry.due(self.now_s):  # a udpin peer can only answer once it has heard us
             self.links.send(Outgoing(m, None))
         self._frame()
@@ -251,6 +296,7 @@ class SimRunner:
                 out = self.ap.update(self.now_s, self.sample)
                 self._drain_autopilot()
                 v_enu = self._apply(out)
+                tr = self.tracker  # replaced at each reset in back-to-back mode
                 hit = world.step(v_enu, 1, altitude_band=tr.altitude_band, move_obstacles=tr.running,
                                  thrust_enabled=out.thrust_enabled)
                 self.tick += 1
@@ -286,6 +332,11 @@ class SimRunner:
             s["answer_latency_ms"] = {"n": int(lat.size), "p50": float(np.percentile(lat, 50)),
                                       "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}
         s["mavlink_datagrams_in"] = self.links.datagrams
+        if self.cfg.episode.episodes != 1:
+            counts: dict[str, int] = {}
+            for o in self.outcomes:
+                counts[o["outcome"]] = counts.get(o["outcome"], 0) + 1
+            s["episodes"] = {"finished": len(self.outcomes), "outcomes": counts, "list": list(self.outcomes)}
         return s
 
     def _write_outcome(self) -> None:

@@ -41,7 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="preload the episode's goal as a one-waypoint mission (companion --goal mission)")
     g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM)")
     g.add_argument("--exit-after-episode", action="store_true", default=None,
-                   help="exit 0 once the outcome is written")
+                   help="exit 0 once the outcome (of the last episode) is written")
+    g.add_argument("--episodes", type=int, help="back-to-back episodes (seeds episode-seed, episode-seed+1, ...); "
+                                                "0: until stopped; the vehicle is reset, landed and disarmed, "
+                                                "after each outcome [1]")
     g = ap.add_argument_group("links")
     g.add_argument("--mavlink", help="offboard link [udpout:127.0.0.1:14540]")
     g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550")
@@ -66,7 +69,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     sections = {
         "episode": {"scenario": args.scenario, "instance": args.instance, "episode_seed": args.episode_seed,
                     "split": args.split, "outcome_json": args.outcome_json,
-                    "exit_after_episode": args.exit_after_episode, "goal_mission": args.goal_mission},
+                    "exit_after_episode": args.exit_after_episode, "goal_mission": args.goal_mission,
+                    "episodes": args.episodes},
         "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
                   "signing_key": args.signing_key},
         "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},

@@ -39,6 +39,10 @@ def test_bad_config_fails_at_start_naming_the_field(tmp_path) -> None:
     assert r.returncode == 2 and "sim.links.mavlink" in r.stderr
     r = run_sim("--speed", "0")
     assert r.returncode == 2 and "sim.timing.speed" in r.stderr
+    r = run_sim("--scenario", "empty", "--episodes", "3")
+    assert r.returncode == 2 and "sim.episode" in r.stderr and "free flight" in r.stderr
+    r = run_sim("--episodes", "-1")
+    assert r.returncode == 2 and "sim.episode.episodes" in r.stderr
 
 
 def test_sigint_writes_an_aborted_outcome(tmp_path) -> None:

@@ -33,7 +33,8 @@ def test_toml_and_overrides(tmp_path: Path) -> None:
     [("[watchdog]\nlidar_zero_s = -1\n", "companion.watchdog.lidar_zero_s"),
      ("[mission]\nonn_goal = 'hold'\n", "companion.mission.onn_goal: unknown key"),
      ("[watchdog]\nlidar_zero_s = 2.0\n", "lidar_zero_s must be below lidar_hold_s"),
-     ("[bogus]\nx = 1\n", "companion.bogus: unknown key")],
+     ("[bogus]\nx = 1\n", "companion.bogus: unknown key"),
+     ("[mission]\nflights = 0\n", "back-to-back flights start from the ground and need takeoff")],
 )
 def test_bad_config_names_the_field(tmp_path: Path, toml: str, field: str) -> None:
     f = tmp_path / "c.toml"

@@ -10,17 +10,20 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 import policies.train_state as ts
 from companion.core.errors import ConfigError
 from companion.errors import PolicyLoadError
 from policies.config import TrainConfig, load_config, ppo_kwargs
 from policies.model import algorithm_class, build_model, observation_space, variant_spec
-from policies.train import main, make_vec_env
+from policies.train import ScaleReward, adapt_resumed, main, make_vec_env
 from policies.train_state import (
     TrainState,
     load_train_state,
@@ -242,3 +245,48 @@ def test_uav_train_writes_resume_dir_and_resumes_from_it(tmp_path: Path) -> None
     assert len(meta["train_state"]["evaluations"]) == 2  # history carried over
     assert (run / "checkpoints" / "ckpt_000000192.zip").is_file()
     assert main(["--resume", str(tmp_path / "nowhere"), *flags]) == 2
+
+
+
+def test_resuming_under_a_new_reward_scale_rescales_the_critic_and_resets_log_std(saved: Any) -> None:
+    _, cfg, out = saved
+    new_cfg = _cfg("reward_scale=0.01", "warm_start_log_std=-1.5", "target_kl=0.02")
+    assert ppo_kwargs(new_cfg)["target_kl"] == 0.02
+    venv = make_vec_env(new_cfg)
+    assert isinstance(venv, ScaleReward) and venv.scale == 0.01
+    try:
+        loaded, _, _ = load_train_state(out, venv, cfg=new_cfg)
+        w0 = loaded.policy.value_net.weight.detach().clone()
+        b0 = loaded.policy.value_net.bias.detach().clone()
+        std0 = loaded.policy.log_std.detach().clone()
+        assert loaded.num_timesteps > 0  # a run in progress: its log-std is its own
+        adapt_resumed(loaded, new_cfg, cfg.model_dump(mode="json"))
+        assert torch.allclose(loaded.policy.value_net.weight, w0 * 0.01)
+        assert torch.allclose(loaded.policy.value_net.bias, b0 * 0.01)
+        assert torch.equal(loaded.policy.log_std, std0)
+        loaded.num_timesteps = 0  # a uav-pretrain warm start: the log-std is set
+        adapt_resumed(loaded, new_cfg, new_cfg.model_dump(mode="json"))  # same scale: head untouched
+        assert torch.allclose(loaded.policy.value_net.weight, w0 * 0.01)
+        assert torch.equal(loaded.policy.log_std, torch.full_like(std0, -1.5))
+    finally:
+        venv.close()
+
+
+class _ConstantReward(gym.Env):
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,))
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,))
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        return np.zeros(1, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, dtype=np.float32), 2.0, False, False, {}
+
+
+def test_scale_reward_scales_what_ppo_sees_only() -> None:
+    venv = ScaleReward(DummyVecEnv([lambda: Monitor(_ConstantReward())] * 2), 0.01)
+    venv.reset()
+    for _ in range(3):
+        _, rewards, _, _ = venv.step(np.zeros((2, 1), dtype=np.float32))
+        assert np.allclose(rewards, 0.02)
+    assert venv.envs[0].get_episode_rewards() == [] and venv.envs[0].rewards == [2.0, 2.0, 2.0]
