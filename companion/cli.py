@@ -17,6 +17,7 @@ ends the run. Exit code 0 only if every flight reached its goal.
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import signal
@@ -53,8 +54,8 @@ def _parser() -> argparse.ArgumentParser:
                          "autopilot's mission waypoints (a new upload moves the goal)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
-    ap.add_argument("--backend", choices=["torch", "onnx", "onnx-int8", "auto"],
-                    help="inference engine (default onnx: fp32, agrees with torch to ~1e-7)")
+    ap.add_argument("--backend", choices=["torch", "onnx", "onnx-int8", "sparse", "auto"],
+                    help="inference engine (default sparse: exact fp32, zero activations skipped)")
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
     ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
@@ -134,6 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     interrupted = False
     try:
         policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
+        # everything loaded so far (torch, the weights) lives for the whole run: keep it out of
+        # the collector's scans, whose full passes otherwise land in the control loop's p99
+        gc.collect()
+        gc.freeze()
         if cfg.log.log_dir is not None:
             tlog = TlogWriter(cfg.log.log_dir / "flight.tlog")
             decisions = DecisionLog(cfg.log.log_dir / "decisions.jsonl")

@@ -82,9 +82,10 @@ class MissionConfig(_Frozen):
 class PolicyConfig(_Frozen):
     name: Literal["proposed", "goal-shield"] = "proposed"
     weights: Path | None = Field(None, description="weights file; None = the shipped policy")
-    backend: Literal["torch", "onnx", "onnx-int8", "auto"] = Field(
-        "onnx", description="inference engine: onnx = fp32 onnxruntime (agrees with torch to ~1e-7); "
-                            "onnx-int8 / auto trade ≤1e-3 action error for ~1.5x lower latency")
+    backend: Literal["torch", "onnx", "onnx-int8", "sparse", "auto"] = Field(
+        "sparse", description="inference engine: sparse = onnxruntime convolutions + numba for the rest, "
+                              "skipping zero activations (exact fp32, ~2x faster than onnx); onnx = fp32 "
+                              "onnxruntime; onnx-int8 trades ≤1e-3 action error; auto = fastest that agrees")
     threads: int = Field(1, ge=1, le=64, description="inference threads (1 = lowest jitter at batch 1)")
     shield: bool = True
 

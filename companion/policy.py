@@ -22,7 +22,7 @@ class Policy(Protocol):
         ...
 
 
-def load_policy(name: str, weights: Path | None = None, backend: str = "onnx", threads: int = 1) -> Policy:
+def load_policy(name: str, weights: Path | None = None, backend: str = "sparse", threads: int = 1) -> Policy:
     """``proposed`` (the learned CNN-LSTM; ``weights`` or the shipped file) or ``goal-shield``."""
     if name == "goal-shield":
         from policies.baselines.goal_shield import GoalShieldPolicy

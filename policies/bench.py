@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import sys
@@ -17,7 +18,7 @@ from typing import TextIO
 import numpy as np
 
 #: policies.runner.BACKENDS, repeated so that ``uav-bench env`` does not import torch
-BACKENDS = ("torch", "onnx", "onnx-int8", "auto")
+BACKENDS = ("torch", "onnx", "onnx-int8", "sparse", "auto")
 
 
 def _pin_one_core() -> int | None:
@@ -109,6 +110,8 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
         runner = PolicyRunner.load(weights, backend=backend) if weights else PolicyRunner.load(backend=backend)
     recorded = _record_frames(scenario, n + 50, seed)
     core = DecisionCore(frame_stack=runner.frames == 2)
+    gc.collect()  # as the companion does once loaded (companion.cli)
+    gc.freeze()
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
     goal = recorded[-1][1].position_ned_m + 3.0
     stages = {k: np.empty(n) for k in ("decode", "observation", "policy", "shield", "encode", "total")}
@@ -179,9 +182,10 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
     lat = sub.add_parser("latency", help="per-decision companion pipeline latency, one thread")
     lat.add_argument("--weights", default=None, help="default: the shipped policy; 'untrained' = random init")
-    lat.add_argument("--backend", choices=list(BACKENDS), default="torch",
+    lat.add_argument("--backend", choices=list(BACKENDS), default="sparse",
                      help="what runs the actor step (policies.runner): torch fp32, onnxruntime fp32, "
-                          "onnxruntime with the int8 5,775→256 layer, or auto (fastest that agrees)")
+                          "onnxruntime with the int8 5,775→256 layer, sparse (the companion's default: "
+                          "exact fp32 skipping zero activations), or auto (fastest that agrees)")
     lat.add_argument("--decisions", type=int, default=2000)
     lat.add_argument("--seed", type=int, default=0)
     lat.add_argument("--no-pin", action="store_true")

@@ -92,13 +92,8 @@ def _tensors(actor: ActorNet) -> dict[str, np.ndarray]:
     return {k: v.detach().cpu().float().numpy() for k, v in actor.state_dict().items()}
 
 
-def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = INT8_BLOCK) -> bytes:
-    """Serialized ONNX model of one actor step (see module doc); N (batch) is dynamic."""
-    onnx = _onnx()
-    spec = actor.spec
-    t = _tensors(actor)
-    g = _Graph()
-    hidden = actor.state_size
+def _conv_front(g: _Graph, t: dict[str, np.ndarray]) -> str:
+    """Pad/Conv/Relu twice on input ``lidar``: the (N, 64, 5, 18) CNN feature map."""
     x = g.op("Pad", ["lidar", g.const("pad1", np.array([0, 0, 0, 2, 0, 0, 0, 2], np.int64))], mode="wrap")
     x = g.op("Conv", [x, g.const("conv1.w", t["encoder.conv1.weight"]), g.const("conv1.b", t["encoder.conv1.bias"])],
              kernel_shape=[3, 5], strides=[1, 2], pads=[1, 0, 1, 0])
@@ -106,7 +101,40 @@ def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = 
     x = g.op("Pad", [x, g.const("pad2", np.array([0, 0, 0, 1, 0, 0, 0, 1], np.int64))], mode="wrap")
     x = g.op("Conv", [x, g.const("conv2.w", t["encoder.conv2.weight"]), g.const("conv2.b", t["encoder.conv2.bias"])],
              kernel_shape=[3, 3], strides=[1, 2], pads=[1, 0, 1, 0])
-    x = g.op("Relu", [x])
+    return g.op("Relu", [x])
+
+
+def _model(g: _Graph, name: str, inputs: list, outputs: list) -> bytes:
+    onnx = _onnx()
+    graph = onnx.helper.make_graph(g.nodes, name, inputs, outputs, g.initializers)
+    model = onnx.helper.make_model(graph, producer_name="policies.onnx_graph", opset_imports=[
+        onnx.helper.make_opsetid("", OPSET), onnx.helper.make_opsetid("com.microsoft", 1)])
+    model.ir_version = 9
+    return model.SerializeToString()
+
+
+def build_conv_model(actor: ActorNet) -> bytes:
+    """Serialized ONNX model of the actor's two convolutions only: ``lidar`` (N, frames, 5,
+    72) -> ``features`` (N, 64, 5, 18) after the ReLU (the front of
+    :class:`policies.sparse_actor.SparseActor`)."""
+    onnx = _onnx()
+    spec = actor.spec
+    g = _Graph()
+    g.op("Identity", [_conv_front(g, _tensors(actor))], outputs=["features"])
+    f32 = onnx.TensorProto.FLOAT
+    vi = onnx.helper.make_tensor_value_info
+    return _model(g, f"conv-{spec.variant}", [vi("lidar", f32, ["N", spec.frames, spec.n_layers, spec.n_sectors])],
+                  [vi("features", f32, ["N", 64, spec.n_layers, "W"])])
+
+
+def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = INT8_BLOCK) -> bytes:
+    """Serialized ONNX model of one actor step (see module doc); N (batch) is dynamic."""
+    onnx = _onnx()
+    spec = actor.spec
+    t = _tensors(actor)
+    g = _Graph()
+    hidden = actor.state_size
+    x = _conv_front(g, t)
     x = g.op("Concat", [g.op("Flatten", [x], axis=1), "state"], axis=1)
     w0, b0 = t["encoder.mlp.0.weight"], t["encoder.mlp.0.bias"]
     if int8:
@@ -149,9 +177,4 @@ def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = 
               vi("h", f32, [1, "N", hidden]), vi("c", f32, [1, "N", hidden])]
     outputs = [vi("action", f32, ["N", spec.action_dim]),
                vi("h_out", f32, [1, "N", hidden]), vi("c_out", f32, [1, "N", hidden])]
-    graph = onnx.helper.make_graph(g.nodes, f"actor-{spec.variant}{'-int8' if int8 else ''}",
-                                   inputs, outputs, g.initializers)
-    model = onnx.helper.make_model(graph, producer_name="policies.onnx_graph", opset_imports=[
-        onnx.helper.make_opsetid("", OPSET), onnx.helper.make_opsetid("com.microsoft", 1)])
-    model.ir_version = 9
-    return model.SerializeToString()
+    return _model(g, f"actor-{spec.variant}{'-int8' if int8 else ''}", inputs, outputs)

@@ -8,18 +8,27 @@ tensors fit the network the metadata describes. Any failure raises
 :class:`companion.errors.PolicyLoadError` saying which check failed.
 
 Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
-p50 / p99 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, shipped
-weights (76.8k steps), variants interleaved in one process; the error is max |Δa| against
-torch fp32 over a 1,000-step recorded flight with the LSTM state carried:
+p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, the shipped weights
+(DAgger clone), ``uav-bench latency --backend B --decisions 3000`` with nothing else running
+(2026-12-13); the error is max |Δa| against torch fp32 on the 128-step self-check:
 
-    torch       1.15 / 1.5 ms    exact (the reference)
-    onnx        0.55 / 0.8 ms    2e-7   the same network in onnxruntime, fp32
-    onnx-int8   0.36 / 0.6 ms    1.5e-4 (5.2e-4 with a 20x action head) int8 5,775→256 layer
-    auto        onnx-int8, else onnx, else torch: the first that builds and whose
-                self-check (128 random steps) stays within AUTO_CHECK_TOLERANCE
+    torch       1.10 ms   exact (the reference)
+    onnx        0.50 ms   5e-7   the same network in onnxruntime, fp32
+    onnx-int8   —         1.9e-2 on these weights: refused (> ACTION_TOLERANCE); 0.36 ms and
+                                 1.5e-4 on session 1's PPO weights
+    sparse      0.27 ms   5e-7   onnxruntime convolutions + a numba kernel that skips the rows
+                                 of zero activations (~99 % of the big layer's inputs on a real
+                                 flight; :mod:`policies.sparse_actor`); 0.23 ms on a recorded
+                                 scenario-d flight of the shipped policy
+    auto        sparse, else onnx-int8, else onnx, else torch: the first that builds and
+                whose self-check (128 random steps) stays within AUTO_CHECK_TOLERANCE
+
+p99s on this VM swing between 0.4 and 6 ms from run to run whatever the backend (CPU steal
+is ~10 % here), so they are reported by the bench, not here.
 
 The step streams its weights from L3 every call (8.6 MB fp32 at ~20 GB/s is most of the
-fp32 time), hence int8 on the layer holding 5.9 MB of them. Under a 2-thread training job
+fp32 time), hence int8 on the layer holding 5.9 MB of them, or (sparse) reading only the
+rows that a non-zero input multiplies. Under a 2-thread training job
 on the same two cores the p50s hold within ~10 % but every p99 becomes 4–8 ms of
 scheduler wait, whatever the backend.
 
@@ -63,9 +72,9 @@ def read_metadata(path: Path) -> dict[str, Any]:
     return meta
 
 
-BACKENDS: tuple[str, ...] = ("torch", "onnx", "onnx-int8", "auto")
+BACKENDS: tuple[str, ...] = ("torch", "onnx", "onnx-int8", "sparse", "auto")
 #: What ``auto`` tries, fastest first (see module doc); torch is the fallback.
-AUTO_ORDER: tuple[str, ...] = ("onnx-int8", "onnx")
+AUTO_ORDER: tuple[str, ...] = ("sparse", "onnx-int8", "onnx")
 #: The action budget: max |Δaction| against torch fp32 a backend may show on the self-check.
 ACTION_TOLERANCE = 1e-3
 #: ``auto`` keeps half the budget as headroom: over a real 1,000-step flight the int8 error
@@ -92,7 +101,7 @@ class PolicyRunner:
             p.requires_grad_(False)
         self.metadata = metadata or {}
         self.spec = actor.spec
-        self._engine: OnnxPolicyRunner | None = None
+        self._engine: Any = None  # OnnxPolicyRunner or SparseActor
         #: max |Δaction| of the backend against torch on the self-check (None for torch)
         self.agreement_max_abs: float | None = None
         self.backend = "torch"
@@ -104,7 +113,8 @@ class PolicyRunner:
         """Build the requested ONNX backend (or auto's choice) and check it against torch."""
         for name in AUTO_ORDER if backend == "auto" else (backend,):
             try:
-                engine = self.onnx_runner(threads=threads, int8=name == "onnx-int8")
+                engine = self.sparse_runner(threads) if name == "sparse" else \
+                    self.onnx_runner(threads=threads, int8=name == "onnx-int8")
             except PolicyLoadError as exc:
                 if backend != "auto":
                     raise
@@ -209,6 +219,15 @@ class PolicyRunner:
                 self._h, self._c)
         return action.squeeze(0).numpy().astype(np.float32)
 
+    def sparse_runner(self, threads: int = 1) -> Any:
+        """The same actor as :class:`policies.sparse_actor.SparseActor` (onnxruntime convolutions,
+        numba for the rest, zero activations skipped; exact fp32)."""
+        try:
+            from policies.sparse_actor import SparseActor
+        except ImportError as exc:
+            raise PolicyLoadError(f"the sparse backend needs numba and onnxruntime: {exc}") from exc
+        return SparseActor(self.actor, self.metadata, threads=threads)
+
     def onnx_runner(self, path: Path | str | None = None, threads: int = 1, *,
                     int8: bool = False) -> OnnxPolicyRunner:
         """The same actor under onnxruntime (also written to ``path`` when given)."""
@@ -216,7 +235,7 @@ class PolicyRunner:
                                            int8=int8)
 
 
-def max_action_error(candidate: PolicyRunner | OnnxPolicyRunner, actor: ActorNet, steps: int = 128,
+def max_action_error(candidate: Any, actor: ActorNet, steps: int = 128,
                      seed: int = 0) -> float:
     """max |a_candidate − a_torch| over ``steps`` random observations (lidar U[0, 1), state
     N(0, 1)), both from a reset state that is then carried; ``candidate`` is reset after."""
@@ -239,33 +258,39 @@ def max_action_error(candidate: PolicyRunner | OnnxPolicyRunner, actor: ActorNet
     return worst
 
 
+def ort_session(onnx_model: Path | str | bytes, threads: int = 1) -> Any:
+    """An onnxruntime CPU session for batch-1 steps: ``threads`` intra-op threads,
+    sequential, no spin-waiting (a spinning pool only burns the core the control loop
+    shares; measured no faster at batch 1). Failures raise PolicyLoadError."""
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:
+        raise PolicyLoadError("onnxruntime is not installed (pip install .[onnx])") from exc
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    what = "in-memory model" if isinstance(onnx_model, bytes) else str(onnx_model)
+    source = onnx_model if isinstance(onnx_model, bytes) else str(onnx_model)
+    try:
+        return ort.InferenceSession(source, opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own untyped errors
+        raise PolicyLoadError(f"onnx model {what} unusable: {exc}") from exc
+
+
 class OnnxPolicyRunner:
     """:class:`PolicyRunner`'s interface on an ONNX actor step (:mod:`policies.onnx_graph`,
     or a file from :func:`~policies.export.export_onnx`).
 
-    One session, ``threads`` intra-op threads, sequential, no spin-waiting (a spinning pool
-    only burns the core the control loop shares; measured no faster at batch 1).
+    One session from :func:`ort_session`.
     """
 
     def __init__(self, onnx_model: Path | str | bytes, spec: NetworkSpec, threads: int = 1,
                  metadata: dict[str, Any] | None = None) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError as exc:
-            raise PolicyLoadError("onnxruntime is not installed (pip install .[onnx])") from exc
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
-        what = "in-memory model" if isinstance(onnx_model, bytes) else str(onnx_model)
-        source = onnx_model if isinstance(onnx_model, bytes) else str(onnx_model)
-        try:
-            self.session = ort.InferenceSession(source, opts, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own untyped errors
-            raise PolicyLoadError(f"onnx model {what} unusable: {exc}") from exc
+        self.session = ort_session(onnx_model, threads)
         self.spec = spec
         self.metadata = metadata or {}
         self._width = spec.lstm_hidden if spec.lstm_hidden > 0 else 1

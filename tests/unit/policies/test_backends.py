@@ -146,7 +146,7 @@ def test_load_with_backend_writes_nothing(tmp_path: Path, monkeypatch: pytest.Mo
     monkeypatch.setattr(tempfile, "mkdtemp", no_temp)
     monkeypatch.setattr(tempfile, "mkstemp", no_temp)
     runner = PolicyRunner.load(path, backend="auto")
-    assert runner.backend == "onnx-int8"
+    assert runner.backend == "sparse"
     assert sorted(p.name for p in path.parent.iterdir()) == before
     assert runner.act(_obs_seq(1)[0]).shape == (3,)
 
@@ -173,10 +173,46 @@ def test_a_backend_that_disagrees_is_refused_or_skipped(monkeypatch: pytest.Monk
         PolicyRunner(actor, backend="onnx-int8")
     assert PolicyRunner(actor, backend="onnx").backend == "onnx"
     monkeypatch.setattr(runner_mod, "AUTO_CHECK_TOLERANCE", 1e-5)
+    assert PolicyRunner(actor, backend="auto").backend == "sparse"  # exact fp32, tried first
+    monkeypatch.setattr(runner_mod, "AUTO_ORDER", ("onnx-int8", "onnx"))
     assert PolicyRunner(actor, backend="auto").backend == "onnx"
+    monkeypatch.setattr(runner_mod, "AUTO_ORDER", ("sparse", "onnx-int8", "onnx"))
     monkeypatch.setattr(runner_mod, "AUTO_CHECK_TOLERANCE", 0.0)
     assert PolicyRunner(actor, backend="auto").backend == "torch"
 
 
 def test_bench_offers_the_runner_backends() -> None:
     assert bench.BACKENDS == BACKENDS
+
+
+@pytest.mark.parametrize("variant", ["proposed", "no-stack", "no-lstm"])
+def test_sparse_backend_is_exact_fp32_and_carries_the_state(variant: str) -> None:
+    actor = _actor(variant, seed=13)
+    frames = actor.spec.frames
+    sparse = PolicyRunner(actor, backend="sparse")
+    assert sparse.backend == "sparse" and sparse.agreement_max_abs < 1e-5
+    obs = _obs_seq(64, frames=frames, seed=14)
+    assert _max_error(sparse, PolicyRunner(actor), obs) < 1e-5
+    sparse.reset()
+    ref = PolicyRunner(actor)
+    for o in obs[:10]:
+        sparse.act(o)
+        ref.act(o)
+    for a, b in zip(sparse.state, ref.state, strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, atol=1e-5)
+    sparse.reset()
+    assert np.abs(sparse.state[0]).sum() == 0 and np.abs(sparse.state[1]).sum() == 0
+
+
+def test_sparse_backend_skips_zero_inputs_without_changing_the_answer() -> None:
+    """The features that feed the big layer are mostly exact zeros in a trained policy; here
+    conv2's bias is pushed down so that most are, as in the shipped weights (~99 %)."""
+    actor = _actor(seed=15)
+    with torch.no_grad():
+        actor.encoder.conv2.bias.sub_(0.5)
+    obs = _obs_seq(40, seed=16)
+    with torch.no_grad():
+        z = actor.encoder.conv_features(torch.from_numpy(np.stack([o["lidar"] for o in obs])))
+    assert (z == 0).float().mean() > 0.9
+    assert _max_error(PolicyRunner(actor, backend="sparse"), PolicyRunner(actor), obs) < 1e-5
