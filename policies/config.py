@@ -18,7 +18,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from companion.core.errors import ConfigError
-from policies.network import Variant
+from policies.network import SINGLE_FRAME, Variant
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 
@@ -71,7 +71,8 @@ class EvalConfig(_Frozen):
 class TrainConfig(_Frozen):
     """Root config of ``uav-train``; every field can be set from TOML or ``--set``."""
 
-    variant: Variant = Field("proposed", description="proposed | no-stack | no-lstm | no-shield")
+    variant: Variant = Field("proposed", description="proposed | no-stack | no-lstm | no-shield | ppo "
+                                                     "(feedforward, one frame: the PPO baseline)")
     total_timesteps: int = Field(1_500_000, gt=0, description="env steps (decisions) in total")
     seed: int = Field(0, ge=0)
     n_envs: int = Field(16, ge=1, le=64, description="envs stepped per policy call")
@@ -123,7 +124,7 @@ class TrainConfig(_Frozen):
 
     @property
     def frame_stack(self) -> bool:
-        return self.variant != "no-stack"
+        return self.variant not in SINGLE_FRAME
 
     def resolved_export_path(self) -> Path:
         return self.export_path or WEIGHTS_DIR / f"{self.variant}.safetensors"

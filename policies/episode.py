@@ -13,6 +13,7 @@ import sys
 from typing import TextIO
 
 from companion.core.errors import CompanionError
+from companion.errors import PolicyLoadError
 from policies.rollout import Policy, episode_seeds, run_episode, summarize
 from simulator.env import UAVNavEnv
 from simulator.scenarios import scenario_names
@@ -20,8 +21,9 @@ from simulator.scenarios import scenario_names
 log = logging.getLogger(__name__)
 
 
-def make_policy(name: str, weights: str | None = None) -> Policy:
-    """Build a policy by name: ``goal-shield`` or ``proposed`` (the shipped weights)."""
+def make_policy(name: str, weights: str | None = None, backend: str = "sparse") -> Policy:
+    """Build a policy by name: a baseline, or ``proposed`` (the shipped weights, or ``weights``)
+    on the companion's default inference ``backend`` (exact fp32, see policies.runner)."""
     if name == "goal-shield":
         from policies.baselines.goal_shield import GoalShieldPolicy
 
@@ -34,11 +36,20 @@ def make_policy(name: str, weights: str | None = None) -> Policy:
         from policies.baselines.rrt_dwa import RrtDwaPolicy
 
         return RrtDwaPolicy()
-    if name == "proposed":
+    from policies.network import VARIANTS
+
+    if name in VARIANTS:  # the shipped policy, its ablations and the PPO baseline
+        from policies.config import WEIGHTS_DIR
         from policies.runner import PolicyRunner
 
-        return PolicyRunner.load(weights) if weights else PolicyRunner.load()
-    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, proposed")
+        path = weights or WEIGHTS_DIR / f"{name}.safetensors"
+        hint = "" if weights or name == "proposed" else f" (train it: uav-train --variant {name})"
+        try:
+            return PolicyRunner.load(path, expected_variant=name, backend=backend)
+        except PolicyLoadError as exc:
+            raise PolicyLoadError(f"{exc}{hint}") from exc
+    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, "
+                         f"{', '.join(VARIANTS)}")
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -22,7 +22,7 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -43,6 +43,23 @@ class Row:
     decision_ms: float
 
 
+#: seed chunks per worker and (method, scenario, instance): small chunks keep both workers busy
+#: to the end (episodes differ in length); with the cache below a chunk costs no set-up
+CHUNKS_PER_WORKER = 8
+
+#: per worker process: policies by (method, weights) and envs by their arguments, built once
+#: and reused by every chunk the worker runs (each episode resets both from its seeds, so a
+#: reused one gives the same rows as a fresh one; building them is what made 2 workers
+#: scale worse than 2x)
+_WORKER_CACHE: dict[tuple, Any] = {}
+
+
+def _cached(key: tuple, build):
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE[key] = build()
+    return _WORKER_CACHE[key]
+
+
 def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int],
                      weights: str | None, perturb: dict | None = None) -> list[Row]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -53,17 +70,19 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     from simulator.env import UAVNavEnv
 
     torch.set_num_threads(1)
-    policy = make_policy(method, weights)
-    env = UAVNavEnv(scenario=scenario, split="test", frame_stack=getattr(policy, "frames", 2) == 2,
-                    **(perturb or {}))
+    policy = _cached(("policy", method, weights), lambda: make_policy(method, weights))
+    frame_stack = getattr(policy, "frames", 2) == 2
+    spec = getattr(policy, "spec", None)
+    shield = spec is None or spec.variant != "no-shield"  # the ablation flies (and trained) without it
+    extra = perturb or {}
+    env = _cached(("env", scenario, frame_stack, shield, tuple(sorted(extra.items()))),
+                  lambda: UAVNavEnv(scenario=scenario, split="test", frame_stack=frame_stack, shield=shield,
+                                    **extra))
     rows = []
-    try:
-        for seed in seeds:
-            r = run_episode(env, policy, instance, seed)
-            rows.append(Row(method, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
-                            r.shield_activations, r.decision_ms_mean))
-    finally:
-        env.close()
+    for seed in seeds:
+        r = run_episode(env, policy, instance, seed)
+        rows.append(Row(method, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
+                        r.shield_activations, r.decision_ms_mean))
     return rows
 
 
@@ -247,13 +266,15 @@ def _table(summary: list[dict], out: TextIO) -> None:
 def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--methods", default="proposed", help="comma list: proposed, apf, rrt-dwa, goal-shield")
+    ap.add_argument("--methods", default="proposed",
+                    help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
+                         "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, goal-shield")
     ap.add_argument("--scenarios", default="a,b,c,d")
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--transport", default="inprocess", help="inprocess, mavlink, or both comma-separated")
-    ap.add_argument("--weights", default=None, help="weights for 'proposed' (default: shipped)")
+    ap.add_argument("--weights", default=None, help="weights for the learned method (default: its shipped file)")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
     ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md")
     g = ap.add_argument_group("robustness (in-process only)")
@@ -281,6 +302,16 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
         if t not in ("inprocess", "mavlink"):
             print(f"uav-eval: --transport: unknown transport {t!r}", file=sys.stderr)
             return 2
+    if not args.from_csv:  # every method loads here first: a bad name or file fails before any worker starts
+        from companion.core.errors import CompanionError
+        from policies.episode import make_policy
+
+        for m in methods:
+            try:
+                make_policy(m, args.weights)
+            except CompanionError as exc:
+                print(f"uav-eval: --methods {m}: {exc}", file=sys.stderr)
+                return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
                                  ("control_delay_ms", args.control_delay_ms)) if v}
     if perturb and "mavlink" in transports:
@@ -296,7 +327,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
         return 2
     seeds = list(range(args.episodes))
     jobs = [(t, m, s, i, chunk) for t in transports for m in methods for s in scenarios
-            for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers) * 4)
+            for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers) * CHUNKS_PER_WORKER)
             if len(chunk)]
     rows: list[Row] = []
     if args.from_csv:

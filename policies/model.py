@@ -3,9 +3,10 @@
 ``proposed``, ``no-stack`` and ``no-shield`` are sb3-contrib ``RecurrentPPO`` with the
 :class:`~policies.network.LidarStateEncoder` extractor shared by actor and critic,
 separate actor and critic LSTMs (256) and heads ``pi = vf = [256]``; ``no-lstm`` is the
-same extractor and heads under plain SB3 ``PPO``. The variant changes the network only
-through the observation (``no-stack``: one LiDAR frame) and the LSTM (``no-lstm``); the
-``no-shield`` variant differs in the env (shield off), not in the network.
+same extractor and heads under plain SB3 ``PPO``, and ``ppo`` (the feedforward PPO
+baseline) is ``no-lstm`` on one LiDAR frame. The variant changes the network only
+through the observation (``no-stack``, ``ppo``: one LiDAR frame) and the LSTM (``no-lstm``,
+``ppo``); the ``no-shield`` variant differs in the env (shield off), not in the network.
 """
 
 from __future__ import annotations

@@ -27,8 +27,12 @@ from companion.core.spec import LIDAR, OBSERVATION
 # torch.backends.mkldnn.flags() warns about Intel-GPU TF32 on every CPU build (see run_lstm)
 warnings.filterwarnings("ignore", message="TF32 acceleration on top of oneDNN")
 
-Variant = Literal["proposed", "no-stack", "no-lstm", "no-shield"]
-VARIANTS: tuple[Variant, ...] = ("proposed", "no-stack", "no-lstm", "no-shield")
+Variant = Literal["proposed", "no-stack", "no-lstm", "no-shield", "ppo"]
+#: the paper's network, its three ablations, and the feedforward single-frame PPO baseline
+VARIANTS: tuple[Variant, ...] = ("proposed", "no-stack", "no-lstm", "no-shield", "ppo")
+#: variants that see one LiDAR frame / have no LSTM
+SINGLE_FRAME: tuple[Variant, ...] = ("no-stack", "ppo")
+FEEDFORWARD: tuple[Variant, ...] = ("no-lstm", "ppo")
 
 #: Our actor-module prefix -> SB3 policy state-dict prefix.
 SB3_ACTOR_PREFIXES: dict[str, str] = {
@@ -61,8 +65,8 @@ class NetworkSpec:
             raise ValueError(f"unknown variant {variant!r}; expected one of {VARIANTS}")
         return cls(
             variant=variant,
-            frames=1 if variant == "no-stack" else 2,
-            lstm_hidden=0 if variant == "no-lstm" else 256,
+            frames=1 if variant in SINGLE_FRAME else 2,
+            lstm_hidden=0 if variant in FEEDFORWARD else 256,
         )
 
     def as_dict(self) -> dict[str, Any]:

@@ -13,9 +13,9 @@ approach climbs, and a policy trained with it learns to climb out of the altitud
 Nearest first, the level sector removes the approach and the pitched ones, now within
 bound, add nothing vertical.
 
-The loop is exact but jumps between correcting sectors with one vectorised test over
-the sectors not yet visited, so its cost scales with the number of corrections, not
-with the 360 sectors.
+The loop is one numba kernel (compiled once, cached on disk): the numpy version it
+replaced spent ~0.15 ms a decision in call overhead, the kernel a few microseconds, and it
+runs in both the env step and the companion's decision.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.core.lidar import sector_directions
 from companion.core.spec import LIDAR, SHIELD, LidarGeometry, ShieldParams
@@ -71,34 +72,36 @@ class Shield:
             raise ValueError(
                 f"sector_ranges_m has {l.size} values, expected {self.directions.shape[0]}"
             )
-        speed = math.sqrt(float(v @ v))
-        d = self.params.base_distance_m + self.params.speed_gain_s * speed
-        q_max = l - d
-        np.maximum(q_max, 0.0, out=q_max)
-        q_max *= self.params.projection_gain
-        # q_max >= 0, so q > q_max already implies q > 0; the 1e-12 keeps rounding noise
-        # (q and q_max equal to the last bit) from counting as a correction. Added once
-        # here rather than to every remaining slice: the same elementwise sums.
-        order = np.argsort(l, kind="stable")  # nearest first; ties keep index order
-        n = self.directions[order]
-        q_max = q_max[order]
-        q_limit = q_max + _EPS
-        total = 0.0
-        count = 0
-        last = -1
-        start = 0
-        size = n.shape[0]
-        while start < size:
-            q = n[start:] @ v
-            over = q > q_limit[start:]
-            h = int(over.argmax())  # the first correcting sector, or 0 when there is none
-            if not over[h]:
-                break
-            i = start + h
-            excess = float(q[h]) - float(q_max[i])
-            v = v - excess * n[i]
+        p = self.params
+        v, total, count, last = _project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
+                                         p.projection_gain, _EPS)
+        return ShieldResult(velocity_m_s=v, correction_m_s=total, sectors=int(count), last_sector=int(last))
+
+
+@njit(cache=True, nogil=True)
+def _project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float, gain_s: float,
+             alpha: float, eps: float) -> tuple[np.ndarray, float, int, int]:  # pragma: no cover - compiled
+    """The sequential projection of the module doc on ``v`` (3,), ranges ``l`` (n,) and unit
+    sector directions (n, 3): (corrected v, M_sh, corrections, last corrected sector)."""
+    vx, vy, vz = v[0], v[1], v[2]
+    d = base_m + gain_s * math.sqrt(vx * vx + vy * vy + vz * vz)
+    total = 0.0
+    count = 0
+    last = -1
+    for i in np.argsort(l, kind="mergesort"):  # nearest first; ties keep index order (stable)
+        nx, ny, nz = directions[i, 0], directions[i, 1], directions[i, 2]
+        q = nx * vx + ny * vy + nz * vz
+        q_max = alpha * max(0.0, l[i] - d)
+        # q_max >= 0, so q > q_max already implies q > 0; eps keeps rounding noise (q and
+        # q_max equal to the last bit) from counting as a correction
+        if q > q_max + eps:
+            excess = q - q_max
+            vx -= excess * nx
+            vy -= excess * ny
+            vz -= excess * nz
             total += abs(excess)
             count += 1
-            last = int(order[i])
-            start = i + 1
-        return ShieldResult(velocity_m_s=v, correction_m_s=total, sectors=count, last_sector=last)
+            last = i
+    out = np.empty(3)
+    out[0], out[1], out[2] = vx, vy, vz
+    return out, total, count, last

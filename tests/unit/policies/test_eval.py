@@ -93,3 +93,33 @@ def test_unreachable_ray_cluster_is_a_clear_error(capsys: pytest.CaptureFixture[
                "--ray", "127.0.0.1:1", "--no-progress"], out=io.StringIO())
     assert rc == 2
     assert "--ray 127.0.0.1:1" in capsys.readouterr().err
+
+
+def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from companion.errors import PolicyLoadError
+    from policies.config import WEIGHTS_DIR
+    from policies.episode import make_policy
+    from policies.export import export_actor
+    from policies.network import ActorNet, NetworkSpec
+
+    # a missing file is a clear error before any worker starts
+    rc = main(["--methods", "ppo", "--weights", str(tmp_path / "none.safetensors"), "--scenarios", "a",
+               "--instances", "1", "--episodes", "1", "--no-progress"], out=io.StringIO())
+    assert rc == 2 and "policy weights missing" in capsys.readouterr().err
+    if not (WEIGHTS_DIR / "no-lstm.safetensors").exists():  # the shipped file names its training command
+        with pytest.raises(PolicyLoadError, match="uav-train --variant no-lstm"):
+            make_policy("no-lstm")
+    proposed = export_actor(ActorNet(NetworkSpec.for_variant("proposed")).eval(), tmp_path / "p.safetensors")
+    with pytest.raises(PolicyLoadError, match="expected 'ppo'"):  # a file of another variant is refused
+        make_policy("ppo", str(proposed))
+    for variant in ("ppo", "no-shield"):
+        path = export_actor(ActorNet(NetworkSpec.for_variant(variant)).eval(), tmp_path / f"{variant}.safetensors")
+        out = tmp_path / variant
+        assert main(["--methods", variant, "--weights", str(path), "--scenarios", "a", "--instances", "1",
+                     "--episodes", "1", "--workers", "1", "--out", str(out), "--no-progress"], out=io.StringIO()) == 0
+        with open(out / "episodes.csv") as f:
+            (row,) = list(csv.DictReader(f))
+        assert row["method"] == variant and row["outcome"] in ("goal", "collision", "timeout")
+        if variant == "no-shield":
+            assert int(row["shield_activations"]) == 0
