@@ -134,7 +134,8 @@ class SimRunner:
         self.episode_index += 1
         seed = e.episode_seed + self.episode_index
         self.episode, _spawn, _yaw, takeoff_alt = self._place(seed)
-        self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
+        if "MIS_TAKEOFF_ALT" not in self.cfg.autopilot.params:  # as at start: a configured value wins
+            self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
         self.sample = self._sample()
         self.ap = Autopilot(self.params, self.sample)
         self.ap.changed = True
