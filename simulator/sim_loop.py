@@ -42,6 +42,7 @@ log = logging.getLogger(__name__)
 
 RESYNC_LAG_S = 0.25  # further behind the wall clock than this: stop catching up, drop the lag
 FREE_FLIGHT_YAW_ENU_RAD = float(np.pi / 2)  # facing north
+LATENCY_WINDOW = 65_536  # answer latencies kept (~36 min at 30 Hz); the summary's percentiles cover these
 
 
 class SimRunner:
@@ -97,7 +98,9 @@ class SimRunner:
         self._wall0 = 0.0
         # wall seconds from sending a LiDAR frame to receiving the setpoint that answers it
         self._frame_sent_s = 0.0
-        self.answer_latency_s: list[float] = []
+        # a ring of the latest answers: a long run (uav-soak, --episodes 0) must not grow memory
+        self.answer_latency_s = np.zeros(LATENCY_WINDOW)
+        self._answers = 0
 
     # -- state ------------------------------------------------------------------------
     def _sample(self) -> VehicleSample:
@@ -166,8 +169,8 @@ class SimRunner:
         if self._pending_ms is not None and time_boot_ms == self._pending_ms and not self._answered:
             self._answered = True
             self.stats["lockstep_answered"] += 1
-            if len(self.answer_latency_s) < 1_000_000:
-                self.answer_latency_s.append(time.perf_counter() - self._frame_sent_s)
+            self.answer_latency_s[self._answers % LATENCY_WINDOW] = time.perf_counter() - self._frame_sent_s
+            self._answers += 1
 
     def _service(self, timeout_s: float) -> None:
         """Handle whatever input arrives within ``timeout_s`` (0: what is there now)."""
@@ -328,9 +331,10 @@ class SimRunner:
         s["timing"] = dict(self.stats)
         s["input_rejects"] = dict(self.rejects.counts)
         s["setpoints_accepted"] = self.handler.setpoints_accepted
-        if self.answer_latency_s:  # HIL end to end: LiDAR datagram sent → answering setpoint in
-            lat = np.asarray(self.answer_latency_s) * 1e3
-            s["answer_latency_ms"] = {"n": int(lat.size), "p50": float(np.percentile(lat, 50)),
+        if self._answers:  # HIL end to end: LiDAR datagram sent → answering setpoint in (latest window)
+            lat = self.answer_latency_s[:min(self._answers, LATENCY_WINDOW)] * 1e3
+            s["answer_latency_ms"] = {"n": int(lat.size), "answered": self._answers,
+                                      "p50": float(np.percentile(lat, 50)),
                                       "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}
         s["mavlink_datagrams_in"] = self.links.datagrams
         if self.cfg.episode.episodes != 1:
