@@ -220,6 +220,8 @@ class Companion:
             return self._finish("link_lost", f"autopilot heartbeat lost for {now - st.heartbeat_time:.1f} s")
         outcome = self._episode_outcome(st)
         if outcome is not None:
+            if outcome[0] == "goal" and self.phase == Phase.OFFBOARD:
+                self._on_goal()
             return self._finish(*outcome)
         if rf is not None:
             self._last_frame = rf
@@ -234,14 +236,17 @@ class Companion:
 
     def _episode_outcome(self, st) -> tuple[str, str] | None:
         """uav-sim announces the end of an episode as STATUSTEXT "Episode <outcome>…: …"
-        (a real PX4 never sends it). A collision or timeout ends our flight too."""
+        (a real PX4 never sends it). It ends our flight too: a collision or timeout as such,
+        and a goal as if we had seen it (the simulator scores on its true position, which our
+        LOCAL_POSITION_NED trails by up to one sample; with ``--exit-after-episode`` that sample
+        may never come)."""
         texts = list(st.statustext)
         n_new = min(st.statustext_count - self._seen_status, len(texts))
         new = texts[len(texts) - n_new:] if n_new > 0 else []
         self._seen_status = st.statustext_count
         for _t, _sev, text in new:
             words = text.lower().replace(":", " ").split()
-            if len(words) >= 2 and words[0] == "episode" and words[1] in ("collision", "timeout"):
+            if len(words) >= 2 and words[0] == "episode" and words[1] in ("goal", "collision", "timeout"):
                 return words[1], f"autopilot reported: {text}"
         return None
 
@@ -347,10 +352,7 @@ class Companion:
             if done is not None:
                 return done
         elif self.goal_ned is not None and np.linalg.norm(self.goal_ned - st.position_ned_m) < m.goal_radius_m:
-            if m.on_goal == "land":
-                self._issue(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), "land")
-            else:
-                self._request_hold()
+            self._on_goal()
             return self._finish("goal", f"goal reached; {m.on_goal}")
         if m.max_flight_s is not None and now - self._offboard_t > m.max_flight_s:
             self._request_hold()
@@ -453,6 +455,13 @@ class Companion:
     def _send_zero(self, time_boot_ms: int, yaw_ned_rad: float) -> None:
         self.counters["zero_setpoints"] += self.phase == Phase.OFFBOARD
         self.link.send_velocity(np.zeros(3), yaw_ned_rad, time_boot_ms)
+
+    def _on_goal(self) -> None:
+        """What ``mission.on_goal`` asks for at the goal: Land or Hold."""
+        if self.cfg.mission.on_goal == "land":
+            self._issue(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), "land")
+        else:
+            self._request_hold()
 
     def _request_hold(self) -> None:
         try:

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import io
 import os
+import subprocess
 from pathlib import Path
 
 import pytest
 
-from companion.doctor import _Seen, diagnose, main
+from companion.doctor import _Seen, diagnose
 from simulator.fly import free_udp_port
 
-from .hil import spawn, stop
+from .hil import BIN, spawn, stop
 
 pytestmark = pytest.mark.slow
 
@@ -20,13 +20,13 @@ def _doctor(tmp_path: Path, *sim_args: str, doctor_args: tuple[str, ...] = ()) -
     mav, lidar = free_udp_port(), free_udp_port()
     sim = spawn("uav-sim", "--scenario", "a", "--mavlink", f"udpout:127.0.0.1:{mav}",
                 "--lidar-out", f"127.0.0.1:{lidar}", "--log-level", "WARNING", *sim_args, log=tmp_path / "sim.log")
-    try:
-        out = io.StringIO()
-        rc = main(["--connect", f"udpin:127.0.0.1:{mav}", "--lidar", f"udp:127.0.0.1:{lidar}",
-                   "--duration", "2", "--heartbeat-timeout", "30", *doctor_args], out=out)
+    try:  # its own process, as on a vehicle: the rates it measures are not the test runner's
+        r = subprocess.run([str(BIN / "companion"), "doctor", "--connect", f"udpin:127.0.0.1:{mav}", "--lidar",
+                            f"udp:127.0.0.1:{lidar}", "--duration", "2", "--heartbeat-timeout", "30", *doctor_args],
+                           capture_output=True, text=True, timeout=90, env={**os.environ, "MAVLINK20": "1"})
     finally:
         stop(sim)
-    return rc, out.getvalue()
+    return r.returncode, r.stdout
 
 
 def test_doctor_reports_all_green_against_uav_sim(tmp_path: Path) -> None:
