@@ -18,8 +18,7 @@ p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, the shippe
                                  1.5e-4 on session 1's PPO weights
     sparse      0.27 ms   5e-7   onnxruntime convolutions + a numba kernel that skips the rows
                                  of zero activations (~99 % of the big layer's inputs on a real
-                                 flight; :mod:`policies.sparse_actor`); 0.23 ms on a recorded
-                                 scenario-d flight of the shipped policy
+                                 flight; :mod:`policies.sparse_actor`)
     auto        sparse, else onnx-int8, else onnx, else torch: the first that builds and
                 whose self-check (128 random steps) stays within AUTO_CHECK_TOLERANCE
 

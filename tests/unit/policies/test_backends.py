@@ -216,3 +216,23 @@ def test_sparse_backend_skips_zero_inputs_without_changing_the_answer() -> None:
         z = actor.encoder.conv_features(torch.from_numpy(np.stack([o["lidar"] for o in obs])))
     assert (z == 0).float().mean() > 0.9
     assert _max_error(PolicyRunner(actor, backend="sparse"), PolicyRunner(actor), obs) < 1e-5
+
+
+def test_the_shipped_policy_flies_on_mostly_zero_cnn_features() -> None:
+    """What the sparse backend's speed rests on (policies.sparse_actor): on a real flight of
+    the shipped weights almost all of the big layer's 5,760 inputs are exactly zero."""
+    from simulator.env import UAVNavEnv
+
+    runner = PolicyRunner.load()
+    env = UAVNavEnv(scenario="d", split="test")
+    obs, _ = env.reset(options={"instance": 0, "episode_seed": 3})
+    lidar = []
+    for _ in range(150):
+        lidar.append(obs["lidar"])
+        obs, _, term, trunc, _ = env.step(runner.act(obs))
+        if term or trunc:
+            break
+    env.close()
+    with torch.no_grad():
+        z = runner.actor.encoder.conv_features(torch.from_numpy(np.stack(lidar)))
+    assert float((z == 0).float().mean()) > 0.95
