@@ -58,6 +58,15 @@ async def until(check, timeout_s: float, every_s: float = 0.1):
     return None
 
 
+def mavlink_msgid(datagram: bytes) -> int | None:
+    """The message id of the first MAVLink frame in ``datagram`` (v2 or v1), or None."""
+    if len(datagram) >= 10 and datagram[0] == 0xFD:
+        return datagram[7] | datagram[8] << 8 | datagram[9] << 16
+    if len(datagram) >= 6 and datagram[0] == 0xFE:
+        return datagram[5]
+    return None
+
+
 class _UdpRelay:
     """A loopback UDP socket on a free port whose thread hands each datagram to ``_on_datagram``."""
 
@@ -116,7 +125,8 @@ class LossyLink(_UdpRelay):
 
     Each datagram is dropped with probability ``drop``; with probability ``reorder`` it is
     held back and sent after the next one (so pairs swap order). Seeded: a run is repeatable
-    up to thread timing."""
+    up to thread timing. ``block``: MAVLink message ids never passed on to the companion
+    (set it mid-flight to starve it of, say, its vehicle state)."""
 
     def __init__(self, companion_port: int, drop: float = 0.1, reorder: float = 0.1, seed: int = 0) -> None:
         import random
@@ -126,7 +136,8 @@ class LossyLink(_UdpRelay):
         self.sim: tuple[str, int] | None = None
         self.drop, self.reorder = drop, reorder
         self.rng = random.Random(seed)
-        self.counts = {"in": 0, "dropped": 0, "reordered": 0}
+        self.counts = {"in": 0, "dropped": 0, "reordered": 0, "blocked": 0}
+        self.block: set[int] = set()
         self._held: dict[tuple[str, int], bytes] = {}
         self._t.start()
 
@@ -139,6 +150,9 @@ class LossyLink(_UdpRelay):
         else:
             return
         self.counts["in"] += 1
+        if dest == self.companion and self.block and mavlink_msgid(data) in self.block:
+            self.counts["blocked"] += 1
+            return
         if self.rng.random() < self.drop:
             self.counts["dropped"] += 1
             return

@@ -1,5 +1,5 @@
 """Fault matrix over the real processes: the companion killed mid-flight, a lossy and
-reordering MAVLink link. (LiDAR dropout, hostile frames, sim killed and a mode change by a
+reordering MAVLink link, vehicle state gone stale while the LiDAR still streams. (LiDAR dropout, hostile frames, sim killed and a mode change by a
 second client are in test_companion_hil.py.)"""
 
 from __future__ import annotations
@@ -52,3 +52,26 @@ def test_flight_over_a_link_that_drops_10_percent_and_reorders(tmp_path: Path) -
     assert (rc, result["outcome"]) in {(0, "goal"), (6, "lidar_lost"), (6, "state_lost"), (7, "link_lost"),
                                        (8, "rejected")}, (rc, result)
     assert rc == 0, result  # and in practice commands are retried and the flight completes
+
+
+def test_stale_vehicle_state_zero_velocity_then_hold(tmp_path: Path) -> None:
+    """The LiDAR keeps coming but ATTITUDE and LOCAL_POSITION_NED stop: zero-velocity setpoints
+    once the state is 100 ms old, Hold and exit 6 once it is 1 s old; the vehicle holds."""
+    with hil(tmp_path, goal="4.5,0,-2", companion_args=("--policy", "goal-shield"),
+             lossy_link={"drop": 0.0, "reorder": 0.0}) as h:
+        gcs = h["gcs"]
+        gcs.heartbeat()
+        gcs.wait_mode(px4.OFFBOARD, 40.0)
+        time.sleep(1.0)
+        h["lossy"].block = {30, 32}  # ATTITUDE, LOCAL_POSITION_NED
+        t0 = time.monotonic()
+        rc = h["companion"].wait(timeout=10)
+        took = time.monotonic() - t0
+        result = json.loads((h["tmp"] / "result.json").read_text())
+        gcs.drain()
+        gcs.wait_mode(px4.AUTO_LOITER, 5.0)
+        blocked = h["lossy"].counts["blocked"]
+    assert (rc, result["outcome"]) == (6, "state_lost"), result
+    assert "vehicle state" in result["reason"] and blocked > 20
+    assert result["stats"]["zero_setpoints"] > 0  # the 100 ms stage came first
+    assert 1.0 <= took <= 3.0, took
