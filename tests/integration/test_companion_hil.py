@@ -115,6 +115,9 @@ def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
             return []  # dropped: a sequence gap
         if n % 19 == 0:
             return [data, data]  # duplicate
+        if n % 23 == 0:  # all-zero ranges: on the wire 0 is "no return", i.e. nothing within range
+            f = wire.decode(data)
+            return [wire.encode(np.zeros_like(f.ranges_or_max()), f.sequence, f.stamp_us, f.yaw_ned_rad)]
         return [data]
 
     with hil(tmp_path, goal=GOAL, companion_args=("--policy", "goal-shield")) as h:
@@ -128,3 +131,4 @@ def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
         assert st["missing"] >= 1
         assert st["invalid_rays"] > 0
         assert h["sim"].poll() is None  # the sim is still running too
+        assert counter["n"] >= 23
