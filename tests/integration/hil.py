@@ -44,6 +44,18 @@ def stop(p: subprocess.Popen, timeout_s: float = 5.0) -> None:
             p.wait()
 
 
+def finish(companion: subprocess.Popen, sim: subprocess.Popen, timeout_s: float = 240.0) -> int:
+    """Wait for the companion to end its run and the sim to exit after it; stop both whatever
+    happens. Returns the companion's exit code."""
+    try:
+        rc = companion.wait(timeout=timeout_s)
+        sim.wait(timeout=30)
+    finally:
+        stop(companion)
+        stop(sim)
+    return rc
+
+
 async def until(check, timeout_s: float, every_s: float = 0.1):
     """Poll the coroutine function ``check`` until it returns a truthy value; that value, or None
     (for the MAVSDK tests)."""

@@ -12,7 +12,7 @@ import pytest
 
 from simulator.fly import free_udp_port
 
-from .hil import spawn, stop
+from .hil import finish, spawn
 
 yaml = pytest.importorskip("yaml")
 pytestmark = pytest.mark.slow
@@ -41,12 +41,7 @@ def test_compose_command_lines_fly_an_episode(tmp_path: Path) -> None:
     comp = spawn("companion", *local(services["companion"]["command"]), "--result-json", str(tmp_path / "r.json"),
                  log=tmp_path / "companion.log")
     sim = spawn("uav-sim", *local(services["sim"]["command"]), log=tmp_path / "sim.log")
-    try:
-        rc = comp.wait(timeout=240)
-        sim.wait(timeout=30)
-    finally:
-        stop(comp)
-        stop(sim)
+    rc = finish(comp, sim)
     outcome = json.loads((tmp_path / "outcome.json").read_text())
     result = json.loads((tmp_path / "r.json").read_text())
     # the flight ran end to end with the shipped weights: a documented outcome on both sides

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from .hil import BIN, free_port, spawn, stop
+from .hil import BIN, finish, free_port, spawn
 
 pytestmark = pytest.mark.slow
 
@@ -24,12 +24,7 @@ def test_three_episodes_back_to_back_in_one_pair_of_processes(tmp_path: Path) ->
     comp = spawn("companion", "--connect", f"udpin:127.0.0.1:{mav}", "--lidar", f"udp:127.0.0.1:{lidar}",
                  "--goal", "mission", "--takeoff", "--flights", "3", "--result-json", str(tmp_path / "comp.json"),
                  log=tmp_path / "comp.log")
-    try:
-        comp.wait(timeout=240)
-        sim.wait(timeout=30)
-    finally:
-        stop(comp)
-        stop(sim)
+    finish(comp, sim)
     s = json.loads((tmp_path / "sim.json").read_text())
     c = json.loads((tmp_path / "comp.json").read_text())
     eps = s["episodes"]["list"]
