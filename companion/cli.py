@@ -30,10 +30,6 @@ from companion.core.errors import CompanionError, ConfigError
 
 log = logging.getLogger("companion")
 
-#: flight outcomes after which back-to-back flights go on (the vehicle is still ours to fly);
-#: a lost link or sensor, a refusal or an error ends the run
-REPEATABLE = ("goal", "collision", "timeout")
-
 
 def _goal(text: str) -> tuple[float, float, float] | str:
     if text.strip().lower() == "mission":
@@ -122,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=cfg.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s")
     log.info("event=config resolved=%s", cfg.model_dump_json())
     # Imported here so `companion --help` and config errors stay fast.
-    from companion.control import Companion
+    from companion.control import EPISODE_OUTCOMES, Companion
     from companion.core.signing import load_signing_key
     from companion.decision_log import DecisionLog
     from companion.lidar_source import UdpLidarSource
@@ -156,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             if flights != 1:
                 print(f"flight={len(results)} outcome={result.outcome} reason={result.reason!r} "
                       f"decisions={result.decisions} flight_s={result.flight_s:.1f}", flush=True)
-            if result.outcome not in REPEATABLE:
+            if result.outcome not in EPISODE_OUTCOMES:  # a lost link or sensor, a refusal, an error
                 break
     except KeyboardInterrupt:
         interrupted = True

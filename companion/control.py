@@ -41,6 +41,8 @@ from companion.policy import Policy
 
 log = logging.getLogger(__name__)
 
+#: how an episode ends in uav-sim's "Episode <outcome>" STATUSTEXT (and the flights that go on)
+EPISODE_OUTCOMES = ("goal", "collision", "timeout")
 MAX_INVALID_FRACTION = 0.2  # a scan with more invalid rays than this is not flown on
 
 
@@ -246,7 +248,7 @@ class Companion:
         self._seen_status = st.statustext_count
         for _t, _sev, text in new:
             words = text.lower().replace(":", " ").split()
-            if len(words) >= 2 and words[0] == "episode" and words[1] in ("goal", "collision", "timeout"):
+            if len(words) >= 2 and words[0] == "episode" and words[1] in EPISODE_OUTCOMES:
                 return words[1], f"autopilot reported: {text}"
         return None
 
