@@ -23,7 +23,12 @@ def clip_action(action: np.ndarray) -> np.ndarray:
 
 def action_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
     """ṽ = v_max·(a_x, a_y, s_z·a_z), scaled down to v_max if longer. Returns m/s (3,)."""
-    ax, ay, az = clip_action(action).tolist()
+    return clipped_to_velocity(clip_action(action), params)
+
+
+def clipped_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
+    """:func:`action_to_velocity` of an action already in [-1, 1]^3 (no second clip)."""
+    ax, ay, az = action.tolist()
     vm = params.v_max_m_s
     vx, vy, vz = vm * ax, vm * ay, vm * params.vertical_scale * az
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.core.spec import LIDAR, LidarGeometry
 
@@ -61,13 +62,34 @@ def fill_invalid(ranges_m: np.ndarray, previous_m: np.ndarray | None,
     drivers commonly do for a single dropped return; callers decide what fraction of
     invalid rays makes a scan unusable.
     """
-    r = np.array(ranges_m, dtype=np.float64, copy=True)
-    bad = np.isnan(r)
-    n_bad = int(np.count_nonzero(bad))
-    if n_bad:
-        r[bad] = geometry.max_range_m if previous_m is None else np.asarray(previous_m)[bad]
-    r[r == np.inf] = geometry.max_range_m  # == inf: np.isposinf's mask in one ufunc
-    return r, n_bad
+    r = np.ascontiguousarray(ranges_m, dtype=np.float64)
+    if previous_m is None:
+        return _fill(r, r, False, geometry.max_range_m)
+    prev = np.ascontiguousarray(previous_m, dtype=np.float64)
+    if prev.shape != r.shape:
+        raise ValueError(f"previous_m has shape {prev.shape}, ranges_m {r.shape}")
+    return _fill(r, prev, True, geometry.max_range_m)
+
+
+# The two per-frame passes below are numba kernels (compiled once, cached on disk): as numpy
+# they were a copy, two masks and a masked store each, ~15 us of call overhead a decision.
+@njit(cache=True, nogil=True)
+def _fill(r: np.ndarray, prev: np.ndarray, has_prev: bool,
+          max_range: float) -> tuple[np.ndarray, int]:  # pragma: no cover - compiled
+    out = np.empty_like(r)
+    src = r.reshape(-1)
+    old = prev.reshape(-1)
+    dst = out.reshape(-1)
+    n_bad = 0
+    for i in range(src.size):
+        x = src[i]
+        if x != x:  # NaN: the sensor flagged the ray invalid
+            n_bad += 1
+            x = old[i] if has_prev else max_range
+        if x == np.inf:
+            x = max_range
+        dst[i] = x
+    return out, n_bad
 
 
 def quantize_mm(ranges_m: np.ndarray) -> np.ndarray:
@@ -78,18 +100,36 @@ def quantize_mm(ranges_m: np.ndarray) -> np.ndarray:
 def pool_sectors(ranges_m: np.ndarray, geometry: LidarGeometry = LIDAR) -> np.ndarray:
     """Sector min-pooling: (layers, rays) → (layers, sectors), metres.
 
-    Sector ``k`` keeps the minimum of rays ``k*3 … k*3+2`` of its layer.
+    Sector ``k`` keeps the minimum of rays ``k*3 … k*3+2`` of its layer; NaN propagates.
     """
+    return pool_sectors_finite(ranges_m, geometry)[0]
+
+
+def pool_sectors_finite(ranges_m: np.ndarray, geometry: LidarGeometry = LIDAR) -> tuple[np.ndarray, bool]:
+    """:func:`pool_sectors` and whether every pooled value is finite, in one pass."""
     r = np.asarray(ranges_m, dtype=np.float64)
     expected = (geometry.n_layers, geometry.rays_per_layer)
     if r.shape != expected:
         raise ValueError(f"ranges_m has shape {r.shape}, expected {expected}")
-    k = geometry.rays_per_sector
-    # k strided views and k-1 elementwise minimums: ~10x faster than reshape(...).min(axis=2)
-    out = r[:, 0::k].copy()
-    for j in range(1, k):
-        np.minimum(out, r[:, j::k], out=out)
-    return out
+    return _pool(np.ascontiguousarray(r), geometry.rays_per_sector)
+
+
+@njit(cache=True, nogil=True)
+def _pool(r: np.ndarray, k: int) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
+    """Min over each run of ``k`` rays (NaN propagates, as with np.minimum); all finite?"""
+    layers, rays = r.shape
+    out = np.empty((layers, rays // k))
+    finite = True
+    for layer in range(layers):
+        for s in range(rays // k):
+            m = r[layer, s * k]
+            for j in range(1, k):
+                x = r[layer, s * k + j]
+                if x < m or x != x:  # once NaN, m stays NaN (x < NaN is false)
+                    m = x
+            out[layer, s] = m
+            finite = finite and abs(m) < np.inf  # False for ±inf and NaN
+    return out, finite
 
 
 def sector_directions(geometry: LidarGeometry = LIDAR) -> np.ndarray:

@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.core.spec import LIDAR, OBSERVATION, LidarGeometry, ObservationSpec
 
@@ -57,39 +58,76 @@ class AuxFeatures:
         self._cone = math.radians(spec.goal_cone_deg)
         self._side_lo = math.radians(spec.side_min_deg)
         self._side_hi = math.radians(spec.side_max_deg)
+        self._vertical = np.array(spec.vertical_layers, dtype=np.int64)
 
     def window(self, lo_rad: float, hi_rad: float) -> list[int]:
         """Indices of the sectors whose centre azimuth lies in [lo, hi] (radians, CCW)."""
-        k0 = math.ceil((lo_rad - self._c0) / self._step - 1e-9)
-        k1 = math.floor((hi_rad - self._c0) / self._step + 1e-9)
+        k0, k1 = self._bounds(lo_rad, hi_rad)
         return [k % self._n for k in range(k0, k1 + 1)]
+
+    def _bounds(self, lo_rad: float, hi_rad: float) -> tuple[int, int]:
+        """First and last (unwrapped) sector index of :meth:`window`."""
+        return (math.ceil((lo_rad - self._c0) / self._step - 1e-9),
+                math.floor((hi_rad - self._c0) / self._step + 1e-9))
 
     def compute(self, sector_ranges_m: np.ndarray, goal_rel_m: np.ndarray) -> np.ndarray:
         """m_t (6,) float64 from pooled ranges (layers, sectors) and the goal vector."""
         gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
-        return np.array(self.values(np.asarray(sector_ranges_m, dtype=np.float64), gx, gy, gz))
+        return np.array(self.values(np.ascontiguousarray(sector_ranges_m, dtype=np.float64), gx, gy, gz))
 
     def values(self, sector_ranges_m: np.ndarray, gx: float, gy: float, gz: float) -> list[float]:
-        """:meth:`compute` as six Python floats, from float64 ranges (layers, sectors) and the
-        goal's heading-frame components (the observation builder's fast path)."""
+        """:meth:`compute` as six Python floats, from C-contiguous float64 ranges
+        (layers, sectors) and the goal's heading-frame components (the builder's fast path)."""
         g = self.geometry
         s = self.spec
-        rows = sector_ranges_m.tolist()  # one conversion; the windows index Python lists
         az = math.atan2(gy, gx)
-        mid = rows[g.middle_layer]
-        cone = self.window(az - self._cone, az + self._cone)
-        left = self.window(az + self._side_lo, az + self._side_hi)
-        right = self.window(az - self._side_hi, az - self._side_lo)
-        goal_clear = min([mid[k] for k in cone])
-        left_clear = min([mid[k] for k in left])
-        right_clear = min([mid[k] for k in right])
-        vertical = min([rows[layer][k] for layer in s.vertical_layers for k in cone])
+        c0, c1 = self._bounds(az - self._cone, az + self._cone)
+        l0, l1 = self._bounds(az + self._side_lo, az + self._side_hi)
+        r0, r1 = self._bounds(az - self._side_hi, az - self._side_lo)
+        goal_clear, left_clear, right_clear, vertical = _window_mins(
+            sector_ranges_m, g.middle_layer, self._vertical, c0, c1, l0, l1, r0, r1)
         distance = math.sqrt(gx * gx + gy * gy + gz * gz)
         blocked = 1.0 if goal_clear < min(distance, s.blocked_distance_m) else 0.0
         pitch_err = math.atan2(gz, math.hypot(gx, gy)) / (math.pi / 2.0)
         scale = g.max_range_m
         return [goal_clear / scale, left_clear / scale, right_clear / scale, vertical / scale,
                 blocked, pitch_err]
+
+
+# Numba kernels (compiled once, cached on disk): the windows' minima and the frame stack were
+# ~40 us of list building and small numpy calls a decision in Python, a few us here.
+@njit(cache=True, nogil=True)
+def _window_min(row: np.ndarray, k0: int, k1: int) -> float:  # pragma: no cover - compiled
+    n = row.shape[0]
+    m = np.inf
+    for k in range(k0, k1 + 1):
+        m = min(m, row[k % n])
+    return m
+
+
+@njit(cache=True, nogil=True)
+def _window_mins(pooled: np.ndarray, mid: int, vertical: np.ndarray, c0: int, c1: int, l0: int, l1: int,
+                 r0: int, r1: int) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
+    v = np.inf
+    for layer in vertical:
+        v = min(v, _window_min(pooled[layer], c0, c1))
+    return (_window_min(pooled[mid], c0, c1), _window_min(pooled[mid], l0, l1),
+            _window_min(pooled[mid], r0, r1), v)
+
+
+@njit(cache=True, nogil=True)
+def _stack(pooled: np.ndarray, prev: np.ndarray, frames: int, inv: float) -> np.ndarray:  # pragma: no cover
+    """(frames, layers, sectors) float32 of clip(range * inv, 0, 1), current frame first; the
+    product and the clip in float64, then one rounding to float32, as numpy did it."""
+    layers, sectors = pooled.shape
+    out = np.empty((frames, layers, sectors), dtype=np.float32)
+    for f in range(frames):
+        src = pooled if f == 0 else prev
+        for i in range(layers):
+            for j in range(sectors):
+                x = src[i, j] * inv
+                out[f, i, j] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    return out
 
 
 class ObservationBuilder:
@@ -141,14 +179,9 @@ class ObservationBuilder:
 
         Does not advance the stored frame; call :meth:`commit` with the action taken.
         """
-        pooled = np.asarray(pooled_m, dtype=np.float64)
+        pooled = np.ascontiguousarray(pooled_m, dtype=np.float64)
         prev = pooled if self._prev_pooled is None else self._prev_pooled
-        inv = 1.0 / self.geometry.max_range_m
-        lidar = np.empty((self.n_frames, *pooled.shape), dtype=np.float64)
-        np.multiply(pooled, inv, out=lidar[0])
-        if self.frame_stack:
-            np.multiply(prev, inv, out=lidar[1])
-        lidar.clip(0.0, 1.0, out=lidar)  # the method skips np.clip's dispatch layer
+        lidar = _stack(pooled, prev, self.n_frames, 1.0 / self.geometry.max_range_m)
         # Python floats: the same IEEE float64 divisions as on arrays, without a dozen tiny
         # numpy calls; the float64 -> float32 rounding happens once, as before
         gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
@@ -159,7 +192,7 @@ class ObservationBuilder:
                  *self.aux.values(pooled, gx, gy, gz)]
         if len(state) != self.spec.state_dim:
             raise ValueError(f"state has {len(state)} values, spec says {self.spec.state_dim}")
-        return Observation(lidar=lidar.astype(np.float32), state=np.array(state, dtype=np.float32))
+        return Observation(lidar=lidar, state=np.array(state, dtype=np.float32))
 
     def commit(self, pooled_m: np.ndarray, action: np.ndarray) -> None:
         """Remember this decision's frame and (clipped) action for the next one."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core import action as action_mod
-from companion.core.lidar import pool_sectors
+from companion.core.lidar import pool_sectors_finite
 from companion.core.observation import Observation, ObservationBuilder
 from companion.core.shield import Shield
 from companion.core.spec import (
@@ -68,8 +68,8 @@ class DecisionCore:
         Raises ValueError on a non-finite range: a NaN would silently switch the shield
         off for its sector. Callers fill invalid rays first (:func:`~companion.core.lidar.fill_invalid`).
         """
-        pooled = pool_sectors(ranges_m, self.geometry)
-        if not np.isfinite(pooled).all():
+        pooled, finite = pool_sectors_finite(ranges_m, self.geometry)
+        if not finite:
             raise ValueError("scan holds non-finite ranges; fill invalid rays before observe()")
         goal_rel = state.goal_rel_heading(goal_ned_m)
         vel = state.velocity_heading()
@@ -81,7 +81,7 @@ class DecisionCore:
         if self.last is None:
             raise RuntimeError("command() called before observe()")
         a = action_mod.clip_action(action)
-        v_pi = action_mod.action_to_velocity(a, self.action_params)
+        v_pi = action_mod.clipped_to_velocity(a, self.action_params)
         v0 = action_mod.fuse_guidance(v_pi, self.last.goal_rel_m, guidance_beta, self.action_params)
         if self.shield is None:
             cmd = VelocityCommand(v0, v0.copy(), 0.0, 0)

@@ -84,11 +84,24 @@ def _project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float
     """The sequential projection of the module doc on ``v`` (3,), ranges ``l`` (n,) and unit
     sector directions (n, 3): (corrected v, M_sh, corrections, last corrected sector)."""
     vx, vy, vz = v[0], v[1], v[2]
-    d = base_m + gain_s * math.sqrt(vx * vx + vy * vy + vz * vz)
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    d = base_m + gain_s * speed
     total = 0.0
     count = 0
     last = -1
-    for i in np.argsort(l, kind="mergesort"):  # nearest first; ties keep index order (stable)
+    # A correction never lengthens v (|v - e·n|² = |v|² - e·(q + q_max) with e > 0), so
+    # q = vᵀn <= speed all along and a sector whose q_max exceeds it cannot correct: only
+    # the near sectors (usually a handful of the 360) need sorting. Visiting order among
+    # them, and so the result, is the full sort's.
+    limit = speed * (1.0 + 1e-9) + eps
+    near = np.empty(l.shape[0], dtype=np.int64)
+    n_near = 0
+    for i in range(l.shape[0]):
+        if not alpha * max(0.0, l[i] - d) > limit:  # "not >": a NaN range stays a candidate, as before
+            near[n_near] = i
+            n_near += 1
+    near = near[:n_near]
+    for i in near[np.argsort(l[near], kind="mergesort")]:  # nearest first; ties keep index order
         nx, ny, nz = directions[i, 0], directions[i, 1], directions[i, 2]
         q = nx * vx + ny * vy + nz * vz
         q_max = alpha * max(0.0, l[i] - d)

@@ -30,6 +30,7 @@ import zlib
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.core.errors import CompanionError
 from companion.core.spec import LIDAR, LidarGeometry
@@ -39,13 +40,28 @@ VERSION = 1
 _HEADER = struct.Struct("<4sBBHIQHHf")
 NO_RETURN = 0
 INVALID = 0xFFFF
-#: Every uint16 code's range in metres: ``code * 0.001`` (the same float64 product the
-#: decoder would compute), with the two flag codes as +inf and NaN. One gather then
-#: decodes a frame instead of a multiply, two comparisons and two masked stores.
-_CODE_TO_M = np.arange(0x10000, dtype=np.uint16) * 0.001
-_CODE_TO_M[NO_RETURN] = np.inf
-_CODE_TO_M[INVALID] = np.nan
-_CODE_TO_M.setflags(write=False)
+
+
+@njit(cache=True, nogil=True)
+def _codes_to_m(mm: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """uint16 codes -> metres: ``code * 0.001`` in float64, +inf for "no return", NaN for
+    "invalid". A loop, not a 65,536-entry lookup table: the table (512 kB) falls out of cache
+    between frames and a gather from it then costs a cache miss per ray."""
+    out = np.empty(mm.shape[0])
+    for i in range(mm.shape[0]):
+        c = mm[i]
+        out[i] = np.inf if c == NO_RETURN else (np.nan if c == INVALID else c * 0.001)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _inf_to(r: np.ndarray, value: float) -> np.ndarray:  # pragma: no cover - compiled
+    out = r.copy()
+    flat = out.reshape(-1)
+    for i in range(flat.size):
+        if flat[i] == np.inf:
+            flat[i] = value
+    return out
 
 
 class LidarDecodeError(CompanionError):
@@ -71,9 +87,7 @@ class LidarFrame:
 
     def ranges_or_max(self) -> np.ndarray:
         """Ranges with "no return" as max range (the policy's convention); NaN stays NaN."""
-        r = self.ranges_m.copy()
-        r[r == np.inf] = self.max_range_m  # == inf: np.isposinf's mask in one ufunc
-        return r
+        return _inf_to(self.ranges_m, self.max_range_m)
 
 
 def datagram_size(geometry: LidarGeometry = LIDAR) -> int:
@@ -126,5 +140,5 @@ def decode(data: bytes, geometry: LidarGeometry | None = LIDAR) -> LidarFrame:
     off = _HEADER.size
     pitches = tuple(p / 100.0 for p in struct.unpack_from(f"<{layers}h", data, off))
     mm = np.frombuffer(data, dtype="<u2", count=layers * rays, offset=off + 2 * layers)
-    ranges = _CODE_TO_M.take(mm).reshape(layers, rays)
+    ranges = _codes_to_m(mm).reshape(layers, rays)
     return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0, pitches, ranges)
