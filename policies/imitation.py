@@ -32,6 +32,10 @@ state the *current* network has at that step: before every epoch the states are 
 by running each episode from its start (:func:`refresh_states`), so the LSTM learns on
 states it will meet in flight, not on stale ones from the network that collected the data.
 
+Every network variant goes through it: the feedforward ones (``no-lstm``, and ``ppo``, the
+single-frame baseline) train on the same chunks step by step, with no state to carry, so
+an ablation differs from the shipped policy in its network only, not in its training.
+
 Writes to ``--out`` (default ``runs/pretrain``): ``resume/`` (a train-state directory whose
 config is the PPO fine-tuning config: continue with ``uav-train --resume <out>/resume``),
 ``pretrain.safetensors`` (+ ``.json``, the actor, loadable by ``policies.runner``),
@@ -225,7 +229,8 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
     Returns the data as episodes, each a list of consecutive chunks."""
     policy.set_training_mode(False)
     n = len(envs)
-    hidden = policy.lstm_actor.hidden_size
+    recurrent = is_recurrent(policy)
+    hidden = policy.lstm_actor.hidden_size if recurrent else 0
     zeros = torch.zeros(1, n, hidden)
     states = RNNStates((zeros.clone(), zeros.clone()), (zeros.clone(), zeros.clone()))
     obs = [env.reset(seed=int(rng.integers(2**31 - 1)))[0] for env in envs]
@@ -238,7 +243,10 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
     for _ in range(math.ceil(steps / n)):
         obs_t = _obs_tensors(obs)
         before = torch.cat([states.pi[0], states.pi[1], states.vf[0], states.vf[1]], dim=0)  # (4, n, H)
-        learner, _, _, states = policy(obs_t, states, starts, deterministic=True)
+        if recurrent:
+            learner, _, _, states = policy(obs_t, states, starts, deterministic=True)
+        else:
+            learner, _, _ = policy(obs_t, deterministic=True)
         learner = learner.clamp(-1.0, 1.0).numpy()
         starts = torch.zeros(n)
         for i, env in enumerate(envs):
@@ -301,9 +309,17 @@ def _batch(chunks: list[Chunk], seq_len: int) -> dict[str, torch.Tensor]:
             "h0": h0}
 
 
+def is_recurrent(policy: Any) -> bool:
+    """RecurrentPPO's policy (an actor and a critic LSTM) rather than PPO's feedforward one."""
+    return hasattr(policy, "lstm_actor")
+
+
 def policy_outputs(policy: Any, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
     """Actor mean (N, 3) and value (N,) for sequence-major flattened chunks."""
     obs = {"lidar": batch["lidar"], "state": batch["state"]}
+    if not is_recurrent(policy):  # the no-lstm / ppo variants: each step on its own
+        latent_pi, latent_vf = policy.mlp_extractor(policy.extract_features(obs))
+        return policy.action_net(latent_pi), policy.value_net(latent_vf).squeeze(-1)
     features = policy.extract_features(obs, policy.features_extractor)
     h0 = batch["h0"]
     starts = torch.zeros(features.shape[0])
@@ -359,7 +375,7 @@ def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: Pre
     ret_mean, ret_std = float(all_ret.mean()), float(all_ret.std()) + 1e-6
     stats: dict[str, float] = {}
     for epoch in range(epochs):
-        if cfg.refresh_states:
+        if cfg.refresh_states and is_recurrent(policy):
             t_r = time.perf_counter()
             refresh_states(policy, episodes, cfg.seq_len)
             policy.set_training_mode(True)
@@ -424,8 +440,6 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
               "guidance_beta": 1.0, "max_steps": cfg.max_episode_steps}
     envs = [gym.make("UAVNav-v0", **kwargs) for _ in range(cfg.n_envs)]
     model = build_model(spec, DummyVecEnv([lambda: gym.make("UAVNav-v0", **kwargs)]), seed=cfg.seed)
-    if spec.lstm_hidden == 0:
-        raise ConfigError("pretrain.variant: the DAgger warm start needs an LSTM variant")
     policy = model.policy
     if cfg.init_from is not None:
         load_policy_weights(policy, cfg.init_from, cfg.variant)

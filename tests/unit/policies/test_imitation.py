@@ -171,3 +171,42 @@ def test_load_policy_weights_restores_a_saved_policy(tmp_path: Path) -> None:
     with pytest.raises(CfgError, match="variant"):
         load_policy_weights(b, tmp_path / "s", "no-stack")
     venv.close()
+
+
+@pytest.mark.parametrize("variant", ["no-lstm", "ppo"])
+def test_feedforward_variants_clone_the_expert_too(variant: str) -> None:
+    """The no-LSTM ablation and the PPO baseline go through the same DAgger pipeline."""
+    import gymnasium as gym
+
+    import simulator  # noqa: F401
+    from policies.episode import make_policy
+    from policies.imitation import is_recurrent
+
+    torch.manual_seed(0)
+    cfg = load_pretrain_config(None, ["seq_len=16", "batch_sequences=8", "learning_rate=0.001",
+                                      f'variant="{variant}"'])
+    spec = variant_spec(variant)
+    policy = build_policy(spec)
+    assert not is_recurrent(policy)
+    envs = [gym.make("UAVNav-v0", scenario="empty", instance=None, split="train", max_steps=60,
+                     frame_stack=spec.frames == 2) for _ in range(2)]
+    try:
+        episodes, stats = collect(policy, envs, [make_policy("goal-shield") for _ in envs], 160, 1.0, cfg,
+                                  np.random.default_rng(0))
+    finally:
+        for e in envs:
+            e.close()
+    chunks = [c for e in episodes for c in e]
+    assert stats.steps >= 160 and chunks[0].lidar.shape[1] == spec.frames
+    assert chunks[0].h0.shape == (4, 0)  # no recurrent state to carry
+
+    def mse() -> float:
+        with torch.no_grad():
+            b = _batch(chunks[:8], cfg.seq_len)
+            mean, value = policy_outputs(policy, b)
+            assert value.shape == b["ret"].shape
+            return float((((mean - b["target"]) ** 2).sum(-1) * b["mask"]).sum() / b["mask"].sum())
+
+    before = mse()
+    train_epochs(policy, episodes, 6, cfg, np.random.default_rng(1))
+    assert mse() < 0.5 * before
