@@ -27,6 +27,7 @@ from pathlib import Path
 
 from companion.config import CompanionConfig
 from companion.core.errors import CompanionError, ConfigError
+from policies.backends import BACKENDS
 
 log = logging.getLogger("companion")
 
@@ -50,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
                          "autopilot's mission waypoints (a new upload moves the goal)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
-    ap.add_argument("--backend", choices=["torch", "onnx", "onnx-int8", "sparse", "auto"],
+    ap.add_argument("--backend", choices=list(BACKENDS),
                     help="inference engine (default sparse: exact fp32, zero activations skipped)")
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
     ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")

@@ -9,9 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from companion.core.config_file import load_config
+from policies.backends import BACKENDS
 
 
 class _Frozen(BaseModel):
@@ -82,12 +83,21 @@ class MissionConfig(_Frozen):
 class PolicyConfig(_Frozen):
     name: Literal["proposed", "goal-shield"] = "proposed"
     weights: Path | None = Field(None, description="weights file; None = the shipped policy")
-    backend: Literal["torch", "onnx", "onnx-int8", "sparse", "auto"] = Field(
-        "sparse", description="inference engine: sparse = onnxruntime convolutions + numba for the rest, "
-                              "skipping zero activations (exact fp32, ~2x faster than onnx); onnx = fp32 "
-                              "onnxruntime; onnx-int8 trades ≤1e-3 action error; auto = fastest that agrees")
+    backend: str = Field(
+        "sparse", description="inference engine (one of policies.backends.BACKENDS): sparse = onnxruntime "
+                              "convolutions + numba for the rest, skipping zero activations (exact fp32, "
+                              "~2x faster than onnx); sparse-int16 = the same with int16 weights after the "
+                              "first fused layer (~1e-5 action error); onnx = fp32 onnxruntime; onnx-int8 "
+                              "trades ≤1e-3 action error; auto = the first of those that agrees")
     threads: int = Field(1, ge=1, le=64, description="inference threads (1 = lowest jitter at batch 1)")
     shield: bool = True
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, v: str) -> str:
+        if v not in BACKENDS:
+            raise ValueError(f"unknown backend {v!r}; expected one of {', '.join(BACKENDS)}")
+        return v
 
 
 class ObstacleOutputConfig(_Frozen):

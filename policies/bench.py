@@ -17,8 +17,8 @@ from typing import TextIO
 
 import numpy as np
 
-#: policies.runner.BACKENDS, repeated so that ``uav-bench env`` does not import torch
-BACKENDS = ("torch", "onnx", "onnx-int8", "sparse", "auto")
+from policies.backends import BACKENDS
+
 
 
 def _pin_one_core() -> int | None:

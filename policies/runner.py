@@ -19,7 +19,9 @@ p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, the shippe
     sparse      0.27 ms   5e-7   onnxruntime convolutions + a numba kernel that skips the rows
                                  of zero activations (~99 % of the big layer's inputs on a real
                                  flight; :mod:`policies.sparse_actor`)
-    auto        sparse, else onnx-int8, else onnx, else torch: the first that builds and
+    sparse-int16          the same kernel with int16 weights (per-output-channel scales) for
+                          mlp.2, the LSTM and pi.0: half the bytes a step streams; ~1e-5
+    auto        sparse, else sparse-int16, else onnx-int8, else onnx, else torch: the first that builds and
                 whose self-check (128 random steps) stays within AUTO_CHECK_TOLERANCE
 
 p99s on this VM swing between 0.4 and 6 ms from run to run whatever the backend (CPU steal
@@ -50,6 +52,7 @@ from safetensors.torch import load_file
 from companion.core.spec import OBSERVATION
 from companion.errors import PolicyLoadError
 from policies.export import FORMAT, metadata_path, sha256_file
+from policies.backends import AUTO_ORDER, BACKENDS
 from policies.network import VARIANTS, ActorNet, NetworkSpec
 
 logger = logging.getLogger(__name__)
@@ -71,9 +74,6 @@ def read_metadata(path: Path) -> dict[str, Any]:
     return meta
 
 
-BACKENDS: tuple[str, ...] = ("torch", "onnx", "onnx-int8", "sparse", "auto")
-#: What ``auto`` tries, fastest first (see module doc); torch is the fallback.
-AUTO_ORDER: tuple[str, ...] = ("sparse", "onnx-int8", "onnx")
 #: The action budget: max |Δaction| against torch fp32 a backend may show on the self-check.
 ACTION_TOLERANCE = 1e-3
 #: ``auto`` keeps half the budget as headroom: over a real 1,000-step flight the int8 error
@@ -112,8 +112,8 @@ class PolicyRunner:
         """Build the requested ONNX backend (or auto's choice) and check it against torch."""
         for name in AUTO_ORDER if backend == "auto" else (backend,):
             try:
-                engine = self.sparse_runner(threads) if name == "sparse" else \
-                    self.onnx_runner(threads=threads, int8=name == "onnx-int8")
+                engine = self.sparse_runner(threads, int16=name == "sparse-int16") \
+                    if name.startswith("sparse") else self.onnx_runner(threads=threads, int8=name == "onnx-int8")
             except PolicyLoadError as exc:
                 if backend != "auto":
                     raise
@@ -218,14 +218,15 @@ class PolicyRunner:
                 self._h, self._c)
         return action.squeeze(0).numpy().astype(np.float32)
 
-    def sparse_runner(self, threads: int = 1) -> Any:
+    def sparse_runner(self, threads: int = 1, *, int16: bool = False) -> Any:
         """The same actor as :class:`policies.sparse_actor.SparseActor` (onnxruntime convolutions,
-        numba for the rest, zero activations skipped; exact fp32)."""
+        numba for the rest, zero activations skipped; exact fp32, or int16 weights after the
+        first fused layer)."""
         try:
             from policies.sparse_actor import SparseActor
         except ImportError as exc:
             raise PolicyLoadError(f"the sparse backend needs numba and onnxruntime: {exc}") from exc
-        return SparseActor(self.actor, self.metadata, threads=threads)
+        return SparseActor(self.actor, self.metadata, threads=threads, precision="int16" if int16 else "fp32")
 
     def onnx_runner(self, path: Path | str | None = None, threads: int = 1, *,
                     int8: bool = False) -> OnnxPolicyRunner:

@@ -205,6 +205,32 @@ def test_sparse_backend_is_exact_fp32_and_carries_the_state(variant: str) -> Non
     assert np.abs(sparse.state[0]).sum() == 0 and np.abs(sparse.state[1]).sum() == 0
 
 
+@pytest.mark.parametrize("variant", ["proposed", "no-lstm"])
+def test_sparse_int16_stays_within_the_auto_budget_and_carries_the_state(variant: str) -> None:
+    """int16 weights after the first fused layer: the same kernel, half the bytes streamed."""
+    actor = _actor(variant, seed=17)
+    q = PolicyRunner(actor, backend="sparse-int16")
+    assert q.backend == "sparse-int16" and q._engine.precision == "int16"
+    assert 1e-9 < q.agreement_max_abs < runner_mod.AUTO_CHECK_TOLERANCE  # quantised, and close
+    obs = _obs_seq(200, frames=actor.spec.frames, seed=18)
+    assert _max_error(q, PolicyRunner(actor), obs) < 1e-4  # over 200 carried steps
+    q.reset()
+    assert np.abs(q.state[0]).sum() == 0
+
+
+def test_int16_quantiser_is_per_output_channel_and_round_trips() -> None:
+    from policies.sparse_actor import quantize_int16
+
+    rng = np.random.default_rng(19)
+    w = (rng.normal(size=(64, 32)) * rng.uniform(0.01, 10.0, size=32)).astype(np.float32)
+    w[:, 5] = 0.0  # an all-zero output column keeps scale 1 (no division by zero)
+    codes, scale = quantize_int16(w)
+    assert codes.dtype == np.int16 and scale.shape == (32,) and scale[5] == 1.0
+    assert np.abs(codes).max() == 32767
+    err = np.abs(codes * scale - w).max(axis=0)
+    assert (err <= 0.5 * scale + 1e-12).all()  # half a code step, per column
+
+
 def test_sparse_backend_skips_zero_inputs_without_changing_the_answer() -> None:
     """The features that feed the big layer are mostly exact zeros in a trained policy; here
     conv2's bias is pushed down so that most are, as in the shipped weights (~99 %)."""
