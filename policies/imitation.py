@@ -118,6 +118,9 @@ class PretrainConfig(BaseModel):
         None, description="start from this train-state directory's policy (e.g. an earlier uav-pretrain's "
                           "resume/) instead of a fresh network; state_init_gain is then not applied")
     validation: bool = Field(True, description="fly the uav-train validation set after each round")
+    fresh_data: tuple[bool, ...] = Field(
+        (), description="per round: drop the data of the rounds before it (default: keep all, as DAgger "
+                        "does); the shipped policy's last round started from fresh data")
 
     @model_validator(mode="after")
     def _check_rounds(self) -> PretrainConfig:
@@ -129,6 +132,8 @@ class PretrainConfig(BaseModel):
             raise ValueError("steps_per_round must be positive and epochs_per_round non-negative")
         if any(not 0.0 <= f <= 1.0 for f in self.expert_fraction):
             raise ValueError("expert_fraction entries must lie in [0, 1]")
+        if self.fresh_data and len(self.fresh_data) != n:
+            raise ValueError("fresh_data needs one entry per round (or none)")
         return self
 
 
@@ -173,12 +178,50 @@ class RoundStats:
     learner_success_rate: float
 
 
-def _expert(name: str) -> Policy:
+def _expert(name: str, through_shield: bool = False) -> Policy:
     from policies.episode import make_policy
 
     if name not in ("goal-shield", "apf", "rrt-dwa"):
         raise ConfigError(f"pretrain.expert: unknown expert {name!r}")
-    return make_policy(name)
+    expert = make_policy(name)
+    return ShieldedExpert(expert) if through_shield else expert
+
+
+class ShieldedExpert:
+    """An expert whose label already carries the shield's correction, for the ``no-shield``
+    ablation: the env there has no shield, and the scripted experts lean on it (goal-shield
+    flies straight at the goal and lets the shield avoid). The label is the action whose
+    mapped velocity is the shielded velocity, so the learner has to do the avoiding itself.
+
+    The shield sees the observation's current frame (pooled ranges / max range, float32), the
+    same ranges the env's shield would use up to float32 rounding.
+    """
+
+    def __init__(self, inner: Policy) -> None:
+        from companion.core.shield import Shield
+
+        self.inner = inner
+        self.name = f"{getattr(inner, 'name', 'expert')}+shield"
+        self._shield = Shield()
+        self._max_range = self._shield.geometry.max_range_m
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def begin_episode(self, episode: Any) -> None:
+        begin = getattr(self.inner, "begin_episode", None)
+        if begin is not None:
+            begin(episode)
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        from companion.core import action as action_mod
+        from companion.core.spec import ACTION
+
+        a = action_mod.clip_action(self.inner.act(obs))
+        pooled = np.asarray(obs["lidar"][0], dtype=np.float64) * self._max_range
+        vx, vy, vz = self._shield.apply(action_mod.clipped_to_velocity(a), pooled).velocity_m_s.tolist()
+        vm = ACTION.v_max_m_s
+        return action_mod.clip_action(np.array([vx / vm, vy / vm, vz / (vm * ACTION.vertical_scale)]))
 
 
 def _begin(expert: Policy, env: gym.Env) -> None:
@@ -446,13 +489,17 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
         logger.info("pretrain init_from=%s", cfg.init_from)
     else:
         scale_state_inputs(policy, cfg.state_init_gain)
-    experts = [_expert(cfg.expert) for _ in envs]
+    experts = [_expert(cfg.expert, through_shield=not train_cfg.shield) for _ in envs]
+    if not train_cfg.shield:
+        logger.info("pretrain variant=%s flies without the shield: labels are %s", cfg.variant, experts[0].name)
     data: list[list[Chunk]] = []
     rounds: list[dict[str, Any]] = []
     try:
         for k, (steps, frac, epochs) in enumerate(zip(cfg.steps_per_round, cfg.expert_fraction,
                                                       cfg.epochs_per_round, strict=True)):
             t0 = time.perf_counter()
+            if cfg.fresh_data and cfg.fresh_data[k]:
+                data = []
             new, cstats = collect(policy, envs, experts, steps, frac, cfg, rng)
             data.extend(new)
             t1 = time.perf_counter()

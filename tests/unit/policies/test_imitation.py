@@ -118,7 +118,8 @@ def test_uav_pretrain_writes_a_runner_file_and_a_resume_dir(tmp_path: Path) -> N
     rc = main(["--out", str(out), "--log-level", "WARNING",
                "--set", "steps_per_round=[64, 64]", "--set", "expert_fraction=[1.0, 0.0]",
                "--set", "epochs_per_round=[1, 1]", "--set", "n_envs=2", "--set", "seq_len=16",
-               "--set", "validation=false", "--set", 'expert="apf"', "--set", "torch_threads=1"])
+               "--set", "validation=false", "--set", 'expert="apf"', "--set", "torch_threads=1",
+               "--set", "fresh_data=[false, true]"])
     assert rc == 0
     runner = PolicyRunner.load(out / "pretrain.safetensors", expected_variant="proposed")
     assert runner.metadata["pretrain"]["expert"] == "apf"
@@ -130,6 +131,9 @@ def test_uav_pretrain_writes_a_runner_file_and_a_resume_dir(tmp_path: Path) -> N
     assert meta["curriculum"]["label"] == "3" and meta["curriculum"]["beta"] == 1.0
     rounds = json.loads((out / "rounds.json").read_text())
     assert [r["expert_fraction"] for r in rounds] == [1.0, 0.0]
+    # fresh_data: round 1 trained on its own collection only
+    assert rounds[1]["dataset_steps"] == rounds[1]["collected"]["steps"] < \
+        rounds[0]["dataset_steps"] + rounds[1]["collected"]["steps"]
     # log std handed to PPO is the configured one
     std = runner.actor.state_dict()["log_std"]
     assert torch.allclose(std, torch.full_like(std, -1.0))
@@ -210,3 +214,35 @@ def test_feedforward_variants_clone_the_expert_too(variant: str) -> None:
     before = mse()
     train_epochs(policy, episodes, 6, cfg, np.random.default_rng(1))
     assert mse() < 0.5 * before
+
+
+def test_shielded_expert_labels_the_velocity_the_shield_would_fly() -> None:
+    """no-shield ablation: the env has no shield, so the label must carry its correction."""
+    from companion.core import action as action_mod
+    from companion.core.shield import Shield
+    from companion.core.spec import ACTION, LIDAR
+    from policies.baselines.goal_shield import GoalShieldPolicy
+    from policies.imitation import ShieldedExpert
+
+    lidar = np.ones((2, LIDAR.n_layers, LIDAR.sectors_per_layer), np.float32)
+    state = np.zeros(15, np.float32)
+    state[0] = 0.5  # goal straight ahead
+    obs = {"lidar": lidar, "state": state}
+    inner = GoalShieldPolicy()
+    expert = ShieldedExpert(inner)
+    assert expert.name == "goal-shield+shield"
+    np.testing.assert_allclose(expert.act(obs), inner.act(obs), atol=1e-12)  # free space: unchanged
+    lidar[:, :, 0] = 0.3 / LIDAR.max_range_m  # a wall 0.3 m ahead, every layer
+    label = expert.act(obs)
+    assert label[0] < 0.5 * inner.act(obs)[0]  # the approach is (mostly) removed
+    shielded = Shield().apply(action_mod.action_to_velocity(inner.act(obs)),
+                              lidar[0].astype(np.float64) * LIDAR.max_range_m).velocity_m_s
+    np.testing.assert_allclose(action_mod.action_to_velocity(label), shielded, atol=1e-9)
+    assert ACTION.v_max_m_s > 0
+
+
+def test_fresh_data_needs_one_entry_per_round() -> None:
+    with pytest.raises(ConfigError, match="fresh_data"):
+        load_pretrain_config(None, ["fresh_data=[true]"])  # default has four rounds
+    cfg = load_pretrain_config(Path("policies/configs/pretrain.toml"), [])
+    assert cfg.fresh_data == (False, False, True) and len(cfg.steps_per_round) == 3
