@@ -282,7 +282,18 @@ def run(url: str, lidar_url: str | None, duration_s: float, heartbeat_timeout_s:
         if th is not None:
             th.join(timeout=3.0)
         conn.close()
-    return diagnose(seen, lidar if lidar_url else None, url, lidar_url, signing_key is not None, duration_s)
+    return [*diagnose(seen, lidar if lidar_url else None, url, lidar_url, signing_key is not None, duration_s),
+            crc_check()]
+
+
+def crc_check() -> Check:
+    """Whether pymavlink computes the MAVLink CRC-16 in C (fastcrc) or byte by byte in Python."""
+    from companion.mavlink import mavlink2
+
+    if "fast" in mavlink2.x25crc.__name__:
+        return Check("mavlink crc", OK, "fastcrc (C)")
+    return Check("mavlink crc", WARN, "pure-Python CRC: every MAVLink message packed or parsed costs "
+                                      "~25-40 us more", "pip install fastcrc (a dependency of this package)")
 
 
 def main(argv: list[str] | None = None, out=None) -> int:

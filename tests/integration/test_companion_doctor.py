@@ -33,7 +33,8 @@ def test_doctor_reports_all_green_against_uav_sim(tmp_path: Path) -> None:
     rc, text = _doctor(tmp_path)
     assert rc == 0, text
     lines = [ln for ln in text.splitlines() if ln[:4].strip() in ("OK", "WARN", "FAIL")]
-    assert len(lines) == 8 and all(ln.startswith("OK") for ln in lines), text
+    assert len(lines) == 9 and all(ln.startswith("OK") for ln in lines), text
+    assert "OK    mavlink crc" in text and "fastcrc" in text
     assert "all checks passed" in text
 
 
@@ -54,6 +55,16 @@ def test_doctor_sees_a_signing_autopilot_without_our_key(tmp_path: Path) -> None
     assert rc == 1 and "FAIL  signing" in text and "--signing-key" in text, text
     rc, text = _doctor(tmp_path, "--signing-key", str(key), doctor_args=("--signing-key", str(key)))
     assert rc == 0 and "OK    signing" in text and "verified" in text, text
+
+
+def test_crc_check_warns_on_the_pure_python_crc(monkeypatch: pytest.MonkeyPatch) -> None:
+    from companion.doctor import crc_check
+    from companion.mavlink import mavlink2
+
+    assert crc_check().status == "ok"
+    monkeypatch.setattr(mavlink2, "x25crc", mavlink2._x25crc_slow)
+    c = crc_check()
+    assert c.status == "warn" and "fastcrc" in c.fix
 
 
 def test_no_autopilot_is_one_failure_with_the_ports_to_check() -> None:
