@@ -12,7 +12,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from companion.core.config_file import load_config
-from policies.backends import BACKENDS
+from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 
 class _Frozen(BaseModel):
@@ -84,10 +84,10 @@ class PolicyConfig(_Frozen):
     name: Literal["proposed", "goal-shield"] = "proposed"
     weights: Path | None = Field(None, description="weights file; None = the shipped policy")
     backend: str = Field(
-        "sparse", description="inference engine (one of policies.backends.BACKENDS): sparse = onnxruntime "
-                              "convolutions + numba for the rest, skipping zero activations (exact fp32, "
-                              "~2x faster than onnx); sparse-int16 = the same with int16 weights after the "
-                              "first fused layer (~1e-5 action error); onnx = fp32 onnxruntime; onnx-int8 "
+        DEFAULT_BACKEND, description="inference engine (one of policies.backends.BACKENDS): sparse-int16 = "
+                              "onnxruntime convolutions + numba for the rest, skipping zero activations, int16 "
+                              "weights after the first fused layer (~1e-5 action error, the fastest); sparse = "
+                              "the same in exact fp32; onnx = fp32 onnxruntime; onnx-int8 "
                               "trades ≤1e-3 action error; auto = the first of those that agrees")
     threads: int = Field(1, ge=1, le=64, description="inference threads (1 = lowest jitter at batch 1)")
     shield: bool = True

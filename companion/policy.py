@@ -8,6 +8,7 @@ from typing import Protocol
 import numpy as np
 
 from companion.errors import PolicyLoadError
+from policies.backends import DEFAULT_BACKEND
 
 
 class Policy(Protocol):
@@ -22,7 +23,8 @@ class Policy(Protocol):
         ...
 
 
-def load_policy(name: str, weights: Path | None = None, backend: str = "sparse", threads: int = 1) -> Policy:
+def load_policy(name: str, weights: Path | None = None, backend: str = DEFAULT_BACKEND,
+                threads: int = 1) -> Policy:
     """``proposed`` (the learned CNN-LSTM; ``weights`` or the shipped file) or ``goal-shield``."""
     if name == "goal-shield":
         from policies.baselines.goal_shield import GoalShieldPolicy

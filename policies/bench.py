@@ -17,8 +17,7 @@ from typing import TextIO
 
 import numpy as np
 
-from policies.backends import BACKENDS
-
+from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 
 def _pin_one_core() -> int | None:
@@ -182,7 +181,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
     lat = sub.add_parser("latency", help="per-decision companion pipeline latency, one thread")
     lat.add_argument("--weights", default=None, help="default: the shipped policy; 'untrained' = random init")
-    lat.add_argument("--backend", choices=list(BACKENDS), default="sparse",
+    lat.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND,
                      help="what runs the actor step (policies.runner): torch fp32, onnxruntime fp32, "
                           "onnxruntime with the int8 5,775→256 layer, sparse (the companion's default: "
                           "exact fp32 skipping zero activations), or auto (fastest that agrees)")

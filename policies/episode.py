@@ -14,6 +14,7 @@ from typing import TextIO
 
 from companion.core.errors import CompanionError
 from companion.errors import PolicyLoadError
+from policies.backends import DEFAULT_BACKEND
 from policies.rollout import Policy, episode_seeds, run_episode, summarize
 from simulator.env import UAVNavEnv
 from simulator.scenarios import scenario_names
@@ -21,9 +22,9 @@ from simulator.scenarios import scenario_names
 log = logging.getLogger(__name__)
 
 
-def make_policy(name: str, weights: str | None = None, backend: str = "sparse") -> Policy:
+def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BACKEND) -> Policy:
     """Build a policy by name: a baseline, or ``proposed`` (the shipped weights, or ``weights``)
-    on the companion's default inference ``backend`` (exact fp32, see policies.runner)."""
+    on the companion's default inference ``backend`` (see policies.backends)."""
     if name == "goal-shield":
         from policies.baselines.goal_shield import GoalShieldPolicy
 

@@ -9,20 +9,25 @@ tensors fit the network the metadata describes. Any failure raises
 
 Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
 p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, the shipped weights
-(DAgger clone), ``uav-bench latency --backend B --decisions 3000`` with nothing else running
-(2026-12-13); the error is max |Δa| against torch fp32 on the 128-step self-check:
+(DAgger clone), ``uav-bench latency --backend B --decisions 3000`` with training paused
+(SIGSTOP), session 4 (2026-12-13; five interleaved runs for the two sparse engines); the
+error is max |Δa| against torch fp32 on the 128-step self-check:
 
-    torch       1.10 ms   exact (the reference)
-    onnx        0.50 ms   5e-7   the same network in onnxruntime, fp32
-    onnx-int8   —         1.9e-2 on these weights: refused (> ACTION_TOLERANCE); 0.36 ms and
-                                 1.5e-4 on session 1's PPO weights
-    sparse      0.27 ms   5e-7   onnxruntime convolutions + a numba kernel that skips the rows
-                                 of zero activations (~99 % of the big layer's inputs on a real
-                                 flight; :mod:`policies.sparse_actor`)
-    sparse-int16          the same kernel with int16 weights (per-output-channel scales) for
-                          mlp.2, the LSTM and pi.0: half the bytes a step streams; ~1e-5
-    auto        sparse, else sparse-int16, else onnx-int8, else onnx, else torch: the first that builds and
-                whose self-check (128 random steps) stays within AUTO_CHECK_TOLERANCE
+    torch         1.23 ms        exact (the reference)
+    onnx          0.58 ms        5e-7   the same network in onnxruntime, fp32
+    onnx-int8     —              1.9e-2 on these weights: refused (> ACTION_TOLERANCE); 0.36 ms
+                                        and 1.5e-4 on session 1's PPO weights
+    sparse        0.29-0.31 ms   5e-7   onnxruntime convolutions + a numba kernel that skips the
+                                        rows of zero activations (~99 % of the big layer's inputs
+                                        on a real flight; :mod:`policies.sparse_actor`)
+    sparse-int16  0.22-0.27 ms   1.1e-5 the same kernel with int16 weights (per-output-channel
+                                        scales) for mlp.2, the LSTM and pi.0: half the bytes a
+                                        step streams (3.7e-5 over a 1,500-step flight; 39 of 40
+                                        closed-loop episodes end the same way as with sparse).
+                                        The default (policies.backends.DEFAULT_BACKEND)
+    auto          sparse-int16, else sparse, else onnx-int8, else onnx, else torch: the first
+                  that builds and whose self-check (128 random steps) stays within
+                  AUTO_CHECK_TOLERANCE
 
 p99s on this VM swing between 0.4 and 6 ms from run to run whatever the backend (CPU steal
 is ~10 % here), so they are reported by the bench, not here.
@@ -51,8 +56,8 @@ from safetensors.torch import load_file
 
 from companion.core.spec import OBSERVATION
 from companion.errors import PolicyLoadError
-from policies.export import FORMAT, metadata_path, sha256_file
 from policies.backends import AUTO_ORDER, BACKENDS
+from policies.export import FORMAT, metadata_path, sha256_file
 from policies.network import VARIANTS, ActorNet, NetworkSpec
 
 logger = logging.getLogger(__name__)

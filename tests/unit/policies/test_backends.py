@@ -146,7 +146,7 @@ def test_load_with_backend_writes_nothing(tmp_path: Path, monkeypatch: pytest.Mo
     monkeypatch.setattr(tempfile, "mkdtemp", no_temp)
     monkeypatch.setattr(tempfile, "mkstemp", no_temp)
     runner = PolicyRunner.load(path, backend="auto")
-    assert runner.backend == "sparse"
+    assert runner.backend == "sparse-int16"
     assert sorted(p.name for p in path.parent.iterdir()) == before
     assert runner.act(_obs_seq(1)[0]).shape == (3,)
 
@@ -172,8 +172,14 @@ def test_a_backend_that_disagrees_is_refused_or_skipped(monkeypatch: pytest.Monk
     with pytest.raises(PolicyLoadError, match="'onnx-int8' disagrees with torch"):
         PolicyRunner(actor, backend="onnx-int8")
     assert PolicyRunner(actor, backend="onnx").backend == "onnx"
+    int16_err = PolicyRunner(actor, backend="sparse-int16").agreement_max_abs
+    fp32_err = PolicyRunner(actor, backend="sparse").agreement_max_abs
+    assert fp32_err < int16_err
+    monkeypatch.setattr(runner_mod, "AUTO_CHECK_TOLERANCE", 0.5 * (fp32_err + int16_err))
+    assert PolicyRunner(actor, backend="auto").backend == "sparse"  # int16 refused, exact fp32 next
+    monkeypatch.setattr(runner_mod, "AUTO_CHECK_TOLERANCE", 1e-3)
+    assert PolicyRunner(actor, backend="auto").backend == "sparse-int16"  # the default, tried first
     monkeypatch.setattr(runner_mod, "AUTO_CHECK_TOLERANCE", 1e-5)
-    assert PolicyRunner(actor, backend="auto").backend == "sparse"  # exact fp32, tried first
     monkeypatch.setattr(runner_mod, "AUTO_ORDER", ("onnx-int8", "onnx"))
     assert PolicyRunner(actor, backend="auto").backend == "onnx"
     monkeypatch.setattr(runner_mod, "AUTO_ORDER", ("sparse", "onnx-int8", "onnx"))
