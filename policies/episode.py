@@ -37,6 +37,10 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
         from policies.baselines.rrt_dwa import RrtDwaPolicy
 
         return RrtDwaPolicy()
+    if name == "ego-planner":
+        from policies.baselines.ego import EgoPlannerPolicy
+
+        return EgoPlannerPolicy()
     from policies.network import VARIANTS
 
     if name in VARIANTS:  # the shipped policy, its ablations and the PPO baseline
@@ -44,12 +48,14 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
         from policies.runner import PolicyRunner
 
         path = weights or WEIGHTS_DIR / f"{name}.safetensors"
-        hint = "" if weights or name == "proposed" else f" (train it: uav-train --variant {name})"
+        hint = "" if weights or name == "proposed" else (
+            f" (train it: uav-pretrain --config policies/configs/pretrain.toml --set 'variant=\"{name}\"', "
+            f"then pass --weights <out>/pretrain.safetensors)")
         try:
             return PolicyRunner.load(path, expected_variant=name, backend=backend)
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"{exc}{hint}") from exc
-    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, "
+    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, "
                          f"{', '.join(VARIANTS)}")
 
 

@@ -268,7 +268,8 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--methods", default="proposed",
                     help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
-                         "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, goal-shield")
+                         "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, ego-planner, "
+                         "goal-shield")
     ap.add_argument("--scenarios", default="a,b,c,d")
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")

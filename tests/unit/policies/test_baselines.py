@@ -94,7 +94,7 @@ def test_dwa_stops_when_every_velocity_passes_too_close() -> None:
     assert v[0] > 0.5 and abs(v[1]) < 1e-9
 
 
-@pytest.mark.parametrize("name", ["goal-shield", "apf", "rrt-dwa"])
+@pytest.mark.parametrize("name", ["goal-shield", "apf", "rrt-dwa", "ego-planner"])
 def test_each_baseline_reaches_the_goal_on_empty(name: str) -> None:
     env = UAVNavEnv(scenario="empty", split="test")
     try:
@@ -120,3 +120,44 @@ def test_rrt_dwa_plans_around_the_static_cylinders_of_the_episode() -> None:
             assert _segment_clear(a, b, centres, radii + planner.inflation_m - 1e-6)
     finally:
         env.close()
+
+
+def test_ego_cost_gradient_matches_finite_differences() -> None:
+    from policies.baselines.ego import _cost_grad
+
+    rng = np.random.default_rng(3)
+    q = np.cumsum(rng.normal(0.15, 0.1, (9, 2)), axis=0)
+    pts = q[4] + rng.normal(0.0, 0.3, (12, 2))  # some points inside the clearance
+    goal = np.array([1.2, 0.3])
+    args = (pts, goal, 0.35, 0.6, 0.45, 0.2, 400.0, 2.0, 0.5)
+    cost, grad = _cost_grad(q.copy(), *args)
+    assert cost > 0.0 and not grad[:3].any()  # Q0..Q2 are fixed by the state
+    h = 1e-6
+    for i in range(3, 9):
+        for k in range(2):
+            qp, qm = q.copy(), q.copy()
+            qp[i, k] += h
+            qm[i, k] -= h
+            fd = (_cost_grad(qp, *args)[0] - _cost_grad(qm, *args)[0]) / (2 * h)
+            assert grad[i, k] == pytest.approx(fd, rel=1e-4, abs=1e-5)
+
+
+def test_ego_plans_around_a_wall_ahead() -> None:
+    """A wall across the way: the local target turns to a clear side and the optimised
+    polygon keeps the clearance from every wall point."""
+    from policies.baselines.ego import EgoPlannerPolicy
+
+    planner = EgoPlannerPolicy()
+    lidar = np.ones((2, LIDAR.n_layers, LIDAR.sectors_per_layer), np.float32)
+    az = LIDAR.sector_azimuths_rad()
+    ahead = np.abs(np.angle(np.exp(1j * az))) < np.radians(30)  # sectors within ±30° of forward
+    lidar[:, :, ahead] = (0.9 / np.cos(az[ahead])) / LIDAR.max_range_m  # a wall 0.9 m ahead
+    state = np.zeros(15, np.float32)
+    state[0] = 5.0 / OBSERVATION.goal_scale_m  # the goal 5 m behind it
+    q, _ = planner.plan({"lidar": lidar, "state": state})
+    wall = obstacle_points_xy({"lidar": lidar, "state": state}, max_range_m=planner.sense_m)
+    dist = np.linalg.norm(q[3:, None, :] - wall[None, :, :], axis=-1)
+    assert dist.min() > 0.8 * planner.clearance_m
+    assert abs(q[-1, 1]) > 0.3  # it goes round, not through
+    a = planner.act({"lidar": lidar, "state": state})
+    assert abs(a[1]) > 0.2
