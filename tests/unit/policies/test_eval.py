@@ -108,7 +108,7 @@ def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
                "--instances", "1", "--episodes", "1", "--no-progress"], out=io.StringIO())
     assert rc == 2 and "policy weights missing" in capsys.readouterr().err
     if not (WEIGHTS_DIR / "no-lstm.safetensors").exists():  # the shipped file names its training command
-        with pytest.raises(PolicyLoadError, match="variant=.*no-lstm"):
+        with pytest.raises(PolicyLoadError, match=r"uav-pretrain .*variant=.*no-lstm"):
             make_policy("no-lstm")
     proposed = export_actor(ActorNet(NetworkSpec.for_variant("proposed")).eval(), tmp_path / "p.safetensors")
     with pytest.raises(PolicyLoadError, match="expected 'ppo'"):  # a file of another variant is refused
