@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -224,13 +224,16 @@ def test_shield_properties(v0: np.ndarray, l: np.ndarray) -> None:
 
 @settings(max_examples=100, deadline=None)
 @given(candidates(), ranges_5x72)
+@example(np.array([0.0, 0.0, 7.94e-12]), np.full((5, 72), 0.125))
 def test_shield_matches_the_plain_sequential_loop(v0: np.ndarray, l: np.ndarray) -> None:
     res = SHIELD.apply(v0, l)
     v, total, count, last, marginal = reference_shield(v0, l, DIRS)
-    np.testing.assert_allclose(res.velocity_m_s, v, rtol=0.0, atol=1e-12)
     # e.g. every range < D: v is projected out again and again until q is ~1e-18, where the
     # core's matrix-vector product and this loop's dot product may round to either side;
-    # each such marginal sector may add or drop a correction of at most ~1e-12
+    # each such marginal sector may add or drop a correction of at most ~1e-12 (the core also
+    # ignores excesses below its 1e-12 epsilon, which this loop does not: hypothesis found
+    # v0 = (0, 0, 7.9e-12) over ranges all below D, 3.4e-12 apart after 33 corrections)
+    np.testing.assert_allclose(res.velocity_m_s, v, rtol=0.0, atol=1e-12 * (1 + marginal))
     assert res.correction_m_s == pytest.approx(total, abs=1e-12 * (1 + marginal))
     assert abs(res.sectors - count) <= marginal
     if marginal == 0:
