@@ -132,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     interrupted = False
     try:
         policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
+        from companion.core.warmup import warm_up
+
+        log.info("event=kernels_warm seconds=%.3f", warm_up())
         # everything loaded so far (torch, the weights) lives for the whole run: keep it out of
         # the collector's scans, whose full passes otherwise land in the control loop's p99
         gc.collect()

@@ -172,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ready-file", type=Path, help="touched once both sockets are bound")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+    from companion.core.warmup import warm_up
+
+    warm_up()  # the decoder's kernel, before the first frame the simulator waits on
     r = Responder(args.lidar, args.mavlink, args.mode, None if args.goal_ned is None else np.array(args.goal_ned))
     if args.ready_file:
         args.ready_file.touch()
