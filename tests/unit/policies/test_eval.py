@@ -96,7 +96,7 @@ def test_unreachable_ray_cluster_is_a_clear_error(capsys: pytest.CaptureFixture[
 
 
 def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     from companion.errors import PolicyLoadError
     from policies.config import WEIGHTS_DIR
     from policies.episode import make_policy
@@ -107,9 +107,13 @@ def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
     rc = main(["--methods", "ppo", "--weights", str(tmp_path / "none.safetensors"), "--scenarios", "a",
                "--instances", "1", "--episodes", "1", "--no-progress"], out=io.StringIO())
     assert rc == 2 and "policy weights missing" in capsys.readouterr().err
-    if not (WEIGHTS_DIR / "no-lstm.safetensors").exists():  # the shipped file names its training command
-        with pytest.raises(PolicyLoadError, match=r"uav-pretrain .*variant=.*no-lstm"):
-            make_policy("no-lstm")
+    import policies.config
+
+    assert (WEIGHTS_DIR / "no-lstm.safetensors").exists()  # shipped: the ablations load by name
+    monkeypatch.setattr(policies.config, "WEIGHTS_DIR", tmp_path)  # a checkout without them
+    with pytest.raises(PolicyLoadError, match=r"uav-pretrain .*variant=.*no-lstm"):  # names its command
+        make_policy("no-lstm")
+    monkeypatch.undo()
     proposed = export_actor(ActorNet(NetworkSpec.for_variant("proposed")).eval(), tmp_path / "p.safetensors")
     with pytest.raises(PolicyLoadError, match="expected 'ppo'"):  # a file of another variant is refused
         make_policy("ppo", str(proposed))
@@ -123,3 +127,13 @@ def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
         assert row["method"] == variant and row["outcome"] in ("goal", "collision", "timeout")
         if variant == "no-shield":
             assert int(row["shield_activations"]) == 0
+
+
+@pytest.mark.parametrize("variant", ["proposed", "no-stack", "no-lstm", "no-shield", "ppo"])
+def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: str) -> None:
+    from policies.episode import make_policy
+    from policies.network import NetworkSpec
+
+    policy = make_policy(variant)
+    assert policy.name == variant and policy.frames == NetworkSpec.for_variant(variant).frames
+    assert policy.metadata["pretrain"]["expert"] == "goal-shield" and "training" in policy.metadata
