@@ -86,14 +86,32 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     return rows
 
 
+#: what ``--transport mavlink`` can fly: the companion runs goal-shield and any learned variant
+MAVLINK_METHODS = ("goal-shield", "proposed", "no-stack", "no-lstm", "no-shield", "ppo")
+
+
+def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, list[str]]:
+    """``companion`` options for ``method``: a learned variant flies as ``--policy proposed``
+    with its own weights file (the runner builds whatever network the file describes), and
+    ``no-shield`` with ``--no-shield``, as in-process."""
+    if method in ("goal-shield", "proposed"):
+        return method, weights, []
+    from policies.config import WEIGHTS_DIR
+
+    path = weights or str(WEIGHTS_DIR / f"{method}.safetensors")
+    return "proposed", path, ["--no-shield"] if method == "no-shield" else []
+
+
 def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None,
                    perturb: dict | None = None) -> list[Row]:
     from simulator.fly import fly
 
     rows = []
+    policy, weights, extra = _companion_args(method, weights)
     for seed in seeds:
         with tempfile.TemporaryDirectory(prefix="uav-eval-") as tmp:
-            out = fly(scenario, instance, seed, policy=method, weights=weights, log_dir=Path(tmp))
+            out = fly(scenario, instance, seed, policy=policy, weights=weights, log_dir=Path(tmp),
+                      extra_companion=extra)
             lat = []
             dec = Path(tmp) / "decisions.jsonl"
             if dec.exists():
@@ -313,6 +331,12 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
             except CompanionError as exc:
                 print(f"uav-eval: --methods {m}: {exc}", file=sys.stderr)
                 return 2
+    if "mavlink" in transports and not args.from_csv:
+        unsupported = [m for m in methods if m not in MAVLINK_METHODS]
+        if unsupported:
+            print(f"uav-eval: --transport mavlink flies {', '.join(MAVLINK_METHODS)}; not {', '.join(unsupported)} "
+                  "(the planners run in-process only)", file=sys.stderr)
+            return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
                                  ("control_delay_ms", args.control_delay_ms)) if v}
     if perturb and "mavlink" in transports:

@@ -132,3 +132,22 @@ def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
         assert st["invalid_rays"] > 0
         assert h["sim"].poll() is None  # the sim is still running too
         assert counter["n"] >= 23
+
+
+def test_an_ablation_flies_over_mavlink_as_it_does_in_process() -> None:
+    """uav-eval --transport mavlink runs a learned variant through the real companion with its
+    own weights (no-shield also without the shield): the same episode, the same outcome."""
+    import io
+
+    from policies.eval_cli import main
+
+    out = io.StringIO()
+    rc = main(["--methods", "no-shield", "--transport", "inprocess,mavlink", "--scenarios", "a",
+               "--instances", "1", "--episodes", "1", "--workers", "1", "--no-progress", "--json", "-"], out=out)
+    assert rc == 0
+    text = out.getvalue()
+    rows, _ = json.JSONDecoder().raw_decode(text[text.index("["):])  # the summary rows; text follows
+    by = {r["transport"]: r for r in rows}
+    assert set(by) == {"inprocess", "mavlink"}
+    assert by["inprocess"]["success_rate"] == by["mavlink"]["success_rate"]
+    assert by["inprocess"]["path_length_m"] == pytest.approx(by["mavlink"]["path_length_m"], abs=0.05)

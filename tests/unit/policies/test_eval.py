@@ -137,3 +137,17 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
     policy = make_policy(variant)
     assert policy.name == variant and policy.frames == NetworkSpec.for_variant(variant).frames
     assert policy.metadata["pretrain"]["expert"] == "goal-shield" and "training" in policy.metadata
+
+
+def test_mavlink_transport_flies_the_variants_as_the_companion_runs_them(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.config import WEIGHTS_DIR
+    from policies.eval_cli import _companion_args
+
+    assert _companion_args("goal-shield", None) == ("goal-shield", None, [])
+    assert _companion_args("proposed", "w.safetensors") == ("proposed", "w.safetensors", [])
+    assert _companion_args("no-lstm", None) == ("proposed", str(WEIGHTS_DIR / "no-lstm.safetensors"), [])
+    assert _companion_args("no-shield", "x.safetensors") == ("proposed", "x.safetensors", ["--no-shield"])
+    rc = main(["--methods", "apf", "--transport", "mavlink", "--scenarios", "a", "--instances", "1",
+               "--episodes", "1", "--no-progress"], out=io.StringIO())
+    assert rc == 2 and "not apf" in capsys.readouterr().err  # refused before any process starts
