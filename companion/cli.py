@@ -27,7 +27,7 @@ from pathlib import Path
 
 from companion.config import CompanionConfig
 from companion.core.errors import CompanionError, ConfigError
-from policies.backends import BACKENDS
+from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 log = logging.getLogger("companion")
 
@@ -52,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
     ap.add_argument("--backend", choices=list(BACKENDS),
-                    help="inference engine (default sparse: exact fp32, zero activations skipped)")
+                    help=f"inference engine (default {DEFAULT_BACKEND}; see policies.runner)")
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
     ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")

@@ -86,10 +86,6 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     return rows
 
 
-#: what ``--transport mavlink`` can fly: the companion runs goal-shield and any learned variant
-MAVLINK_METHODS = ("goal-shield", "proposed", "no-stack", "no-lstm", "no-shield", "ppo")
-
-
 def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, list[str]]:
     """``companion`` options for ``method``: a learned variant flies as ``--policy proposed``
     with its own weights file (the runner builds whatever network the file describes), and
@@ -332,9 +328,12 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
                 print(f"uav-eval: --methods {m}: {exc}", file=sys.stderr)
                 return 2
     if "mavlink" in transports and not args.from_csv:
-        unsupported = [m for m in methods if m not in MAVLINK_METHODS]
+        from policies.network import VARIANTS
+
+        flyable = ("goal-shield", *VARIANTS)  # the companion runs goal-shield and any learned variant
+        unsupported = [m for m in methods if m not in flyable]
         if unsupported:
-            print(f"uav-eval: --transport mavlink flies {', '.join(MAVLINK_METHODS)}; not {', '.join(unsupported)} "
+            print(f"uav-eval: --transport mavlink flies {', '.join(flyable)}; not {', '.join(unsupported)} "
                   "(the planners run in-process only)", file=sys.stderr)
             return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),

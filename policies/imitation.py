@@ -68,7 +68,10 @@ from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
+from companion.core import action as action_mod
 from companion.core.errors import ConfigError
+from companion.core.shield import Shield
+from companion.core.spec import ACTION
 from policies.config import TrainConfig, apply_overrides, load_config
 from policies.evaluation import episode_set, evaluate
 from policies.export import export_actor
@@ -198,8 +201,6 @@ class ShieldedExpert:
     """
 
     def __init__(self, inner: Policy) -> None:
-        from companion.core.shield import Shield
-
         self.inner = inner
         self.name = f"{getattr(inner, 'name', 'expert')}+shield"
         self._shield = Shield()
@@ -214,9 +215,6 @@ class ShieldedExpert:
             begin(episode)
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        from companion.core import action as action_mod
-        from companion.core.spec import ACTION
-
         a = action_mod.clip_action(self.inner.act(obs))
         pooled = np.asarray(obs["lidar"][0], dtype=np.float64) * self._max_range
         vx, vy, vz = self._shield.apply(action_mod.clipped_to_velocity(a), pooled).velocity_m_s.tolist()
