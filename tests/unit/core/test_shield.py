@@ -23,6 +23,7 @@ MID0 = 2 * 72  # middle layer, sector 0 (azimuth 5/3 deg)
 RING8 = LidarGeometry(layer_pitch_deg=(0.0,), rays_per_layer=8, sectors_per_layer=8)
 SHIELD = Shield()
 DIRS = sector_directions()
+EPS = 1e-12  # companion.core.shield._EPS: an excess this small is rounding, not a correction
 
 
 def open_ranges() -> np.ndarray:
@@ -35,8 +36,12 @@ def reference_shield(
     """SPEC §7 written as the plain loop over every sector, for comparison: nearest sector
     first, equal ranges in index order.
 
-    Also returns how many decisions were marginal (q within 1e-12 of max(q_max, 0)), where
-    a different dot-product summation order may legitimately decide the other way.
+    Like the core, an excess of at most ``EPS`` (1e-12 m/s) is not a correction: without
+    that, a candidate of ~1e-10 m/s over ranges all below D is projected out sector after
+    sector with corrections of ~1e-12, which the core ignores and this loop would sum
+    (hypothesis found totals 4e-12 apart). Also returns how many decisions were marginal
+    (q within 1e-12 of q_max + EPS), where a different dot-product summation order may
+    legitimately decide the other way.
     """
     v = np.array(v0, dtype=np.float64)
     d = 0.16 + 0.12 * math.sqrt(float(v @ v))
@@ -45,9 +50,9 @@ def reference_shield(
     flat = ranges.reshape(-1)
     for i in sorted(range(dirs.shape[0]), key=lambda k: (flat[k], k)):
         q = float(dirs[i] @ v)
-        if abs(q - q_max[i]) < 1e-12:
+        if abs(q - (q_max[i] + EPS)) < 1e-12:
             marginal += 1
-        if q > 0.0 and q > q_max[i]:
+        if q > 0.0 and q > q_max[i] + EPS:
             v = v - (q - q_max[i]) * dirs[i]
             total += abs(q - q_max[i])
             count += 1
@@ -225,14 +230,13 @@ def test_shield_properties(v0: np.ndarray, l: np.ndarray) -> None:
 @settings(max_examples=100, deadline=None)
 @given(candidates(), ranges_5x72)
 @example(np.array([0.0, 0.0, 7.94e-12]), np.full((5, 72), 0.125))
+@example(np.array([1.23091491e-10, 1.23091491e-10, 9.84731928e-10]), np.full((5, 72), 0.125))
 def test_shield_matches_the_plain_sequential_loop(v0: np.ndarray, l: np.ndarray) -> None:
     res = SHIELD.apply(v0, l)
     v, total, count, last, marginal = reference_shield(v0, l, DIRS)
-    # e.g. every range < D: v is projected out again and again until q is ~1e-18, where the
-    # core's matrix-vector product and this loop's dot product may round to either side;
-    # each such marginal sector may add or drop a correction of at most ~1e-12 (the core also
-    # ignores excesses below its 1e-12 epsilon, which this loop does not: hypothesis found
-    # v0 = (0, 0, 7.9e-12) over ranges all below D, 3.4e-12 apart after 33 corrections)
+    # e.g. every range < D: v is projected out again and again until its excess is near
+    # EPS, where the core's and this loop's dot products may round to either side; each such
+    # marginal sector may add or drop a correction of at most ~1e-12
     np.testing.assert_allclose(res.velocity_m_s, v, rtol=0.0, atol=1e-12 * (1 + marginal))
     assert res.correction_m_s == pytest.approx(total, abs=1e-12 * (1 + marginal))
     assert abs(res.sectors - count) <= marginal
