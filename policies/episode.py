@@ -41,6 +41,10 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
         from policies.baselines.ego import EgoPlannerPolicy
 
         return EgoPlannerPolicy()
+    if name == "cost-to-go":  # privileged: sees the true obstacle field (a teacher, not a baseline)
+        from policies.baselines.cost_to_go import CostToGoExpert
+
+        return CostToGoExpert()
     from policies.network import VARIANTS
 
     if name in VARIANTS:  # the shipped policy, its ablations and the PPO baseline
@@ -55,7 +59,7 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
             return PolicyRunner.load(path, expected_variant=name, backend=backend)
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"{exc}{hint}") from exc
-    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, "
+    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, cost-to-go, "
                          f"{', '.join(VARIANTS)}")
 
 

@@ -283,7 +283,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap.add_argument("--methods", default="proposed",
                     help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
                          "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, ego-planner, "
-                         "goal-shield")
+                         "goal-shield, cost-to-go (privileged: sees the true obstacle field; the DAgger teacher)")
     ap.add_argument("--scenarios", default="a,b,c,d")
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")

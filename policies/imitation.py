@@ -58,7 +58,7 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -91,8 +91,8 @@ class PretrainConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     variant: Variant = "proposed"
-    expert: Literal["goal-shield", "apf", "rrt-dwa"] = Field(
-        "goal-shield", description="scripted teacher; rrt-dwa plans on the static map (privileged)")
+    expert: Literal["goal-shield", "apf", "rrt-dwa", "cost-to-go"] = Field(
+        "goal-shield", description="scripted teacher; rrt-dwa plans on the static map, cost-to-go on the true obstacle field (both privileged)")
     scenario: str = Field("curriculum-3", description="scenario or mixture flown (train split)")
     n_envs: int = Field(16, ge=1, le=64)
     steps_per_round: tuple[int, ...] = (150_000, 100_000, 100_000, 100_000)
@@ -184,7 +184,7 @@ class RoundStats:
 def _expert(name: str, through_shield: bool = False) -> Policy:
     from policies.episode import make_policy
 
-    if name not in ("goal-shield", "apf", "rrt-dwa"):
+    if name not in get_args(PretrainConfig.model_fields["expert"].annotation):
         raise ConfigError(f"pretrain.expert: unknown expert {name!r}")
     expert = make_policy(name)
     return ShieldedExpert(expert) if through_shield else expert

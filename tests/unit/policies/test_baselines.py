@@ -94,7 +94,7 @@ def test_dwa_stops_when_every_velocity_passes_too_close() -> None:
     assert v[0] > 0.5 and abs(v[1]) < 1e-9
 
 
-@pytest.mark.parametrize("name", ["goal-shield", "apf", "rrt-dwa", "ego-planner"])
+@pytest.mark.parametrize("name", ["goal-shield", "apf", "rrt-dwa", "ego-planner", "cost-to-go"])
 def test_each_baseline_reaches_the_goal_on_empty(name: str) -> None:
     env = UAVNavEnv(scenario="empty", split="test")
     try:
@@ -161,3 +161,73 @@ def test_ego_plans_around_a_wall_ahead() -> None:
     assert abs(q[-1, 1]) > 0.3  # it goes round, not through
     a = planner.act({"lidar": lidar, "state": state})
     assert abs(a[1]) > 0.2
+
+
+# ---------------------------------------------------------------- cost-to-go (privileged teacher)
+
+
+def test_cost_to_go_on_uniform_cost_is_the_octile_distance() -> None:
+    from policies.baselines.cost_to_go import _cost_to_go
+
+    n = 21
+    g = _cost_to_go(np.ones((n, n)), 10, 10, -1, -1)  # (-1, -1): never stop early
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    dx, dy = np.abs(i - 10), np.abs(j - 10)
+    octile = np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy)
+    np.testing.assert_allclose(g, octile, atol=1e-12)
+
+
+def test_cost_to_go_stops_early_without_changing_the_cells_a_descent_visits() -> None:
+    from policies.baselines.cost_to_go import _cost_to_go, _descend
+
+    rng = np.random.default_rng(5)
+    cost = 1.0 + rng.exponential(2.0, (41, 41))
+    full = _cost_to_go(cost, 3, 5, -1, -1)
+    early = _cost_to_go(cost, 3, 5, 35, 30)
+    settled = early <= early[35, 30]
+    np.testing.assert_array_equal(early[settled], full[settled])
+    assert _descend(early, 35, 30, 400) == _descend(full, 35, 30, 400) == (3, 5)
+
+
+def _episode_with(centres, velocities, radii, start=(-3.5, 0.0), goal=(3.5, 0.0)):
+    from simulator.obstacles import ObstacleField
+    from simulator.scenarios import Episode
+
+    n = len(radii)
+    field = ObstacleField(np.asarray(centres, float).reshape(n, 2), np.asarray(velocities, float).reshape(n, 2),
+                          np.asarray(radii, float), np.asarray([np.any(v) for v in velocities], bool))
+    return Episode("test", 0, 0, np.array([*start, 2.0]), np.array([*goal, 2.0]), 0.0, field)
+
+
+def test_cost_to_go_goes_around_a_cylinder_on_the_straight_line() -> None:
+    from policies.baselines.cost_to_go import CostToGoExpert
+
+    expert = CostToGoExpert()
+    expert.begin_episode(_episode_with([[-2.5, 0.0]], [[0.0, 0.0]], [0.3]))
+    pos = np.array([-3.5, 0.0])
+    target = expert.plan_enu(pos)
+    assert abs(target[1]) > 0.1  # leaves the line that runs through the cylinder
+    # with the cylinder gone, straight at the goal
+    expert.begin_episode(_episode_with(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0)))
+    target = expert.plan_enu(pos)
+    assert target[0] > pos[0] + 0.4 and abs(target[1]) < 1e-9
+
+
+def test_cost_to_go_leaves_room_for_where_a_moving_cylinder_will_be() -> None:
+    from policies.baselines.cost_to_go import CostToGoExpert
+
+    expert = CostToGoExpert()
+    # a cylinder 1.2 m ahead, 0.1 m above the line: standing still, the way round below is
+    # the shorter; moving down at 0.35 m/s, the capsule it sweeps over the 1.5 s horizon
+    # reaches 0.43 m below the line, and the plan passes behind it (above)
+    expert.begin_episode(_episode_with([[-2.3, 0.1]], [[0.0, -0.35]], [0.25]))
+    assert expert.plan_enu(np.array([-3.5, 0.0]))[1] > 0.1
+    expert.begin_episode(_episode_with([[-2.3, 0.1]], [[0.0, 0.0]], [0.25]))
+    assert expert.plan_enu(np.array([-3.5, 0.0]))[1] < -0.1
+
+
+def test_cost_to_go_refuses_to_act_without_its_episode() -> None:
+    from policies.baselines.cost_to_go import CostToGoExpert
+
+    with pytest.raises(RuntimeError, match="begin_episode"):
+        CostToGoExpert().act(_obs())
