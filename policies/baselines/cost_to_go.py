@@ -55,10 +55,10 @@ def _cost_grid(fence_clearance: np.ndarray, origin: float, cell: float, px: floa
         dy = velocities[k, 1] * t
         l2 = dx * dx + dy * dy
         reach = radii[k] + soft_m
-        i0 = max(0, int(math.floor((min(ax, ax + dx) - reach - origin) / cell)))
-        i1 = min(n - 1, int(math.ceil((max(ax, ax + dx) + reach - origin) / cell)))
-        j0 = max(0, int(math.floor((min(ay, ay + dy) - reach - origin) / cell)))
-        j1 = min(n - 1, int(math.ceil((max(ay, ay + dy) + reach - origin) / cell)))
+        i0 = max(0, math.floor((min(ax, ax + dx) - reach - origin) / cell))
+        i1 = min(n - 1, math.ceil((max(ax, ax + dx) + reach - origin) / cell))
+        j0 = max(0, math.floor((min(ay, ay + dy) - reach - origin) / cell))
+        j1 = min(n - 1, math.ceil((max(ay, ay + dy) + reach - origin) / cell))
         for i in range(i0, i1 + 1):
             x = origin + i * cell - ax
             for j in range(j0, j1 + 1):
@@ -189,7 +189,7 @@ class CostToGoExpert:
         self.slow_radius_m = slow_radius_m
         self.altitude_gain_s = altitude_gain_s
         self.fence_m = fence_m
-        self._n = int(round(2.0 * fence_m / cell_m)) + 1
+        self._n = round(2.0 * fence_m / cell_m) + 1
         axis = -fence_m + cell_m * np.arange(self._n)
         self._fence_clearance = fence_m - np.maximum(np.abs(axis)[:, None], np.abs(axis)[None, :])
         self._episode = None
@@ -217,7 +217,7 @@ class CostToGoExpert:
                           self.blocked_m, self.blocked_cost)
         here = self._cell(pos_xy)
         g = _cost_to_go(cost, *self._cell(self._goal_xy), *here)
-        i, j = _descend(g, *here, max(1, int(round(self.lookahead_m / self.cell_m))))
+        i, j = _descend(g, *here, max(1, round(self.lookahead_m / self.cell_m)))
         target = np.array([-self.fence_m + i * self.cell_m, -self.fence_m + j * self.cell_m])
         # close enough that the grid's resolution matters: head for the goal itself
         if float(np.linalg.norm(self._goal_xy - pos_xy)) <= self.lookahead_m:
