@@ -415,7 +415,7 @@ class Companion:
 
     def _decide(self, rf: ReceivedFrame, st) -> None:
         frame = rf.frame
-        ranges, n_bad = fill_invalid(frame.ranges_or_max(), self._prev_ranges)
+        ranges, n_bad = fill_invalid(frame.ranges_m, self._prev_ranges)  # +inf (no return) -> max range there
         self._prev_ranges = ranges
         if n_bad:
             self.counters["invalid_rays"] += n_bad

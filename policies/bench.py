@@ -119,7 +119,7 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     for i, (datagram, state) in enumerate(recorded):
         t0 = pc()
         frame = wire.decode(datagram)
-        ranges, _bad = fill_invalid(frame.ranges_or_max(), prev)
+        ranges, _bad = fill_invalid(frame.ranges_m, prev)
         t1 = pc()
         obs = core.observe(ranges, state, goal)
         t2 = pc()

@@ -26,8 +26,9 @@ def warm_up(geometry: LidarGeometry = LIDAR) -> float:
     ranges = np.full((geometry.n_layers, geometry.rays_per_layer), 0.5 * geometry.max_range_m)
     ranges[0, 0] = np.nan  # an invalid ray: the fill's replacement branch
     frame = wire.decode(wire.encode(ranges, 0, 0, 0.0, geometry), geometry)
-    filled, _ = fill_invalid(frame.ranges_or_max(), None, geometry)
-    filled, _ = fill_invalid(frame.ranges_or_max(), filled, geometry)
+    filled, _ = fill_invalid(frame.ranges_m, None, geometry)
+    filled, _ = fill_invalid(frame.ranges_m, filled, geometry)
+    frame.ranges_or_max()  # the OBSTACLE_DISTANCE publisher's path
     for stack in (True, False):
         core = DecisionCore(frame_stack=stack, geometry=geometry)
         core.observe(filled, VehicleState(np.zeros(3), np.zeros(3), 0.0), np.array([1.0, 0.0, -1.0]))
