@@ -368,6 +368,7 @@ class Companion:
         if stale:
             self._warn("stale", "event=watchdog_zero lidar_age_s=%.3f state_age_s=%.3f", lidar_age, state_age)
             self._send_zero(rf.frame.stamp_us // 1000, self._hold_yaw)
+            self._log_zero(rf, "stale")
             return None
         self._decide(rf, st)
         return None
@@ -423,6 +424,7 @@ class Companion:
             self.counters["unusable_frames"] += 1
             self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, ranges.size)
             self._send_zero(frame.stamp_us // 1000, self._hold_yaw)
+            self._log_zero(rf, "invalid", n_bad)
             return
         if rf.gap > 1:
             self.counters["frame_gaps"] += 1
@@ -444,6 +446,16 @@ class Companion:
                                  action=a, velocity_ned_m_s=v_ned, shield_correction_m_s=cmd.shield_correction_m_s,
                                  shield_sectors=cmd.shield_sectors, latency_ms=latency_ms, watchdog="ok",
                                  invalid_rays=n_bad, gap=rf.gap)
+
+    def _log_zero(self, rf: ReceivedFrame, watchdog: str, invalid_rays: int = 0) -> None:
+        """A frame answered in OFFBOARD with a zero-velocity setpoint by a watchdog ("stale"
+        state or LiDAR, an "invalid" scan) is a decision too: the log keeps one row per frame."""
+        if self.decisions is None:
+            return
+        self.decisions.write(t_s=time.monotonic() - self.t0, seq=rf.frame.sequence, stamp_us=rf.frame.stamp_us,
+                             action=None, velocity_ned_m_s=[0.0, 0.0, 0.0], shield_correction_m_s=0.0,
+                             shield_sectors=0, latency_ms=(time.monotonic() - rf.received_s) * 1e3,
+                             watchdog=watchdog, invalid_rays=invalid_rays, gap=rf.gap)
 
     def _publish_obstacles(self, rf: ReceivedFrame) -> None:
         """OBSTACLE_DISTANCE from this frame's middle layer (invalid rays count as unknown)."""

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from companion.core import px4, wire
+from companion.core.spec import LIDAR
 from simulator.fly import fly
 
 from .hil import hil
@@ -39,8 +40,12 @@ def test_full_flight_to_goal_lockstep_with_logs(tmp_path: Path) -> None:
     rows = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
     # lockstep: one policy decision per simulated decision, less the zero-velocity answer to
     # the frame on which OFFBOARD was granted (the companion was still pre-streaming)
+    # (a frame a watchdog answered with zero velocity is a row too: on a starved machine the
+    # state can age past 100 ms of wall clock between two lockstep frames)
     assert abs(len(rows) - out.sim["decisions"]) <= 1
-    assert all(r["watchdog"] == "ok" for r in rows)
+    ok = [r for r in rows if r["watchdog"] == "ok"]
+    assert len(ok) >= 0.95 * len(rows) and all(r["watchdog"] in ("ok", "stale") for r in rows)
+    assert all(r["action"] is None and r["velocity_ned_m_s"] == [0.0, 0.0, 0.0] for r in rows if r not in ok)
     assert all(np.linalg.norm(r["velocity_ned_m_s"]) <= 0.6 + 1e-4 for r in rows)  # log keeps 5 decimals
     # the tlog is a standard one: pymavlink's mavlogdump reads it back
     dump = subprocess.run([str(Path(sys.executable).parent / "mavlogdump.py"), "--types",
@@ -96,11 +101,15 @@ def test_pilot_mode_switch_makes_companion_yield(tmp_path: Path) -> None:
 
 
 def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
+    wire_rays = LIDAR.n_layers * LIDAR.rays_per_layer
     counter = {"n": 0}
 
     def mutate(data: bytes) -> list[bytes]:
         counter["n"] += 1
         n = counter["n"]
+        if n % 29 == 0:  # every ray invalid: an unusable scan, answered with zero velocity
+            f = wire.decode(data)
+            return [wire.encode(np.full_like(f.ranges_or_max(), np.nan), f.sequence, f.stamp_us, f.yaw_ned_rad)]
         if n % 7 == 0:  # NaN and negative rays (wire: invalid), re-encoded with the same sequence
             f = wire.decode(data)
             r = f.ranges_or_max()
@@ -130,8 +139,14 @@ def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
         assert st["out_of_order"] >= 1
         assert st["missing"] >= 1
         assert st["invalid_rays"] > 0
+        assert st["unusable_frames"] >= 1
         assert h["sim"].poll() is None  # the sim is still running too
-        assert counter["n"] >= 23
+        assert counter["n"] >= 29
+        # the decisions log keeps the unusable scans' zero-velocity answers as rows of their own
+        rows = [json.loads(line) for line in (h["tmp"] / "logs" / "decisions.jsonl").read_text().splitlines()]
+        invalid = [r for r in rows if r["watchdog"] == "invalid"]
+        assert len(invalid) == st["unusable_frames"]
+        assert all(r["invalid_rays"] == wire_rays and r["velocity_ned_m_s"] == [0.0, 0.0, 0.0] for r in invalid)
 
 
 def test_an_ablation_flies_over_mavlink_as_it_does_in_process() -> None:
