@@ -25,7 +25,10 @@ The executed action carries Gaussian noise (``action_noise``, DART, Laskey et al
 while the label stays the expert's clean action. Without it the observation's previous
 action equals the previous label on expert-driven steps, and the network learns to copy it
 (the "copycat" shortcut of behaviour cloning with action history): a low training loss,
-and in closed loop a policy that repeats itself instead of following the goal.
+and in closed loop a policy that repeats itself instead of following the goal. A teacher
+whose labels change slowly along a path (cost-to-go) makes a_{t−1} a good predictor even
+through that noise; ``prev_action_noise`` also perturbs the *observed* previous action in
+the training batches (fresh noise each epoch, labels and stored data untouched).
 
 Training sees episodes in chunks of ``seq_len`` steps; each chunk starts from the LSTM
 state the *current* network has at that step: before every epoch the states are recomputed
@@ -110,6 +113,11 @@ class PretrainConfig(BaseModel):
     action_noise: float = Field(
         0.3, ge=0.0, le=2.0, description="std of Gaussian noise on the executed action (DART); the label "
                                          "stays clean. Breaks the copy-the-previous-action shortcut")
+    prev_action_noise: float = Field(
+        0.0, ge=0.0, le=2.0, description="std of Gaussian noise on the *observed* previous action in "
+                                         "training batches only (clipped to [-1, 1], fresh each epoch): "
+                                         "a teacher whose labels change slowly makes a_{t-1} the best "
+                                         "predictor of a_t, and the clone then repeats itself")
     max_episode_steps: int = Field(1000, gt=0)
     seed: int = Field(0, ge=0)
     torch_threads: int = Field(2, ge=1, le=64)
@@ -329,6 +337,10 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
 
 # ------------------------------------------------------------------------------ training
 
+#: a_{t-1} in the observation's state vector: [goal (3), v (3), a_{t-1} (3), m_t (6)] (SPEC §6)
+PREV_ACTION = slice(6, 9)
+
+
 def _batch(chunks: list[Chunk], seq_len: int) -> dict[str, torch.Tensor]:
     b = len(chunks)
     c0 = chunks[0]
@@ -428,6 +440,10 @@ def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: Pre
         t0 = time.perf_counter()
         for s in range(0, len(order), cfg.batch_sequences):
             batch = _batch([chunks[j] for j in order[s:s + cfg.batch_sequences]], cfg.seq_len)
+            if cfg.prev_action_noise > 0.0:
+                prev = batch["state"][:, PREV_ACTION]
+                noise = torch.from_numpy(rng.normal(0.0, cfg.prev_action_noise, tuple(prev.shape)).astype(np.float32))
+                batch["state"][:, PREV_ACTION] = (prev + noise).clamp(-1.0, 1.0)
             mean, value = policy_outputs(policy, batch)
             m = batch["mask"]
             denom = m.sum().clamp_min(1.0)

@@ -246,3 +246,35 @@ def test_fresh_data_needs_one_entry_per_round() -> None:
         load_pretrain_config(None, ["fresh_data=[true]"])  # default has four rounds
     cfg = load_pretrain_config(Path("policies/configs/pretrain.toml"), [])
     assert cfg.fresh_data == (False, False, True) and len(cfg.steps_per_round) == 3
+
+
+def test_prev_action_noise_perturbs_only_the_observed_previous_action(monkeypatch) -> None:
+    import policies.imitation as imitation
+    from policies.imitation import PREV_ACTION, Chunk
+
+    cfg = load_pretrain_config(None, ["seq_len=4", "batch_sequences=2", "prev_action_noise=0.5",
+                                      "refresh_states=false"])
+    state = np.tile(np.linspace(-0.9, 0.9, 15, dtype=np.float32), (4, 1))
+    chunks = [Chunk(np.full((4, 2, 5, 72), 0.5, np.float32), state.copy(), np.full((4, 3), 0.25, np.float32),
+                    np.zeros(4, np.float32), np.zeros((4, 256), np.float32)) for _ in range(2)]
+    seen: list[dict[str, torch.Tensor]] = []
+    real = imitation.policy_outputs
+
+    def spy(policy, batch):
+        seen.append({k: v.clone() for k, v in batch.items()})
+        return real(policy, batch)
+
+    monkeypatch.setattr(imitation, "policy_outputs", spy)
+    policy = build_policy(variant_spec("proposed"))
+    train_epochs(policy, [chunks], 2, cfg, np.random.default_rng(0))
+    assert len(seen) == 2
+    for b in seen:
+        s = b["state"].numpy()
+        keep = np.ones(15, bool)
+        keep[PREV_ACTION] = False
+        np.testing.assert_array_equal(s[:, keep], np.tile(state[0, keep], (8, 1)))
+        assert np.abs(s[:, PREV_ACTION] - state[0, PREV_ACTION]).min() > 0.0  # every step perturbed
+        assert np.all(np.abs(s[:, PREV_ACTION]) <= 1.0)
+        np.testing.assert_array_equal(b["target"].numpy(), 0.25)
+    assert not np.array_equal(seen[0]["state"].numpy(), seen[1]["state"].numpy())  # fresh each epoch
+    np.testing.assert_array_equal(chunks[0].state, state)  # the stored data is untouched
