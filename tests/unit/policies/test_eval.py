@@ -136,7 +136,10 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
 
     policy = make_policy(variant)
     assert policy.name == variant and policy.frames == NetworkSpec.for_variant(variant).frames
-    assert policy.metadata["pretrain"]["expert"] == "goal-shield" and "training" in policy.metadata
+    # the shipped policy clones the privileged cost-to-go planner; its ablations (trained
+    # before it) the goal-shield controller
+    teacher = "cost-to-go" if variant == "proposed" else "goal-shield"
+    assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
 
 
 def test_mavlink_transport_flies_the_variants_as_the_companion_runs_them(
