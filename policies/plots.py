@@ -214,18 +214,20 @@ def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> 
     methods = list(dict.fromkeys(s["method"] for s in rows))
     scenarios = sorted({s["scenario"] for s in rows})
     width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(figsize=(1.8 + 1.6 * len(scenarios), 4))
+    fig, ax = plt.subplots(figsize=(3.2 + 1.6 * len(scenarios), 4))
+    # one distinct colour per method: the default cycle repeats after 10
+    cmap = plt.get_cmap("tab10" if len(methods) <= 10 else "tab20")
     for k, m in enumerate(methods):
         by = {s["scenario"]: s for s in rows if s["method"] == m}
         xs = np.arange(len(scenarios)) + (k - (len(methods) - 1) / 2) * width
         ys = [100 * by[s]["success_rate"] if s in by else np.nan for s in scenarios]
         es = [100 * by[s].get("success_std", 0.0) if s in by else 0.0 for s in scenarios]
-        ax.bar(xs, ys, width, yerr=es, capsize=2, label=m)
+        ax.bar(xs, ys, width, yerr=es, capsize=2, label=m, color=cmap(k % cmap.N))
     ax.set_xticks(range(len(scenarios)), scenarios)
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
     ax.grid(axis="y", alpha=0.3)
-    ax.legend(fontsize=8, ncol=min(len(methods), 5), loc="lower center")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, not over them
     if title:
         ax.set_title(title, fontsize=10)
     return _save(fig, out)
