@@ -368,7 +368,7 @@ class Companion:
         if stale:
             self._warn("stale", "event=watchdog_zero lidar_age_s=%.3f state_age_s=%.3f", lidar_age, state_age)
             self._send_zero(rf.frame.stamp_us // 1000, self._hold_yaw)
-            self._log_zero(rf, "stale")
+            self._log_decision(rf, "stale")
             return None
         self._decide(rf, st)
         return None
@@ -424,7 +424,7 @@ class Companion:
             self.counters["unusable_frames"] += 1
             self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, ranges.size)
             self._send_zero(frame.stamp_us // 1000, self._hold_yaw)
-            self._log_zero(rf, "invalid", n_bad)
+            self._log_decision(rf, "invalid", invalid_rays=n_bad)
             return
         if rf.gap > 1:
             self.counters["frame_gaps"] += 1
@@ -439,23 +439,23 @@ class Companion:
         a, cmd = self.core.command(action)
         v_ned = cmd.velocity_ned_m_s(frame.yaw_ned_rad)
         self.link.send_velocity(v_ned, self._hold_yaw, frame.stamp_us // 1000)
-        latency_ms = (time.monotonic() - rf.received_s) * 1e3
         self._n_decisions += 1
-        if self.decisions is not None:
-            self.decisions.write(t_s=time.monotonic() - self.t0, seq=frame.sequence, stamp_us=frame.stamp_us,
-                                 action=a, velocity_ned_m_s=v_ned, shield_correction_m_s=cmd.shield_correction_m_s,
-                                 shield_sectors=cmd.shield_sectors, latency_ms=latency_ms, watchdog="ok",
-                                 invalid_rays=n_bad, gap=rf.gap)
+        self._log_decision(rf, "ok", action=a, velocity_ned_m_s=v_ned, shield_correction_m_s=cmd.shield_correction_m_s,
+                           shield_sectors=cmd.shield_sectors, invalid_rays=n_bad)
 
-    def _log_zero(self, rf: ReceivedFrame, watchdog: str, invalid_rays: int = 0) -> None:
-        """A frame answered in OFFBOARD with a zero-velocity setpoint by a watchdog ("stale"
-        state or LiDAR, an "invalid" scan) is a decision too: the log keeps one row per frame."""
+    def _log_decision(self, rf: ReceivedFrame, watchdog: str, *, action: np.ndarray | None = None,
+                      velocity_ned_m_s: np.ndarray | list[float] | None = None, shield_correction_m_s: float = 0.0,
+                      shield_sectors: int = 0, invalid_rays: int = 0) -> None:
+        """One decisions-log row per frame answered in OFFBOARD: a policy decision ("ok"), or a
+        watchdog's zero-velocity answer ("stale" state or LiDAR, an "invalid" scan; action null)."""
         if self.decisions is None:
             return
         self.decisions.write(t_s=time.monotonic() - self.t0, seq=rf.frame.sequence, stamp_us=rf.frame.stamp_us,
-                             action=None, velocity_ned_m_s=[0.0, 0.0, 0.0], shield_correction_m_s=0.0,
-                             shield_sectors=0, latency_ms=(time.monotonic() - rf.received_s) * 1e3,
-                             watchdog=watchdog, invalid_rays=invalid_rays, gap=rf.gap)
+                             action=action,
+                             velocity_ned_m_s=[0.0, 0.0, 0.0] if velocity_ned_m_s is None else velocity_ned_m_s,
+                             shield_correction_m_s=shield_correction_m_s, shield_sectors=shield_sectors,
+                             latency_ms=(time.monotonic() - rf.received_s) * 1e3, watchdog=watchdog,
+                             invalid_rays=invalid_rays, gap=rf.gap)
 
     def _publish_obstacles(self, rf: ReceivedFrame) -> None:
         """OBSTACLE_DISTANCE from this frame's middle layer (invalid rays count as unknown)."""

@@ -111,8 +111,8 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
             lat = []
             dec = Path(tmp) / "decisions.jsonl"
             if dec.exists():
-                rows_ = [json.loads(line) for line in dec.read_text().splitlines()]
-                lat = [r["latency_ms"] for r in rows_ if r["watchdog"] == "ok"]  # policy decisions only
+                logged = map(json.loads, dec.read_text().splitlines())
+                lat = [r["latency_ms"] for r in logged if r["watchdog"] == "ok"]  # policy decisions only
         sim = out.sim
         rows.append(Row(method, "mavlink", scenario, instance, seed, str(sim.get("outcome")),
                         float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)),

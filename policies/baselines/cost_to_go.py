@@ -33,6 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
+from companion.core.frames import enu_to_heading, heading_to_enu
 from companion.core.spec import ACTION
 from policies.baselines.common import altitude_action, goal_relative_m, velocity_action
 
@@ -228,13 +229,12 @@ class CostToGoExpert:
         if self._episode is None:
             raise RuntimeError("cost-to-go needs begin_episode(episode) first (in-process only)")
         goal = goal_relative_m(obs)
-        c, s = math.cos(self._yaw), math.sin(self._yaw)
-        goal_enu = np.array([c * goal[0] - s * goal[1], s * goal[0] + c * goal[1]])
+        goal_enu = heading_to_enu(goal, self._yaw)[:2]
         pos = self._goal_xy - goal_enu
         d = self.plan_enu(pos) - pos
         n = float(np.linalg.norm(d))
         dist = float(np.linalg.norm(goal_enu))
         speed = ACTION.v_max_m_s * min(1.0, dist / self.slow_radius_m)
         v_enu = d / n * speed if n > 1e-9 else np.zeros(2)
-        v_h = np.array([c * v_enu[0] + s * v_enu[1], -s * v_enu[0] + c * v_enu[1]])
+        v_h = enu_to_heading(np.array([v_enu[0], v_enu[1], 0.0]), self._yaw)[:2]
         return velocity_action(v_h, altitude_action(goal, self.altitude_gain_s))
