@@ -38,11 +38,14 @@ def test_full_flight_to_goal_lockstep_with_logs(tmp_path: Path) -> None:
     assert out.sim["outcome"] == "goal", out
     assert out.companion_rc == 0 and out.companion_line.startswith("outcome=goal")
     rows = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
-    # lockstep: one policy decision per simulated decision, less the zero-velocity answer to
-    # the frame on which OFFBOARD was granted (the companion was still pre-streaming)
-    # (a frame a watchdog answered with zero velocity is a row too: on a starved machine the
-    # state can age past 100 ms of wall clock between two lockstep frames)
-    assert abs(len(rows) - out.sim["decisions"]) <= 1
+    # lockstep: one row per frame from the first OFFBOARD one on, no frame skipped (a frame a
+    # watchdog answered with zero velocity is a row too: on a starved machine the state can age
+    # past 100 ms of wall clock between two lockstep frames) ...
+    seqs = [r["seq"] for r in rows]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    # ... so one per simulated decision, less the zero-velocity answers to the frames that came
+    # before the companion saw the OFFBOARD heartbeat (one here; CI, starved, has seen two)
+    assert 0 <= out.sim["decisions"] - len(rows) <= 4, out.sim["timing"]
     ok = [r for r in rows if r["watchdog"] == "ok"]
     assert len(ok) >= 0.95 * len(rows) and all(r["watchdog"] in ("ok", "stale") for r in rows)
     assert all(r["action"] is None and r["velocity_ned_m_s"] == [0.0, 0.0, 0.0] for r in rows if r not in ok)
