@@ -4,7 +4,7 @@ companion's config validate against them; :mod:`policies.runner` builds them).""
 from __future__ import annotations
 
 #: Every backend ``PolicyRunner`` accepts (see :mod:`policies.runner` for what each is).
-BACKENDS: tuple[str, ...] = ("torch", "onnx", "onnx-int8", "sparse", "sparse-int16", "auto")
+BACKENDS: tuple[str, ...] = ("torch", "onnx", "onnx-int8", "sparse", "sparse-int16", "sparse-int8", "auto")
 #: What ``auto`` tries, first that builds and agrees with torch wins; torch is the fallback.
 AUTO_ORDER: tuple[str, ...] = ("sparse-int16", "sparse", "onnx-int8", "onnx")
 #: The companion's, ``uav-bench``'s and ``uav-eval``'s engine: fastest measured here, 1e-5 from

@@ -185,7 +185,8 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
                      help="what runs the actor step (policies.runner): torch fp32, onnxruntime fp32, "
                           "onnxruntime with the int8 5,775→256 layer, sparse (exact fp32 skipping zero "
                           "activations), sparse-int16 (the same with int16 dense layers; the companion's "
-                          "default), or auto (the first that agrees)")
+                          "default), sparse-int8 (int8 dense layers, a wider error budget), or auto "
+                          "(the first that agrees)")
     lat.add_argument("--decisions", type=int, default=2000)
     lat.add_argument("--seed", type=int, default=0)
     lat.add_argument("--no-pin", action="store_true")

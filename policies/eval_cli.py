@@ -26,6 +26,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from policies.backends import BACKENDS, DEFAULT_BACKEND
+
 log = logging.getLogger(__name__)
 
 
@@ -61,7 +63,8 @@ def _cached(key: tuple, build):
 
 
 def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int],
-                     weights: str | None, perturb: dict | None = None) -> list[Row]:
+                     weights: str | None, perturb: dict | None = None,
+                     backend: str = DEFAULT_BACKEND) -> list[Row]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
 
@@ -70,7 +73,7 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     from simulator.env import UAVNavEnv
 
     torch.set_num_threads(1)
-    policy = _cached(("policy", method, weights), lambda: make_policy(method, weights))
+    policy = _cached(("policy", method, weights, backend), lambda: make_policy(method, weights, backend))
     frame_stack = getattr(policy, "frames", 2) == 2
     spec = getattr(policy, "spec", None)
     shield = spec is None or spec.variant != "no-shield"  # the ablation flies (and trained) without it
@@ -99,11 +102,13 @@ def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, 
 
 
 def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None,
-                   perturb: dict | None = None) -> list[Row]:
+                   perturb: dict | None = None, backend: str = DEFAULT_BACKEND) -> list[Row]:
     from simulator.fly import fly
 
     rows = []
     policy, weights, extra = _companion_args(method, weights)
+    if policy == "proposed":
+        extra = [*extra, "--backend", backend]
     for seed in seeds:
         with tempfile.TemporaryDirectory(prefix="uav-eval-") as tmp:
             out = fly(scenario, instance, seed, policy=policy, weights=weights, log_dir=Path(tmp),
@@ -291,6 +296,10 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--transport", default="inprocess", help="inprocess, mavlink, or both comma-separated")
     ap.add_argument("--weights", default=None, help="weights for the learned method (default: its shipped file)")
+    ap.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND,
+                    help="what runs the learned methods' actor step (policies.runner; the companion's "
+                         "--backend); the rows keep the method's name, so compare backends with --out "
+                         "runs of their own")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
     ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md")
     g = ap.add_argument_group("robustness (in-process only)")
@@ -324,7 +333,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
 
         for m in methods:
             try:
-                make_policy(m, args.weights)
+                make_policy(m, args.weights, args.backend)
             except CompanionError as exc:
                 print(f"uav-eval: --methods {m}: {exc}", file=sys.stderr)
                 return 2
@@ -369,7 +378,7 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     bar = tqdm(total=len(jobs) and sum(len(j[4]) for j in jobs), unit="ep", disable=args.no_progress,
                file=sys.stderr)
     calls = [(_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, sc, i, [int(x) for x in chunk],
-              args.weights, perturb) for t, m, sc, i, chunk in jobs]
+              args.weights, perturb, args.backend) for t, m, sc, i, chunk in jobs]
     try:
         for part in (_ray_map(calls, args.ray, args.workers) if args.ray else _pool_map(calls, args.workers)):
             rows += part

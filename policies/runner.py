@@ -84,6 +84,12 @@ ACTION_TOLERANCE = 1e-3
 #: ``auto`` keeps half the budget as headroom: over a real 1,000-step flight the int8 error
 #: reached up to ~1.4x what the 128-step random self-check showed.
 AUTO_CHECK_TOLERANCE = 5e-4
+#: Backends with a budget of their own. int8 on the four dense layers after the first is off
+#: by ~5e-3 on the shipped weights' random self-check, past ACTION_TOLERANCE; it is admitted on
+#: its closed-loop record instead (docs/benchmarks.md), and ``auto`` never picks it.
+BACKEND_TOLERANCE: dict[str, float] = {"sparse-int8": 1e-2}
+#: the sparse engine's weight precision per backend name
+_SPARSE_PRECISION = {"sparse": "fp32", "sparse-int16": "int16", "sparse-int8": "int8"}
 
 
 class PolicyRunner:
@@ -117,15 +123,15 @@ class PolicyRunner:
         """Build the requested ONNX backend (or auto's choice) and check it against torch."""
         for name in AUTO_ORDER if backend == "auto" else (backend,):
             try:
-                engine = self.sparse_runner(threads, int16=name == "sparse-int16") \
-                    if name.startswith("sparse") else self.onnx_runner(threads=threads, int8=name == "onnx-int8")
+                engine = self.sparse_runner(threads, precision=_SPARSE_PRECISION[name]) \
+                    if name in _SPARSE_PRECISION else self.onnx_runner(threads=threads, int8=name == "onnx-int8")
             except PolicyLoadError as exc:
                 if backend != "auto":
                     raise
                 logger.info("policy backend=%s unavailable: %s", name, exc)
                 continue
             err = max_action_error(engine, self.actor)
-            limit = AUTO_CHECK_TOLERANCE if backend == "auto" else ACTION_TOLERANCE
+            limit = AUTO_CHECK_TOLERANCE if backend == "auto" else BACKEND_TOLERANCE.get(name, ACTION_TOLERANCE)
             if err > limit:
                 if backend != "auto":
                     raise PolicyLoadError(
@@ -223,15 +229,15 @@ class PolicyRunner:
                 self._h, self._c)
         return action.squeeze(0).numpy().astype(np.float32)
 
-    def sparse_runner(self, threads: int = 1, *, int16: bool = False) -> Any:
+    def sparse_runner(self, threads: int = 1, *, precision: str = "fp32") -> Any:
         """The same actor as :class:`policies.sparse_actor.SparseActor` (onnxruntime convolutions,
-        numba for the rest, zero activations skipped; exact fp32, or int16 weights after the
-        first fused layer)."""
+        numba for the rest, zero activations skipped; exact fp32, or int16 / int8 weights after
+        the first fused layer)."""
         try:
             from policies.sparse_actor import SparseActor
         except ImportError as exc:
             raise PolicyLoadError(f"the sparse backend needs numba and onnxruntime: {exc}") from exc
-        return SparseActor(self.actor, self.metadata, threads=threads, precision="int16" if int16 else "fp32")
+        return SparseActor(self.actor, self.metadata, threads=threads, precision=precision)
 
     def onnx_runner(self, path: Path | str | None = None, threads: int = 1, *,
                     int8: bool = False) -> OnnxPolicyRunner:

@@ -27,81 +27,111 @@ from policies.network import ActorNet, NetworkSpec
 from policies.runner import ort_session
 
 
-@njit(cache=True, fastmath=True, nogil=True)
-def _sigmoid(x: float) -> float:
-    one = np.float32(1.0)  # float32 throughout: a float64 literal would promote the exp
-    return one / (one + np.exp(-x))
+# tanh as Eigen-style odd/even rational polynomials on [-7.905, 7.905] (past that tanh is
+# 1 in float32): branch-free, so the gate and head loops vectorise, where libm's tanhf and
+# expf are scalar calls (~25 us of the ~130 us step went to 1,280 of them). Max error
+# 2.6e-7 against float64 tanh, 1.7e-7 for the sigmoid (measured over [-20, 20] in the tests).
+_TANH_CLAMP = np.float32(7.90531110763549805)
+_TANH_P = tuple(np.float32(v) for v in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
+                                        5.12229709037114e-08, -8.60467152213735e-11, 2.00018790482477e-13,
+                                        -2.76076847742355e-16))
+_TANH_Q = tuple(np.float32(v) for v in (4.89352518554385e-03, 2.26843463243900e-03, 1.18534705686654e-04,
+                                        1.19825839466702e-06))
 
 
-# The accumulators are allocated inside the kernel, not passed in: LLVM then knows they
-# alias no weight array and vectorises the row updates (measured ~2-4x faster than
-# updating a caller's buffer). Loops are written out for the same reason. Each matrix comes
-# with a per-output scale: the weights are either float32 with scales of 1.0, or int16 codes
-# with per-output-channel scales (numba compiles one version per weight dtype).
+@njit(cache=True, fastmath=True, nogil=True, inline="always")
+def fast_tanh(x: float) -> float:
+    p0, p1, p2, p3, p4, p5, p6 = _TANH_P
+    q0, q1, q2, q3 = _TANH_Q
+    x = min(max(x, -_TANH_CLAMP), _TANH_CLAMP)
+    x2 = x * x
+    p = x * (((((((p6 * x2 + p5) * x2 + p4) * x2 + p3) * x2 + p2) * x2 + p1) * x2) + p0)
+    q = ((q3 * x2 + q2) * x2 + q1) * x2 + q0
+    return p / q
+
+
+@njit(cache=True, fastmath=True, nogil=True, inline="always")
+def fast_sigmoid(x: float) -> float:
+    half = np.float32(0.5)
+    return half + half * fast_tanh(half * x)
+
+
+@njit(cache=True, fastmath=True, nogil=True, inline="always")
+def _nonzero(x, idx) -> int:  # pragma: no cover - compiled
+    """Write the indices of x's non-zero entries into idx; return how many."""
+    m = 0
+    for k in range(x.shape[0]):
+        if x[k] != 0.0:
+            idx[m] = k
+            m += 1
+    return m
+
+
+@njit(cache=True, fastmath=True, nogil=True, inline="always")
+def _accumulate(acc, x, idx, m, rows) -> None:  # pragma: no cover - compiled
+    """acc += sum over the m inputs idx[:m] of x[k] * rows[k], four rows a pass (one load and
+    store of acc per four rows instead of per row; four independent weight streams)."""
+    f32 = np.float32
+    n = acc.shape[0]
+    j = 0
+    while j + 4 <= m:
+        a, b, c, d = idx[j], idx[j + 1], idx[j + 2], idx[j + 3]
+        va, vb, vc, vd = x[a], x[b], x[c], x[d]
+        ra, rb, rc, rd = rows[a], rows[b], rows[c], rows[d]
+        for i in range(n):
+            acc[i] += (va * f32(ra[i]) + vb * f32(rb[i])) + (vc * f32(rc[i]) + vd * f32(rd[i]))
+        j += 4
+    while j < m:
+        a = idx[j]
+        va = x[a]
+        ra = rows[a]
+        for i in range(n):
+            acc[i] += va * f32(ra[i])
+        j += 1
+
+
+# The accumulators are allocated inside the kernel, not passed in by the caller: LLVM then
+# knows they alias no weight array and vectorises the row updates. Each matrix comes with a
+# per-output scale: the weights are either float32 with scales of 1.0, or int16 codes with
+# per-output-channel scales (numba compiles one version per weight dtype).
 @njit(cache=True, fastmath=True, nogil=True)
 def _tail(z, state, h, c, m0_cnn, m0_state, m0b, m2, m2s, m2b, wih, wihs, whh, whhs, bl, pi, pis, pib,
           tanh_head, act, actb):  # pragma: no cover - compiled
     f32 = np.float32
     feat = m0b.shape[0]
+    idx = np.empty(max(z.shape[0], state.shape[0], feat, h.shape[0]), np.int64)
     f0 = m0b.copy()
-    for k in range(z.shape[0]):           # the CNN features, flattened as torch does
-        v = z[k]
-        if v > 0.0:
-            row = m0_cnn[k]
-            for i in range(feat):
-                f0[i] += v * row[i]
-    for k in range(state.shape[0]):
-        v = state[k]
-        row = m0_state[k]
-        for i in range(feat):
-            f0[i] += v * row[i]
+    _accumulate(f0, z, idx, _nonzero(z, idx), m0_cnn)   # the CNN features, flattened as torch does
+    _accumulate(f0, state, idx, _nonzero(state, idx), m0_state)
+    for i in range(feat):
+        f0[i] = max(f0[i], f32(0.0))      # relu(f0) feeds mlp.2; its zeros are skipped
     acc = np.zeros(m2b.shape[0], f32)
-    for k in range(feat):
-        v = f0[k]
-        if v > 0.0:                       # relu(f0) feeds mlp.2; its zeros are skipped
-            row = m2[k]
-            for i in range(acc.shape[0]):
-                acc[i] += v * f32(row[i])
+    _accumulate(acc, f0, idx, _nonzero(f0, idx), m2)
     f1 = np.empty(m2b.shape[0], f32)
     for i in range(f1.shape[0]):
         f1[i] = max(f32(0.0), m2b[i] + m2s[i] * acc[i])
     hidden = whh.shape[0]
     if hidden > 0:
         gi = np.zeros(bl.shape[0], f32)
-        for k in range(f1.shape[0]):
-            v = f1[k]
-            if v > 0.0:
-                row = wih[k]
-                for i in range(gi.shape[0]):
-                    gi[i] += v * f32(row[i])
+        _accumulate(gi, f1, idx, _nonzero(f1, idx), wih)
         gh = np.zeros(bl.shape[0], f32)
-        for k in range(hidden):
-            v = h[k]
-            if v != 0.0:
-                row = whh[k]
-                for i in range(gh.shape[0]):
-                    gh[i] += v * f32(row[i])
+        _accumulate(gh, h, idx, _nonzero(h, idx), whh)
         g = np.empty(bl.shape[0], f32)
         for i in range(g.shape[0]):
             g[i] = bl[i] + wihs[i] * gi[i] + whhs[i] * gh[i]
         for j in range(hidden):           # torch's gate order i, f, g, o
-            cj = _sigmoid(g[hidden + j]) * c[j] + _sigmoid(g[j]) * np.tanh(g[2 * hidden + j])
+            cj = fast_sigmoid(g[hidden + j]) * c[j] + fast_sigmoid(g[j]) * fast_tanh(g[2 * hidden + j])
             c[j] = cj
-            h[j] = _sigmoid(g[3 * hidden + j]) * np.tanh(cj)
+            h[j] = fast_sigmoid(g[3 * hidden + j]) * fast_tanh(cj)
         latent = h
     else:
         latent = f1
     acc = np.zeros(pib.shape[0], f32)
-    for k in range(latent.shape[0]):
-        v = latent[k]
-        if v != 0.0:
-            row = pi[k]
-            for i in range(acc.shape[0]):
-                acc[i] += v * f32(row[i])
+    _accumulate(acc, latent, idx, _nonzero(latent, idx), pi)
     x = np.empty(pib.shape[0], f32)
     for j in range(x.shape[0]):
         y = pib[j] + pis[j] * acc[j]
-        x[j] = np.tanh(y) if tanh_head else max(y, f32(0.0))
+        x[j] = fast_tanh(y) if tanh_head else max(y, f32(0.0))
     a = actb.copy()
     for k in range(x.shape[0]):
         v = x[k]
@@ -113,18 +143,28 @@ def _tail(z, state, h, c, m0_cnn, m0_state, m0b, m2, m2s, m2b, wih, wihs, whh, w
     return a
 
 
-def quantize_int16(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Symmetric per-output-channel int16 of input-major weights (in, out): codes and the
-    (out,) float32 scales with ``rows ≈ codes * scales``."""
+def quantize_rows(rows: np.ndarray, bits: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric per-output-channel quantization of input-major weights (in, out) to int16 or
+    int8 codes: codes and the (out,) float32 scales with ``rows ≈ codes * scales``."""
+    if bits not in (8, 16):
+        raise ValueError(f"bits must be 8 or 16, got {bits}")
+    top = 2 ** (bits - 1) - 1
     peak = np.abs(rows).max(axis=0, initial=0.0).astype(np.float64)
-    scale = np.where(peak > 0.0, peak / 32767.0, 1.0)
-    codes = np.clip(np.rint(rows / scale), -32767, 32767).astype(np.int16)
+    scale = np.where(peak > 0.0, peak / top, 1.0)
+    codes = np.clip(np.rint(rows / scale), -top, top).astype(np.int16 if bits == 16 else np.int8)
     return np.ascontiguousarray(codes), scale.astype(np.float32)
 
 
+def quantize_int16(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`quantize_rows` to int16."""
+    return quantize_rows(rows, 16)
+
+
 #: weight storage of the dense layers after the first (mlp.2, the LSTM, pi.0): "fp32" is torch's
-#: arithmetic up to summation order; "int16" halves the bytes streamed a step
-PRECISIONS: tuple[str, ...] = ("fp32", "int16")
+#: arithmetic up to summation order; "int16" halves the bytes a step streams, "int8" quarters
+#: them (and so evicts less of the rest of the decision from cache) at ~300x int16's error
+PRECISIONS: tuple[str, ...] = ("fp32", "int16", "int8")
+_BITS = {"int16": 16, "int8": 8}
 
 
 class SparseActor:
@@ -152,7 +192,7 @@ class SparseActor:
 
         def dense(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # weights and per-output scales
             r = rows(w)
-            return quantize_int16(r) if precision == "int16" else (r, np.ones(r.shape[1], f32))
+            return quantize_rows(r, _BITS[precision]) if precision in _BITS else (r, np.ones(r.shape[1], f32))
 
         m0 = t["encoder.mlp.0.weight"]
         cnn_dim = m0.shape[1] - spec.state_dim

@@ -224,17 +224,54 @@ def test_sparse_int16_stays_within_the_auto_budget_and_carries_the_state(variant
     assert np.abs(q.state[0]).sum() == 0
 
 
-def test_int16_quantiser_is_per_output_channel_and_round_trips() -> None:
-    from policies.sparse_actor import quantize_int16
+@pytest.mark.parametrize(("bits", "dtype"), [(16, np.int16), (8, np.int8)])
+def test_quantiser_is_per_output_channel_and_round_trips(bits: int, dtype: type) -> None:
+    from policies.sparse_actor import quantize_rows
 
     rng = np.random.default_rng(19)
     w = (rng.normal(size=(64, 32)) * rng.uniform(0.01, 10.0, size=32)).astype(np.float32)
     w[:, 5] = 0.0  # an all-zero output column keeps scale 1 (no division by zero)
-    codes, scale = quantize_int16(w)
-    assert codes.dtype == np.int16 and scale.shape == (32,) and scale[5] == 1.0
-    assert np.abs(codes).max() == 32767
+    codes, scale = quantize_rows(w, bits)
+    assert codes.dtype == dtype and scale.shape == (32,) and scale[5] == 1.0
+    assert np.abs(codes).max() == 2 ** (bits - 1) - 1
     err = np.abs(codes * scale - w).max(axis=0)
     assert (err <= 0.5 * scale + 1e-12).all()  # half a code step, per column
+    with pytest.raises(ValueError, match="bits must be 8 or 16"):
+        quantize_rows(w, 4)
+
+
+def test_sparse_int8_has_its_own_budget_and_is_never_auto() -> None:
+    actor = _actor(seed=21)
+    q8 = PolicyRunner(actor, backend="sparse-int8")
+    assert q8.backend == "sparse-int8" and q8._engine.precision == "int8"
+    q16 = PolicyRunner(actor, backend="sparse-int16")
+    # int8 codes: coarser than int16, inside the budget int8 has of its own
+    assert q16.agreement_max_abs < q8.agreement_max_abs <= runner_mod.BACKEND_TOLERANCE["sparse-int8"]
+    assert "sparse-int8" not in runner_mod.AUTO_ORDER
+
+
+def test_fast_tanh_and_sigmoid_match_float64() -> None:
+    """The sparse kernel's branch-free tanh/sigmoid (they let the gate loops vectorise)."""
+    from numba import njit
+
+    from policies.sparse_actor import fast_sigmoid, fast_tanh
+
+    @njit
+    def both(x):
+        t = np.empty_like(x)
+        s = np.empty_like(x)
+        for i in range(x.shape[0]):
+            t[i] = fast_tanh(x[i])
+            s[i] = fast_sigmoid(x[i])
+        return t, s
+
+    x = np.concatenate([np.linspace(-30.0, 30.0, 600_001), [0.0, -0.0, 1e-30, -1e-30, np.inf, -np.inf]]
+                       ).astype(np.float32)
+    t, s = both(x)
+    x64 = x.astype(np.float64)
+    assert np.abs(t - np.tanh(x64)).max() < 4e-7
+    assert np.abs(s - 1.0 / (1.0 + np.exp(-x64))).max() < 3e-7
+    assert (np.abs(t) <= 1.0).all() and ((s >= 0.0) & (s <= 1.0)).all()
 
 
 def test_sparse_backend_skips_zero_inputs_without_changing_the_answer() -> None:

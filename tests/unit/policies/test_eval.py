@@ -154,3 +154,14 @@ def test_mavlink_transport_flies_the_variants_as_the_companion_runs_them(
     rc = main(["--methods", "apf", "--transport", "mavlink", "--scenarios", "a", "--instances", "1",
                "--episodes", "1", "--no-progress"], out=io.StringIO())
     assert rc == 2 and "not apf" in capsys.readouterr().err  # refused before any process starts
+
+
+def test_backend_option_reaches_the_runner_and_the_companion(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies import eval_cli
+
+    (row,) = eval_cli._inprocess_chunk("proposed", "empty", 0, [0], None, None, "torch")
+    assert row.outcome in ("goal", "collision", "timeout")
+    assert eval_cli._WORKER_CACHE[("policy", "proposed", None, "torch")].backend == "torch"
+    with pytest.raises(SystemExit):
+        main(["--methods", "proposed", "--backend", "int4"], out=io.StringIO())
+    assert "invalid choice: 'int4'" in capsys.readouterr().err
