@@ -92,7 +92,8 @@ def heading_to_ned(vec_heading: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
 
 
 def enu_to_heading(vec_enu: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
-    """ENU vector → heading frame for a vehicle with ENU yaw (simulator side)."""
+    """ENU vector → heading frame for a vehicle with ENU yaw (simulator side); vectors (..., 3),
+    or horizontal ones (..., 2)."""
     v = np.asarray(vec_enu, dtype=np.float64)
     c, s = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
     if v.shape == (3,):
@@ -101,11 +102,12 @@ def enu_to_heading(vec_enu: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
     out = np.empty(v.shape)
     out[..., 0] = c * v[..., 0] + s * v[..., 1]
     out[..., 1] = -s * v[..., 0] + c * v[..., 1]
-    out[..., 2] = v[..., 2]
+    out[..., 2:] = v[..., 2:]
     return out
 
 
 def heading_to_enu(vec_heading: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
+    """Inverse of :func:`enu_to_heading`, (..., 3) or (..., 2)."""
     v = np.asarray(vec_heading, dtype=np.float64)
     c, s = math.cos(yaw_enu_rad), math.sin(yaw_enu_rad)
     if v.shape == (3,):
@@ -114,7 +116,7 @@ def heading_to_enu(vec_heading: np.ndarray, yaw_enu_rad: float) -> np.ndarray:
     out = np.empty(v.shape)
     out[..., 0] = c * v[..., 0] - s * v[..., 1]
     out[..., 1] = s * v[..., 0] + c * v[..., 1]
-    out[..., 2] = v[..., 2]
+    out[..., 2:] = v[..., 2:]
     return out
 
 

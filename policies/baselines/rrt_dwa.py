@@ -18,10 +18,10 @@ Needs the episode, so it runs in-process only (``uav-eval --transport inprocess`
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
+from companion.core.frames import enu_to_heading, heading_to_enu
 from companion.core.spec import ACTION
 from policies.baselines.common import (
     altitude_action,
@@ -133,23 +133,15 @@ class RrtDwaPolicy:
     def waypoints_enu(self) -> list[np.ndarray]:
         return list(self._path)
 
-    def _to_heading(self, v_enu: np.ndarray) -> np.ndarray:
-        c, s = math.cos(self._yaw), math.sin(self._yaw)
-        return np.array([c * v_enu[0] + s * v_enu[1], -s * v_enu[0] + c * v_enu[1]])
-
-    def _to_enu(self, v_h: np.ndarray) -> np.ndarray:
-        c, s = math.cos(self._yaw), math.sin(self._yaw)
-        return np.array([c * v_h[0] - s * v_h[1], s * v_h[0] + c * v_h[1]])
-
     def subgoal_heading(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """The current sub-goal relative to the vehicle, heading frame (2,)."""
         goal = goal_relative_m(obs)
         if not self._path:
             return goal[:2]
-        pos = self._goal_xy - self._to_enu(goal[:2])
+        pos = self._goal_xy - heading_to_enu(goal[:2], self._yaw)
         while self._next < len(self._path) - 1 and np.linalg.norm(self._path[self._next] - pos) < self.waypoint_radius_m:
             self._next += 1
-        return self._to_heading(self._path[self._next] - pos)
+        return enu_to_heading(self._path[self._next] - pos, self._yaw)
 
     def dwa(self, sub: np.ndarray, v: np.ndarray, points: np.ndarray) -> np.ndarray:
         """The best admissible horizontal velocity (heading frame) toward ``sub``."""

@@ -205,6 +205,15 @@ def test_enu_heading_round_trip(v: np.ndarray, yaw: float) -> None:
 
 
 @given(vectors, yaws)
+def test_enu_heading_of_horizontal_vectors_is_the_3d_rotation(v: np.ndarray, yaw: float) -> None:
+    # the planar planners (rrt-dwa) rotate (2,) and (n, 2) vectors with the same functions
+    for to in (frames.enu_to_heading, frames.heading_to_enu):
+        assert np.array_equal(to(v[:2], yaw), to(np.array([v[0], v[1], 0.0]), yaw)[:2])
+        batch = np.stack([v[:2], v[1::-1]])
+        assert np.array_equal(to(batch, yaw), np.stack([to(b, yaw) for b in batch]))
+
+
+@given(vectors, yaws)
 def test_enu_and_ned_paths_agree_on_the_heading_frame(v: np.ndarray, yaw_enu: float) -> None:
     # the simulator (ENU) and the service (NED) must see the same heading-frame vector
     via_enu = frames.enu_to_heading(v, yaw_enu)
