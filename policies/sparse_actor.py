@@ -26,7 +26,6 @@ from numba import njit
 from policies.network import ActorNet, NetworkSpec
 from policies.runner import ort_session
 
-
 # tanh as Eigen-style odd/even rational polynomials on [-7.905, 7.905] (past that tanh is
 # 1 in float32): branch-free, so the gate and head loops vectorise, where libm's tanhf and
 # expf are scalar calls (~25 us of the ~130 us step went to 1,280 of them). Max error

@@ -18,7 +18,6 @@ Needs the episode, so it runs in-process only (``uav-eval --transport inprocess`
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from companion.core.frames import enu_to_heading, heading_to_enu
