@@ -8,23 +8,26 @@ tensors fit the network the metadata describes. Any failure raises
 :class:`companion.errors.PolicyLoadError` saying which check failed.
 
 Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
-p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, the shipped weights
-(DAgger clone), ``uav-bench latency --backend B --decisions 3000`` with training paused
-(SIGSTOP), session 4 (2026-12-13; five interleaved runs for the two sparse engines); the
-error is max |Δa| against torch fp32 on the 128-step self-check:
+p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, ``uav-bench latency
+--backend B --decisions 3000`` on a quiet machine; torch/onnx/onnx-int8 from session 4 (the
+goal-shield clone), the sparse engines from session 6 (the shipped cost-to-go clone, two
+interleaved rounds each); the error is max |Δa| against torch fp32 on the 128-step self-check:
 
     torch         1.23 ms        exact (the reference)
     onnx          0.58 ms        5e-7   the same network in onnxruntime, fp32
-    onnx-int8     —              1.9e-2 on these weights: refused (> ACTION_TOLERANCE); 0.36 ms
-                                        and 1.5e-4 on session 1's PPO weights
-    sparse        0.29-0.31 ms   5e-7   onnxruntime convolutions + a numba kernel that skips the
-                                        rows of zero activations (~99 % of the big layer's inputs
+    onnx-int8     —              1.9e-2 on the goal-shield clone: refused (> ACTION_TOLERANCE);
+                                        0.36 ms and 1.5e-4 on session 1's PPO weights
+    sparse        0.23 ms        5e-7   onnxruntime convolutions + a numba kernel that skips the
+                                        rows of zero activations (~98 % of the big layer's inputs
                                         on a real flight; :mod:`policies.sparse_actor`)
-    sparse-int16  0.22-0.27 ms   1.1e-5 the same kernel with int16 weights (per-output-channel
+    sparse-int16  0.205-0.219 ms 1.8e-5 the same kernel with int16 weights (per-output-channel
                                         scales) for mlp.2, the LSTM and pi.0: half the bytes a
-                                        step streams (3.7e-5 over a 1,500-step flight; 39 of 40
-                                        closed-loop episodes end the same way as with sparse).
-                                        The default (policies.backends.DEFAULT_BACKEND)
+                                        step streams. The default (policies.backends.DEFAULT_BACKEND)
+    sparse-int8   0.189-0.191 ms 5.1e-3 int8 codes for the same layers: a quarter of the bytes, and
+                                        the rest of the decision finds more of its data in cache
+                                        (pipeline 0.32-0.33 ms against 0.35-0.38); over
+                                        ACTION_TOLERANCE, so it has a budget of its own
+                                        (BACKEND_TOLERANCE) and ``auto`` never picks it
     auto          sparse-int16, else sparse, else onnx-int8, else onnx, else torch: the first
                   that builds and whose self-check (128 random steps) stays within
                   AUTO_CHECK_TOLERANCE

@@ -28,8 +28,9 @@ from policies.runner import ort_session
 
 # tanh as Eigen-style odd/even rational polynomials on [-7.905, 7.905] (past that tanh is
 # 1 in float32): branch-free, so the gate and head loops vectorise, where libm's tanhf and
-# expf are scalar calls (~25 us of the ~130 us step went to 1,280 of them). Max error
-# 2.6e-7 against float64 tanh, 1.7e-7 for the sigmoid (measured over [-20, 20] in the tests).
+# expf are scalar calls (1,280 of them a step took ~25 us of a ~130 us kernel call, measured
+# beside an evaluation run). Max error 2.6e-7 against float64 tanh, 1.7e-7 for the sigmoid
+# (tests/unit/policies/test_backends.py checks [-30, 30]).
 _TANH_CLAMP = np.float32(7.90531110763549805)
 _TANH_P = tuple(np.float32(v) for v in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
                                         5.12229709037114e-08, -8.60467152213735e-11, 2.00018790482477e-13,
