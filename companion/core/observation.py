@@ -59,6 +59,9 @@ class AuxFeatures:
         self._side_lo = math.radians(spec.side_min_deg)
         self._side_hi = math.radians(spec.side_max_deg)
         self._vertical = np.array(spec.vertical_layers, dtype=np.int64)
+        #: :func:`_aux`'s float parameters, in the order of :data:`_AUX_PARAMS`
+        self.params = np.array([self._c0, self._step, self._cone, self._side_lo, self._side_hi,
+                                spec.blocked_distance_m, geometry.max_range_m])
 
     def window(self, lo_rad: float, hi_rad: float) -> list[int]:
         """Indices of the sectors whose centre azimuth lies in [lo, hi] (radians, CCW)."""
@@ -67,8 +70,8 @@ class AuxFeatures:
 
     def _bounds(self, lo_rad: float, hi_rad: float) -> tuple[int, int]:
         """First and last (unwrapped) sector index of :meth:`window`."""
-        return (math.ceil((lo_rad - self._c0) / self._step - 1e-9),
-                math.floor((hi_rad - self._c0) / self._step + 1e-9))
+        return _bounds(lo_rad, hi_rad, self._c0, self._step)
+
 
     def compute(self, sector_ranges_m: np.ndarray, goal_rel_m: np.ndarray) -> np.ndarray:
         """m_t (6,) float64 from pooled ranges (layers, sectors) and the goal vector."""
@@ -77,25 +80,15 @@ class AuxFeatures:
 
     def values(self, sector_ranges_m: np.ndarray, gx: float, gy: float, gz: float) -> list[float]:
         """:meth:`compute` as six Python floats, from C-contiguous float64 ranges
-        (layers, sectors) and the goal's heading-frame components (the builder's fast path)."""
-        g = self.geometry
-        s = self.spec
-        az = math.atan2(gy, gx)
-        c0, c1 = self._bounds(az - self._cone, az + self._cone)
-        l0, l1 = self._bounds(az + self._side_lo, az + self._side_hi)
-        r0, r1 = self._bounds(az - self._side_hi, az - self._side_lo)
-        goal_clear, left_clear, right_clear, vertical = _window_mins(
-            sector_ranges_m, g.middle_layer, self._vertical, c0, c1, l0, l1, r0, r1)
-        distance = math.sqrt(gx * gx + gy * gy + gz * gz)
-        blocked = 1.0 if goal_clear < min(distance, s.blocked_distance_m) else 0.0
-        pitch_err = math.atan2(gz, math.hypot(gx, gy)) / (math.pi / 2.0)
-        scale = g.max_range_m
-        return [goal_clear / scale, left_clear / scale, right_clear / scale, vertical / scale,
-                blocked, pitch_err]
+        (layers, sectors) and the goal's heading-frame components."""
+        return list(_aux(sector_ranges_m, gx, gy, gz, self.geometry.middle_layer, self._vertical, self.params))
 
 
 # Numba kernels (compiled once, cached on disk): the windows' minima and the frame stack were
-# ~40 us of list building and small numpy calls a decision in Python, a few us here.
+# ~40 us of list building and small numpy calls a decision in Python. The builder makes one
+# call (_build): 6 us instead of 11 for the same bits, measured against the Python assembly of
+# the state it replaced; every extra numba call and argument is Python dispatch, and on the
+# companion the decision runs with caches the actor step has just emptied.
 @njit(cache=True, nogil=True)
 def _window_min(row: np.ndarray, k0: int, k1: int) -> float:  # pragma: no cover - compiled
     n = row.shape[0]
@@ -113,6 +106,56 @@ def _window_mins(pooled: np.ndarray, mid: int, vertical: np.ndarray, c0: int, c1
         v = min(v, _window_min(pooled[layer], c0, c1))
     return (_window_min(pooled[mid], c0, c1), _window_min(pooled[mid], l0, l1),
             _window_min(pooled[mid], r0, r1), v)
+
+
+@njit(cache=True, nogil=True)
+def _bounds(lo_rad: float, hi_rad: float, c0: float, step: float) -> tuple[int, int]:  # pragma: no cover
+    """First and last (unwrapped) index of the sectors whose centre azimuth (``c0 + k·step``)
+    lies in [lo, hi], bounds included to 1e-9 of a sector."""
+    return math.ceil((lo_rad - c0) / step - 1e-9), math.floor((hi_rad - c0) / step + 1e-9)
+
+
+#: the float parameters of :func:`_aux`, one array (a numba call pays per argument)
+_AUX_PARAMS = ("sector0_azimuth_rad", "sector_step_rad", "goal_cone_rad", "side_min_rad", "side_max_rad",
+               "blocked_distance_m", "max_range_m")
+
+
+@njit(cache=True, nogil=True)
+def _aux(pooled: np.ndarray, gx: float, gy: float, gz: float, mid: int, vertical: np.ndarray,
+         p: np.ndarray) -> tuple[float, float, float, float, float, float]:  # pragma: no cover - compiled
+    """m_t (see :class:`AuxFeatures`) from pooled ranges (layers, sectors), the goal vector and
+    the parameters ``p`` (:data:`_AUX_PARAMS`)."""
+    c0, step, cone, side_lo, side_hi, blocked_m, scale = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+    az = math.atan2(gy, gx)
+    c_lo, c_hi = _bounds(az - cone, az + cone, c0, step)
+    l_lo, l_hi = _bounds(az + side_lo, az + side_hi, c0, step)
+    r_lo, r_hi = _bounds(az - side_hi, az - side_lo, c0, step)
+    goal_clear, left_clear, right_clear, vertical_clear = _window_mins(
+        pooled, mid, vertical, c_lo, c_hi, l_lo, l_hi, r_lo, r_hi)
+    distance = math.sqrt(gx * gx + gy * gy + gz * gz)
+    blocked = 1.0 if goal_clear < min(distance, blocked_m) else 0.0
+    pitch_err = math.atan2(gz, math.hypot(gx, gy)) / (math.pi / 2.0)
+    return (goal_clear / scale, left_clear / scale, right_clear / scale, vertical_clear / scale,
+            blocked, pitch_err)
+
+
+@njit(cache=True, nogil=True)
+def _build(pooled: np.ndarray, prev: np.ndarray, frames: int, goal: np.ndarray, velocity: np.ndarray,
+           prev_action: np.ndarray, mid: int, vertical: np.ndarray,
+           p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """o_t in one call: the frame stack and the 15 state values, each computed in float64 and
+    rounded once to float32 (numpy's order of operations, so the same bits). ``p`` is
+    :data:`_AUX_PARAMS` then 1 / max range, the goal scale and the velocity scale."""
+    gx, gy, gz = goal[0], goal[1], goal[2]
+    inv, goal_scale, velocity_scale = p[7], p[8], p[9]
+    aux = _aux(pooled, gx, gy, gz, mid, vertical, p)
+    state = np.empty(15, dtype=np.float32)
+    state[0], state[1], state[2] = gx / goal_scale, gy / goal_scale, gz / goal_scale
+    state[3], state[4], state[5] = velocity[0] / velocity_scale, velocity[1] / velocity_scale, velocity[2] / velocity_scale
+    state[6], state[7], state[8] = prev_action[0], prev_action[1], prev_action[2]
+    for i in range(6):
+        state[9 + i] = aux[i]
+    return _stack(pooled, prev, frames, inv), state
 
 
 @njit(cache=True, nogil=True)
@@ -148,6 +191,8 @@ class ObservationBuilder:
         self.geometry = geometry
         self.spec = spec
         self.aux = AuxFeatures(geometry, spec)
+        self._params = np.concatenate([self.aux.params, [1.0 / geometry.max_range_m, spec.goal_scale_m,
+                                                         spec.velocity_scale_m_s]])
         self._prev_pooled: np.ndarray | None = None
         self._prev_action = np.zeros(3)
 
@@ -179,20 +224,15 @@ class ObservationBuilder:
 
         Does not advance the stored frame; call :meth:`commit` with the action taken.
         """
+        if self.spec.state_dim != 15:
+            raise ValueError(f"the builder makes 15 state values, spec says {self.spec.state_dim}")
         pooled = np.ascontiguousarray(pooled_m, dtype=np.float64)
         prev = pooled if self._prev_pooled is None else self._prev_pooled
-        lidar = _stack(pooled, prev, self.n_frames, 1.0 / self.geometry.max_range_m)
-        # Python floats: the same IEEE float64 divisions as on arrays, without a dozen tiny
-        # numpy calls; the float64 -> float32 rounding happens once, as before
-        gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
-        vx, vy, vz = np.asarray(velocity_m_s, dtype=np.float64).reshape(3).tolist()
-        gs = self.spec.goal_scale_m
-        vs = self.spec.velocity_scale_m_s
-        state = [gx / gs, gy / gs, gz / gs, vx / vs, vy / vs, vz / vs, *self._prev_action.tolist(),
-                 *self.aux.values(pooled, gx, gy, gz)]
-        if len(state) != self.spec.state_dim:
-            raise ValueError(f"state has {len(state)} values, spec says {self.spec.state_dim}")
-        return Observation(lidar=lidar, state=np.array(state, dtype=np.float32))
+        goal = np.ascontiguousarray(goal_rel_m, dtype=np.float64).reshape(3)
+        velocity = np.ascontiguousarray(velocity_m_s, dtype=np.float64).reshape(3)
+        lidar, state = _build(pooled, prev, self.n_frames, goal, velocity, self._prev_action,
+                              self.geometry.middle_layer, self.aux._vertical, self._params)
+        return Observation(lidar=lidar, state=state)
 
     def commit(self, pooled_m: np.ndarray, action: np.ndarray) -> None:
         """Remember this decision's frame and (clipped) action for the next one."""

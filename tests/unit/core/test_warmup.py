@@ -8,6 +8,7 @@ from companion.core.warmup import warm_up
 
 def test_warm_up_compiles_every_kernel_of_the_decision_path() -> None:
     assert warm_up() >= 0.0
-    for kernel in (wire._codes_to_m, wire._inf_to, lidar._fill, lidar._pool, observation._stack,
-                   observation._window_mins, shield._project):
+    # (observation._build is the entry of the frame stack and the aux windows, compiled into it)
+    for kernel in (wire._codes_to_m, wire._inf_to, lidar._fill, lidar._pool, observation._build,
+                   shield._project):
         assert kernel.signatures, f"{kernel.py_func.__name__} was not called"
