@@ -24,6 +24,7 @@ drift apart. The decoder never raises on bad bytes with anything but
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 import zlib
@@ -62,6 +63,13 @@ def _inf_to(r: np.ndarray, value: float) -> np.ndarray:  # pragma: no cover - co
         if flat[i] == np.inf:
             flat[i] = value
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _pitches(raw: bytes) -> tuple[float, ...]:
+    """Layer pitches in degrees from their int16 centidegree codes (a sensor sends the same
+    few bytes every frame: cached, ~5 us less a decision on a cold cache)."""
+    return tuple(p / 100.0 for p in struct.unpack(f"<{len(raw) // 2}h", raw))
 
 
 class LidarDecodeError(CompanionError):
@@ -138,7 +146,7 @@ def decode(data: bytes, geometry: LidarGeometry | None = LIDAR) -> LidarFrame:
     if rmax == 0 or rmin >= rmax:
         raise LidarDecodeError(f"bad range limits {rmin}..{rmax} mm")
     off = _HEADER.size
-    pitches = tuple(p / 100.0 for p in struct.unpack_from(f"<{layers}h", data, off))
+    pitches = _pitches(data[off:off + 2 * layers])
     mm = np.frombuffer(data, dtype="<u2", count=layers * rays, offset=off + 2 * layers)
     ranges = _codes_to_m(mm).reshape(layers, rays)
     return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0, pitches, ranges)
