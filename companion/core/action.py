@@ -5,20 +5,35 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from companion.core.spec import ACTION, ActionParams
 
 
-def _clip_unit(x: float) -> float:
-    if x != x:  # NaN: no motion on this axis
+@njit(cache=True, nogil=True)
+def clip_unit(x: float) -> float:  # pragma: no cover - compiled
+    """One action component clipped to [-1, 1]; NaN becomes 0 (no motion on this axis)."""
+    if x != x:
         return 0.0
     return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+
+
+@njit(cache=True, nogil=True)
+def unit_to_velocity(ax: float, ay: float, az: float, v_max: float,
+                     vertical_scale: float) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """ṽ of an action already in [-1, 1]^3 (see :func:`action_to_velocity`), m/s."""
+    vx, vy, vz = v_max * ax, v_max * ay, v_max * vertical_scale * az
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if speed > v_max:
+        k = v_max / speed
+        vx, vy, vz = vx * k, vy * k, vz * k
+    return vx, vy, vz
 
 
 def clip_action(action: np.ndarray) -> np.ndarray:
     """Clip a raw policy output to [-1, 1]^3; NaN becomes 0 (no motion)."""
     ax, ay, az = np.asarray(action, dtype=np.float64).reshape(3).tolist()
-    return np.array([_clip_unit(ax), _clip_unit(ay), _clip_unit(az)])
+    return np.array([clip_unit(ax), clip_unit(ay), clip_unit(az)])
 
 
 def action_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
@@ -29,13 +44,7 @@ def action_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.
 def clipped_to_velocity(action: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:
     """:func:`action_to_velocity` of an action already in [-1, 1]^3 (no second clip)."""
     ax, ay, az = action.tolist()
-    vm = params.v_max_m_s
-    vx, vy, vz = vm * ax, vm * ay, vm * params.vertical_scale * az
-    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if speed > vm:
-        k = vm / speed
-        vx, vy, vz = vx * k, vy * k, vz * k
-    return np.array([vx, vy, vz])
+    return np.array(unit_to_velocity(ax, ay, az, params.v_max_m_s, params.vertical_scale))
 
 
 def guidance_velocity(goal_rel_m: np.ndarray, params: ActionParams = ACTION) -> np.ndarray:

@@ -12,11 +12,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from companion.core import action as action_mod
 from companion.core.lidar import pool_sectors_finite
 from companion.core.observation import Observation, ObservationBuilder
-from companion.core.shield import Shield
+from companion.core.shield import _EPS as SHIELD_EPS
+from companion.core.shield import Shield, _project
 from companion.core.spec import (
     ACTION,
     LIDAR,
@@ -56,6 +58,9 @@ class DecisionCore:
         self.action_params = action_params
         self.builder = ObservationBuilder(frame_stack, geometry, spec)
         self.shield = Shield(geometry, shield_params) if shield else None
+        self._params = np.array([action_params.v_max_m_s, action_params.vertical_scale,
+                                 shield_params.base_distance_m, shield_params.speed_gain_s,
+                                 shield_params.projection_gain, SHIELD_EPS])
         self.last: DecisionInput | None = None
 
     def reset(self) -> None:
@@ -80,6 +85,12 @@ class DecisionCore:
         """Map, fuse, shield. Returns (clipped action, command in the heading frame)."""
         if self.last is None:
             raise RuntimeError("command() called before observe()")
+        if guidance_beta == 1.0 and self.shield is not None:  # flight, test, late training: one call
+            a, v0, v, total, count = _command(np.asarray(action, dtype=np.float64).reshape(3),
+                                              self.last.pooled_m.reshape(-1), self.shield.directions,
+                                              self._params)
+            self.builder.commit(self.last.pooled_m, a)
+            return a, VelocityCommand(v, v0, total, count)
         a = action_mod.clip_action(action)
         v_pi = action_mod.clipped_to_velocity(a, self.action_params)
         v0 = action_mod.fuse_guidance(v_pi, self.last.goal_rel_m, guidance_beta, self.action_params)
@@ -90,3 +101,18 @@ class DecisionCore:
             cmd = VelocityCommand(res.velocity_m_s, v0, res.correction_m_s, res.sectors)
         self.builder.commit(self.last.pooled_m, a)
         return a, cmd
+
+
+@njit(cache=True, nogil=True)
+def _command(action: np.ndarray, pooled: np.ndarray, directions: np.ndarray,
+             p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, int]:  # pragma: no cover
+    """:meth:`DecisionCore.command` at β = 1 with the shield, in one call (the same kernels as
+    its Python path: clip, map, project; ``p`` = v_max, vertical scale, D0, k_v, α, ε):
+    (clipped action, v⁰, shielded velocity, M_sh, corrections)."""
+    a = np.empty(3)
+    for i in range(3):
+        a[i] = action_mod.clip_unit(action[i])
+    v0 = np.empty(3)
+    v0[0], v0[1], v0[2] = action_mod.unit_to_velocity(a[0], a[1], a[2], p[0], p[1])
+    v, total, count, _last = _project(v0, pooled, directions, p[2], p[3], p[4], p[5])
+    return a, v0, v, total, count
