@@ -256,3 +256,30 @@ def test_pipeline_shield_is_the_core_shield() -> None:
         res = shield.apply(action_to_velocity(a), pool_sectors(scan))
         assert np.array_equal(cmd.velocity_heading_m_s, res.velocity_m_s)
         assert cmd.shield_correction_m_s == res.correction_m_s
+
+
+def test_fused_command_equals_the_composed_functions_bit_for_bit() -> None:
+    """At beta = 1 the command is one numba call; it must be the functions it fuses."""
+    from companion.core.action import clip_action, clipped_to_velocity
+
+    rng = np.random.default_rng(21)
+    core = DecisionCore()
+    shield = Shield()
+    corrected = 0
+    for _ in range(400):
+        scan = rng.uniform(0.12, 5.0, size=(5, 216))
+        scan[rng.random((5, 216)) < 0.5] = 5.0
+        core.observe(scan, hover_state(yaw=rng.uniform(-math.pi, math.pi)), np.array([3.0, 1.0, -2.0]))
+        action = rng.uniform(-1.5, 1.5, 3).astype(rng.choice([np.float32, np.float64]))
+        if rng.random() < 0.1:
+            action[rng.integers(3)] = np.nan
+        a, cmd = core.command(action)
+        want_a = clip_action(action)
+        v0 = clipped_to_velocity(want_a)
+        res = shield.apply(v0, pool_sectors(scan))
+        assert np.array_equal(a, want_a) and np.array_equal(cmd.candidate_heading_m_s, v0)
+        assert np.array_equal(cmd.velocity_heading_m_s, res.velocity_m_s)
+        assert (cmd.shield_correction_m_s, cmd.shield_sectors) == (res.correction_m_s, res.sectors)
+        assert isinstance(cmd.shield_sectors, int)
+        corrected += res.sectors > 0
+    assert corrected > 100  # the shield acted on many of them
