@@ -17,8 +17,7 @@ from numba import njit
 from companion.core import action as action_mod
 from companion.core.lidar import pool_sectors_finite
 from companion.core.observation import Observation, ObservationBuilder
-from companion.core.shield import _EPS as SHIELD_EPS
-from companion.core.shield import Shield, _project
+from companion.core.shield import CORRECTION_EPS, Shield, project
 from companion.core.spec import (
     ACTION,
     LIDAR,
@@ -60,7 +59,7 @@ class DecisionCore:
         self.shield = Shield(geometry, shield_params) if shield else None
         self._params = np.array([action_params.v_max_m_s, action_params.vertical_scale,
                                  shield_params.base_distance_m, shield_params.speed_gain_s,
-                                 shield_params.projection_gain, SHIELD_EPS])
+                                 shield_params.projection_gain, CORRECTION_EPS])
         self.last: DecisionInput | None = None
 
     def reset(self) -> None:
@@ -114,5 +113,5 @@ def _command(action: np.ndarray, pooled: np.ndarray, directions: np.ndarray,
         a[i] = action_mod.clip_unit(action[i])
     v0 = np.empty(3)
     v0[0], v0[1], v0[2] = action_mod.unit_to_velocity(a[0], a[1], a[2], p[0], p[1])
-    v, total, count, _last = _project(v0, pooled, directions, p[2], p[3], p[4], p[5])
+    v, total, count, _last = project(v0, pooled, directions, p[2], p[3], p[4], p[5])
     return a, v0, v, total, count

@@ -29,7 +29,8 @@ from numba import njit
 from companion.core.lidar import sector_directions
 from companion.core.spec import LIDAR, SHIELD, LidarGeometry, ShieldParams
 
-_EPS = 1e-12
+#: an excess below this is rounding noise (q and q_max equal to the last bit), not a correction
+CORRECTION_EPS = 1e-12
 
 
 @dataclass(frozen=True)
@@ -73,13 +74,13 @@ class Shield:
                 f"sector_ranges_m has {l.size} values, expected {self.directions.shape[0]}"
             )
         p = self.params
-        v, total, count, last = _project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
-                                         p.projection_gain, _EPS)
+        v, total, count, last = project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
+                                         p.projection_gain, CORRECTION_EPS)
         return ShieldResult(velocity_m_s=v, correction_m_s=total, sectors=int(count), last_sector=int(last))
 
 
 @njit(cache=True, nogil=True)
-def _project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float, gain_s: float,
+def project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float, gain_s: float,
              alpha: float, eps: float) -> tuple[np.ndarray, float, int, int]:  # pragma: no cover - compiled
     """The sequential projection of the module doc on ``v`` (3,), ranges ``l`` (n,) and unit
     sector directions (n, 3): (corrected v, M_sh, corrections, last corrected sector)."""

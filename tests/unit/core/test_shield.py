@@ -23,7 +23,7 @@ MID0 = 2 * 72  # middle layer, sector 0 (azimuth 5/3 deg)
 RING8 = LidarGeometry(layer_pitch_deg=(0.0,), rays_per_layer=8, sectors_per_layer=8)
 SHIELD = Shield()
 DIRS = sector_directions()
-EPS = 1e-12  # companion.core.shield._EPS: an excess this small is rounding, not a correction
+EPS = 1e-12  # companion.core.shield.CORRECTION_EPS: an excess this small is rounding, not a correction
 
 
 def open_ranges() -> np.ndarray:
