@@ -155,11 +155,6 @@ def quantize_rows(rows: np.ndarray, bits: int = 16) -> tuple[np.ndarray, np.ndar
     return np.ascontiguousarray(codes), scale.astype(np.float32)
 
 
-def quantize_int16(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`quantize_rows` to int16."""
-    return quantize_rows(rows, 16)
-
-
 #: weight storage of the dense layers after the first (mlp.2, the LSTM, pi.0): "fp32" is torch's
 #: arithmetic up to summation order; "int16" halves the bytes a step streams, "int8" quarters
 #: them (and so evicts less of the rest of the decision from cache) at ~300x int16's error

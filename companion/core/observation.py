@@ -58,7 +58,8 @@ class AuxFeatures:
         self._cone = math.radians(spec.goal_cone_deg)
         self._side_lo = math.radians(spec.side_min_deg)
         self._side_hi = math.radians(spec.side_max_deg)
-        self._vertical = np.array(spec.vertical_layers, dtype=np.int64)
+        #: the layers of vertical_clearance, as the kernels take them
+        self.vertical = np.array(spec.vertical_layers, dtype=np.int64)
         #: :func:`_aux`'s float parameters, in the order of :data:`_AUX_PARAMS`
         self.params = np.array([self._c0, self._step, self._cone, self._side_lo, self._side_hi,
                                 spec.blocked_distance_m, geometry.max_range_m])
@@ -72,7 +73,6 @@ class AuxFeatures:
         """First and last (unwrapped) sector index of :meth:`window`."""
         return _bounds(lo_rad, hi_rad, self._c0, self._step)
 
-
     def compute(self, sector_ranges_m: np.ndarray, goal_rel_m: np.ndarray) -> np.ndarray:
         """m_t (6,) float64 from pooled ranges (layers, sectors) and the goal vector."""
         gx, gy, gz = np.asarray(goal_rel_m, dtype=np.float64).reshape(3).tolist()
@@ -81,7 +81,7 @@ class AuxFeatures:
     def values(self, sector_ranges_m: np.ndarray, gx: float, gy: float, gz: float) -> list[float]:
         """:meth:`compute` as six Python floats, from C-contiguous float64 ranges
         (layers, sectors) and the goal's heading-frame components."""
-        return list(_aux(sector_ranges_m, gx, gy, gz, self.geometry.middle_layer, self._vertical, self.params))
+        return list(_aux(sector_ranges_m, gx, gy, gz, self.geometry.middle_layer, self.vertical, self.params))
 
 
 # Numba kernels (compiled once, cached on disk): the windows' minima and the frame stack were
@@ -190,6 +190,8 @@ class ObservationBuilder:
         self.frame_stack = frame_stack
         self.geometry = geometry
         self.spec = spec
+        if spec.state_dim != 15:
+            raise ValueError(f"the builder makes 15 state values, spec says {spec.state_dim}")
         self.aux = AuxFeatures(geometry, spec)
         self._params = np.concatenate([self.aux.params, [1.0 / geometry.max_range_m, spec.goal_scale_m,
                                                          spec.velocity_scale_m_s]])
@@ -224,14 +226,12 @@ class ObservationBuilder:
 
         Does not advance the stored frame; call :meth:`commit` with the action taken.
         """
-        if self.spec.state_dim != 15:
-            raise ValueError(f"the builder makes 15 state values, spec says {self.spec.state_dim}")
         pooled = np.ascontiguousarray(pooled_m, dtype=np.float64)
         prev = pooled if self._prev_pooled is None else self._prev_pooled
         goal = np.ascontiguousarray(goal_rel_m, dtype=np.float64).reshape(3)
         velocity = np.ascontiguousarray(velocity_m_s, dtype=np.float64).reshape(3)
         lidar, state = _build(pooled, prev, self.n_frames, goal, velocity, self._prev_action,
-                              self.geometry.middle_layer, self.aux._vertical, self._params)
+                              self.geometry.middle_layer, self.aux.vertical, self._params)
         return Observation(lidar=lidar, state=state)
 
     def commit(self, pooled_m: np.ndarray, action: np.ndarray) -> None:

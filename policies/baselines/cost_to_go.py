@@ -236,5 +236,5 @@ class CostToGoExpert:
         dist = float(np.linalg.norm(goal_enu))
         speed = ACTION.v_max_m_s * min(1.0, dist / self.slow_radius_m)
         v_enu = d / n * speed if n > 1e-9 else np.zeros(2)
-        v_h = enu_to_heading(np.array([v_enu[0], v_enu[1], 0.0]), self._yaw)[:2]
+        v_h = enu_to_heading(v_enu, self._yaw)
         return velocity_action(v_h, altitude_action(goal, self.altitude_gain_s))
