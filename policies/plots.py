@@ -5,8 +5,8 @@
         --methods proposed,goal-shield,apf,rrt-dwa --out docs/figures/trajectories-d.png
     uav-plot training --logs runs/proposed/logs/progress.csv --out docs/figures/training.png
     uav-plot bars --summary docs/results/summary.json --out docs/figures/success.png
-    uav-plot robustness --axis lidar_noise_m --summary n0/summary.json --summary n05/summary.json \
-        --out docs/figures/robustness-noise.png
+    uav-plot robustness --summary clean/summary.json --summary noise-0.05/summary.json \
+        --summary delay-100/summary.json --out docs/figures/robustness.png
 
 ``lidar`` is paper Fig. 1 (the two stacked pooled frames as heatmaps, layers × sectors);
 ``trajectories`` Fig. 11 (top view of one episode flown by each method, static cylinders
@@ -14,7 +14,9 @@ filled, moving ones drawn along their paths, collisions marked with a cross); ``
 Figs. 5–8 (success, collision and timeout rates, shield activations and correction,
 episode length and return against env steps, from the ``progress.csv`` that ``uav-train``
 writes beside its TensorBoard files); ``bars`` the success rate per method and scenario
-with the std over instances, from ``uav-eval --out``'s ``summary.json``.
+with the std over instances, from ``uav-eval --out``'s ``summary.json``; ``robustness``
+success against LiDAR noise, lost returns and control delay (one ``uav-eval`` run per level,
+a panel per perturbation) and the same numbers as a markdown table.
 Needs matplotlib (``pip install -e ".[plot]"``).
 """
 
@@ -237,31 +239,98 @@ ROBUSTNESS_AXES = {"lidar_noise_m": "LiDAR range noise σ (m)", "lidar_dropout":
                    "control_delay_ms": "control delay (ms)"}
 
 
-def plot_robustness(summaries: Sequence[Sequence[dict[str, Any]]], out: Path, axis: str) -> Path:
-    """Success rate against one perturbation, a line per method (and scenario if several)."""
-    plt = _pyplot()
-    if axis not in ROBUSTNESS_AXES:
-        raise CompanionError(f"uav-plot robustness: --axis must be one of {', '.join(ROBUSTNESS_AXES)}")
-    series: dict[str, list[tuple[float, float, float]]] = {}
+@dataclass(frozen=True)
+class RobustnessPoint:
+    """One method under one perturbation level: success averaged over the run's scenarios."""
+
+    method: str
+    condition: tuple[float, float, float]  # (lidar_noise_m, lidar_dropout, control_delay_ms)
+    success: float
+    std: float  # mean over the scenarios of the std over instances
+    episodes: int
+
+
+def robustness_points(summaries: Sequence[Sequence[dict[str, Any]]]) -> list[RobustnessPoint]:
+    """Flatten ``uav-eval`` summary rows (one run per perturbation level) into points."""
+    points = []
     for rows in summaries:
-        by: dict[str, list[dict[str, Any]]] = {}
+        by: dict[tuple[str, tuple[float, float, float]], list[dict[str, Any]]] = {}
         for r in rows:
-            by.setdefault(r["method"], []).append(r)
-        for method, rs in by.items():  # averaged over the scenarios of that run
-            x = float(rs[0].get(axis, 0.0))
-            series.setdefault(method, []).append((x, float(np.mean([r["success_rate"] for r in rs])),
-                                                  float(np.mean([r.get("success_std", 0.0) for r in rs]))))
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    for method, pts in series.items():
-        pts.sort()
-        xs, ys, es = zip(*pts, strict=True)
-        ax.errorbar(xs, [100 * y for y in ys], yerr=[100 * e for e in es], marker="o", capsize=3, label=method)
-    ax.set_xlabel(ROBUSTNESS_AXES[axis])
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(0, 105)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+            cond = tuple(float(r.get(a, 0.0)) for a in ROBUSTNESS_AXES)
+            by.setdefault((r["method"], cond), []).append(r)  # type: ignore[arg-type]
+        for (method, cond), rs in by.items():
+            points.append(RobustnessPoint(
+                method, cond, float(np.mean([r["success_rate"] for r in rs])),  # type: ignore[arg-type]
+                float(np.mean([r.get("success_std", 0.0) for r in rs])),
+                int(sum(r.get("instances", 1) * r.get("episodes", 0) for r in rs))))
+    return points
+
+
+def _axis_of(cond: tuple[float, ...]) -> str | None:
+    """The one perturbed axis of a condition (None for the clean run); two at once is refused."""
+    hot = [a for a, v in zip(ROBUSTNESS_AXES, cond, strict=True) if v != 0.0]
+    if len(hot) > 1:
+        raise CompanionError(f"uav-plot robustness: a run perturbs {' and '.join(hot)} at once; "
+                             "give one perturbation per run (or a single --axis)")
+    return hot[0] if hot else None
+
+
+def plot_robustness(summaries: Sequence[Sequence[dict[str, Any]]], out: Path, axis: str = "all") -> Path:
+    """Success rate against each perturbation, a line per method (mean over the run's scenarios,
+    error bars the std over instances). ``axis="all"``: one panel per perturbed axis, each run
+    placed by the one perturbation it applies, the clean run at 0 in every panel."""
+    plt = _pyplot()
+    if axis != "all" and axis not in ROBUSTNESS_AXES:
+        raise CompanionError(f"uav-plot robustness: --axis must be 'all' or one of {', '.join(ROBUSTNESS_AXES)}")
+    points = robustness_points(summaries)
+    if not points:
+        raise CompanionError("uav-plot robustness: the summaries hold no rows")
+    k = list(ROBUSTNESS_AXES)
+    if axis == "all":
+        axes = [a for a in k if any(_axis_of(p.condition) == a for p in points)] or k[:1]
+        panels = {a: [p for p in points if _axis_of(p.condition) in (a, None)] for a in axes}
+    else:
+        panels = {axis: points}
+    fig, subplots = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 3.8), squeeze=False)
+    for ax, (name, pts) in zip(subplots[0], panels.items(), strict=True):
+        series: dict[str, list[tuple[float, float, float]]] = {}
+        for p in pts:
+            series.setdefault(p.method, []).append((p.condition[k.index(name)], p.success, p.std))
+        for method, ser in series.items():
+            ser.sort()
+            xs, ys, es = zip(*ser, strict=True)
+            ax.errorbar(xs, [100 * y for y in ys], yerr=[100 * e for e in es], marker="o", capsize=3, label=method)
+        ax.set_xlabel(ROBUSTNESS_AXES[name])
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
     return _save(fig, out)
+
+
+def robustness_table(summaries: Sequence[Sequence[dict[str, Any]]]) -> str:
+    """Markdown: a row per perturbation level, a column per method, success % ± std over instances."""
+    points = robustness_points(summaries)
+    methods = list(dict.fromkeys(p.method for p in points))
+    names = list(ROBUSTNESS_AXES)
+    label = {"lidar_noise_m": "range noise σ = {:g} m", "lidar_dropout": "{:.0%} of returns lost",
+             "control_delay_ms": "{:g} ms control delay"}
+    by = {(p.condition, p.method): p for p in points}
+
+    def order(c: tuple[float, float, float]) -> tuple[int, float]:
+        a = _axis_of(c)
+        return (-1, 0.0) if a is None else (names.index(a), c[names.index(a)])
+
+    lines = ["| condition | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
+    for c in sorted({p.condition for p in points}, key=order):
+        a = _axis_of(c)
+        cells = []
+        for m in methods:
+            p = by.get((c, m))
+            cells.append("—" if p is None else f"{100 * p.success:.1f} ± {100 * p.std:.1f}")
+        lines.append(f"| {'clean' if a is None else label[a].format(c[names.index(a)])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _save(fig: Any, out: Path) -> Path:
@@ -294,8 +363,10 @@ def main(argv: list[str] | None = None) -> int:
     rp = sub.add_parser("robustness")
     rp.add_argument("--summary", type=Path, action="append", required=True,
                     help="summary.json of one uav-eval run per perturbation level (repeatable)")
-    rp.add_argument("--axis", default="lidar_noise_m", choices=["lidar_noise_m", "lidar_dropout", "control_delay_ms"])
+    rp.add_argument("--axis", default="all", choices=["all", *ROBUSTNESS_AXES],
+                    help="one perturbation, or 'all' (default): a panel per perturbed axis")
     rp.add_argument("--out", type=Path, required=True)
+    rp.add_argument("--table", type=Path, help="also write the success table (markdown) here; it is printed anyway")
     bp = sub.add_parser("bars")
     bp.add_argument("--summary", type=Path, required=True, help="uav-eval --out's summary.json")
     bp.add_argument("--out", type=Path, required=True)
@@ -328,6 +399,11 @@ def main(argv: list[str] | None = None) -> int:
                     raise CompanionError(f"uav-plot: cannot read {f}: {exc}") from exc
                 runs.append(data["summary"] if isinstance(data, dict) else data)
             path = plot_robustness(runs, args.out, args.axis)
+            table = robustness_table(runs)
+            print(table, end="")
+            if args.table:
+                args.table.parent.mkdir(parents=True, exist_ok=True)
+                args.table.write_text(table)
         else:
             try:
                 data = json.loads(args.summary.read_text())

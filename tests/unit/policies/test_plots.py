@@ -63,3 +63,44 @@ def test_uav_eval_figures_writes_bars_and_trajectories(tmp_path: Path) -> None:
     assert eval_main(["--methods", "goal-shield", "--scenarios", "empty", "--instances", "1", "--episodes", "1",
                       "--workers", "1", "--no-progress", "--figures", str(tmp_path)], out=io.StringIO()) == 0
     assert _is_png(tmp_path / "success.png") and _is_png(tmp_path / "trajectories-empty.png")
+
+
+def _robust_run(path: Path, noise: float = 0.0, dropout: float = 0.0, delay: float = 0.0) -> Path:
+    cond = {"lidar_noise_m": noise, "lidar_dropout": dropout, "control_delay_ms": delay}
+    rows = [{"method": m, "transport": "inprocess", "scenario": s, "instances": 3, "episodes": 25,
+             "success_rate": base - noise - dropout / 4 - delay / 1000 + (0.02 if s == "a" else 0.0),
+             "success_std": 0.01, **cond}
+            for m, base in (("proposed", 0.9), ("rrt-dwa", 0.8)) for s in "ad"]
+    path.write_text(json.dumps({"summary": rows, "condition": cond}))
+    return path
+
+
+def test_robustness_figure_has_a_panel_per_perturbation_and_a_table(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.plots import robustness_points
+
+    runs = [_robust_run(tmp_path / "clean.json"), _robust_run(tmp_path / "n.json", noise=0.1),
+            _robust_run(tmp_path / "x.json", dropout=0.4), _robust_run(tmp_path / "d.json", delay=100.0)]
+    args = [a for r in runs for a in ("--summary", str(r))]
+    assert main(["robustness", *args, "--out", str(tmp_path / "r.png"), "--table", str(tmp_path / "r.md")]) == 0
+    assert _is_png(tmp_path / "r.png")
+    table = (tmp_path / "r.md").read_text()
+    assert capsys.readouterr().out.startswith(table)
+    lines = table.splitlines()
+    assert lines[0] == "| condition | proposed | rrt-dwa |"
+    # clean first, then one row per level in axis order; success averaged over a and d (base + 0.01)
+    assert lines[2] == "| clean | 91.0 ± 1.0 | 81.0 ± 1.0 |"
+    assert lines[3].startswith("| range noise σ = 0.1 m | 81.0 ± 1.0 |")
+    assert lines[4].startswith("| 40% of returns lost | 81.0 ± 1.0 |")
+    assert lines[5].startswith("| 100 ms control delay | 81.0 ± 1.0 |")
+    pts = robustness_points([json.loads(r.read_text())["summary"] for r in runs])
+    assert {p.episodes for p in pts} == {150}  # 2 scenarios x 3 instances x 25
+    # one axis only: the old single-panel form still works
+    assert main(["robustness", *args[:4], "--axis", "lidar_noise_m", "--out", str(tmp_path / "n.png")]) == 0
+
+
+def test_robustness_refuses_a_run_with_two_perturbations(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    both = _robust_run(tmp_path / "both.json", noise=0.05, delay=50.0)
+    assert main(["robustness", "--summary", str(both), "--out", str(tmp_path / "r.png")]) == 2
+    assert "lidar_noise_m and control_delay_ms at once" in capsys.readouterr().err
