@@ -234,7 +234,8 @@ def hil(tmp: Path, scenario: str = "empty", companion_args: tuple[str, ...] = ()
                  "--takeoff", "--log-dir", str(tmp / "logs"), "--result-json", str(tmp / "result.json"),
                  *([f"--goal={goal}"] if goal else []), *companion_args, log=tmp / "companion.log")
     try:
-        yield {"sim": sim, "companion": comp, "relay": relay, "gcs": gcs, "tmp": tmp, "lossy": lossy}
+        yield {"sim": sim, "companion": comp, "relay": relay, "gcs": gcs, "tmp": tmp, "lossy": lossy,
+               "companion_port": mav}
     finally:
         stop(comp)
         stop(sim)
