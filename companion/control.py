@@ -484,6 +484,8 @@ class Companion:
             log.error("event=hold_request_failed error=%s", exc)
 
     def _finish(self, outcome: str, reason: str) -> FlightResult:
+        # the moment of the decision, before any wait for an ack (a dead link acks nothing)
+        log.info("event=stopping outcome=%s reason=%r", outcome, reason)
         if self.mission is not None:
             self.mission.close()
         # a Hold or Land we just asked for: see it acknowledged (we no longer command)

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -77,13 +79,20 @@ def test_sim_killed_companion_stops_and_exits(tmp_path: Path) -> None:
     with hil(tmp_path, goal="4.5,0,-2", companion_args=("--policy", "goal-shield")) as h:
         _wait_offboard(h)
         h["sim"].kill()
+        t_kill = time.time()
         t0 = time.monotonic()
         rc, res = _result(h, 15)
+        exited = time.monotonic() - t0
         # LiDAR, state and heartbeat all stop at once: whichever watchdog fires first
-        # (LiDAR/state at 1 s, heartbeat at 3 s) ends the flight with its reason. Datagrams
-        # already queued in the sockets are still read after the kill, so allow slack.
+        # (LiDAR/state at 1 s, heartbeat at 3 s) ends the flight with its reason
         assert rc in (6, 7) and res["outcome"] in ("lidar_lost", "state_lost", "link_lost"), res
-        assert time.monotonic() - t0 < 3.0 + 5.0
+        # detected (and commanding stopped) within 3 s of the kill, by the companion's own log
+        # clock; then it asks a dead autopilot for Hold for up to command_timeout_s x retries
+        log = (h["tmp"] / "companion.log").read_text()
+        (stamp,) = re.findall(r"^(\S+ \S+) INFO companion.control event=stopping outcome=", log, re.M)
+        detected = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp() - t_kill
+        assert 0.9 <= detected <= 3.0, detected
+        assert exited <= detected + 3.0 + 2.0, (exited, detected)
 
 
 def test_pilot_mode_switch_makes_companion_yield(tmp_path: Path) -> None:
