@@ -91,6 +91,8 @@ class MavlinkLink:
         #: mission-protocol replies for :class:`companion.mission.MissionClient` (bounded)
         self.mission_inbox: queue.Queue = queue.Queue(maxsize=1000)
         self.signature_rejects = 0
+        #: with signing on: autopilot-looking heartbeats that came unsigned (anyone can send one)
+        self.unsigned_heartbeats = 0
         self.signing = signing_key is not None
         if signing_key is not None:
             enable_signing(self.conn.mav, signing_key, sign_outgoing=True)
@@ -164,6 +166,16 @@ class MavlinkLink:
         if t == "HEARTBEAT":
             if msg.type in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER) or \
                     msg.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
+                return
+            if self.signing and not msg.get_signed():
+                # Unsigned heartbeats pass the signing check (radios and ground stations send
+                # them, as PX4 allows), but an autopilot with signing on signs its own: an
+                # unsigned one claiming to be the autopilot must neither be adopted as it nor
+                # move its mode, armed state or liveness.
+                self.unsigned_heartbeats += 1
+                if self.unsigned_heartbeats in (1, 10, 100) or self.unsigned_heartbeats % 1000 == 0:
+                    log.warning("event=unsigned_heartbeat_ignored count=%d sysid=%d compid=%d",
+                                self.unsigned_heartbeats, src_sys, src_comp)
                 return
             with self._state_lock:
                 if st.sysid == 0:
@@ -245,7 +257,11 @@ class MavlinkLink:
             if st.sysid:
                 return st
             time.sleep(0.02)
-        raise LinkError(f"no autopilot HEARTBEAT on {self.url} within {timeout_s:.1f} s")
+        why = ""
+        if self.unsigned_heartbeats or self.signature_rejects:
+            why = (f" ({self.unsigned_heartbeats} unsigned autopilot heartbeats ignored, {self.signature_rejects} "
+                   "frames refused by the signature check: is the autopilot signing with this --signing-key?)")
+        raise LinkError(f"no autopilot HEARTBEAT on {self.url} within {timeout_s:.1f} s{why}")
 
     # -- commands -------------------------------------------------------------------
     def command(self, command: int, params: tuple[float, ...] = (), timeout_s: float = 1.0,

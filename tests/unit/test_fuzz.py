@@ -169,8 +169,9 @@ def test_companion_handler_survives_and_ignores_strangers(link, kind, f, i, src)
         lk._handle(m)
     st_ = lk.state
     assert np.all(np.isfinite(st_.position_ned_m)) and math.isfinite(st_.yaw_ned_rad)
-    if src != (1, 1) and kind != "heartbeat":
+    if src != (1, 1):  # nothing from anyone but the autopilot moves its state, its mode included
         assert np.array_equal(before[0], st_.position_ned_m) and before[1] == st_.yaw_ned_rad
+        assert before[2] == st_.custom_mode
 
 
 @FUZZ
