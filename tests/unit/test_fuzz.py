@@ -1,5 +1,5 @@
 """Fuzzing the three input surfaces with hypothesis: uav-sim's MAVLink handlers, the
-companion's MAVLink handler, and the LiDAR decoder. Random bytes, cut and oversized frames,
+companion's MAVLink handler (with and without signing), and the LiDAR decoder. Random bytes, cut and oversized frames,
 valid frames with random field values (NaN, inf, extremes) and wrong target ids: nothing
 raises out of a handler, and nothing not addressed to the process (or unsigned, with
 signing on) changes its state. ``FUZZ_EXAMPLES`` cases per surface (300 by default).
@@ -172,6 +172,48 @@ def test_companion_handler_survives_and_ignores_strangers(link, kind, f, i, src)
     if src != (1, 1):  # nothing from anyone but the autopilot moves its state, its mode included
         assert np.array_equal(before[0], st_.position_ned_m) and before[1] == st_.yaw_ned_rad
         assert before[2] == st_.custom_mode
+
+
+@pytest.fixture(scope="module")
+def signed_link():
+    from companion.link import MavlinkLink
+
+    lk = MavlinkLink("udpout:127.0.0.1:9", signing_key=bytes(range(32)))  # never started
+    yield lk
+    lk.close()
+
+
+@FUZZ
+@given(kind=st.sampled_from(["attitude", "local", "heartbeat", "ack", "mission_current"]),
+       f=st.lists(floats, min_size=6, max_size=6), i=st.lists(ints, min_size=3, max_size=3),
+       forged=st.booleans())
+def test_signing_companion_ignores_unsigned_and_forged_frames_from_the_autopilot_ids(
+        signed_link, kind, f, i, forged) -> None:
+    """With signing on, frames carrying the autopilot's own ids (1, 1) but unsigned or signed
+    with another key move nothing: not its position, attitude, mode, liveness or acks."""
+    lk = signed_link
+    lk.state.sysid, lk.state.compid = 1, 1
+    packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+    if forged:
+        enable_signing(packer, bytes(32), sign_outgoing=True)
+    ms = {"attitude": lambda: mav.MAVLink_attitude_message(0, *f[:6]),
+          "local": lambda: mav.MAVLink_local_position_ned_message(0, *f[:6]),
+          "heartbeat": lambda: mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4,
+                                                             abs(i[0]) % 256, abs(i[1]) % 2**32, 0, 3),
+          "ack": lambda: mav.MAVLink_command_ack_message(abs(i[0]) % 65536, abs(i[1]) % 256, 0, 0, 1, 191),
+          "mission_current": lambda: mav.MAVLink_mission_current_message(abs(i[0]) % 65536, abs(i[1]) % 65536, 0, 0)}
+    try:
+        buf = ms[kind]().pack(packer)
+    except (struct.error, OverflowError, ValueError):
+        return
+    st_ = lk.state
+    before = (st_.position_ned_m.copy(), st_.yaw_ned_rad, st_.custom_mode, st_.heartbeat_time,
+              st_.attitude_time, st_.position_time, st_.mission_current, dict(lk._acks))
+    for m in lk.conn.mav.parse_buffer(buf) or []:
+        lk._handle(m)
+    after = (st_.position_ned_m, st_.yaw_ned_rad, st_.custom_mode, st_.heartbeat_time,
+             st_.attitude_time, st_.position_time, st_.mission_current, dict(lk._acks))
+    assert np.array_equal(before[0], after[0]) and before[1:] == after[1:], kind
 
 
 @FUZZ
