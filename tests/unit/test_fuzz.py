@@ -1,8 +1,8 @@
 """Fuzzing the three input surfaces with hypothesis: uav-sim's MAVLink handlers, the
-companion's MAVLink handler (with and without signing), and the LiDAR decoder. Random bytes, cut and oversized frames,
-valid frames with random field values (NaN, inf, extremes) and wrong target ids: nothing
-raises out of a handler, and nothing not addressed to the process (or unsigned, with
-signing on) changes its state. ``FUZZ_EXAMPLES`` cases per surface (300 by default).
+companion's MAVLink handler (with and without signing), and the LiDAR decoder. Random bytes,
+cut and oversized frames, valid frames with random field values (NaN, inf, extremes) and
+wrong target ids: nothing raises out of a handler, and nothing not addressed to the process
+(or unsigned, with signing on) changes its state. ``FUZZ_EXAMPLES`` cases per surface (300 by default).
 
 A longer run: ``FUZZ_EXAMPLES=20000 python -m pytest tests/unit/test_fuzz.py -s``.
 """

@@ -67,5 +67,5 @@ def test_waiting_for_an_unsigned_autopilot_says_why(signed_link: MavlinkLink) ->
     from companion.errors import LinkError
 
     _feed(signed_link, _heartbeat(px4.POSCTL, None))
-    with pytest.raises(LinkError, match="1 unsigned autopilot heartbeats ignored.*signing with this --signing-key"):
+    with pytest.raises(LinkError, match=r"1 unsigned autopilot heartbeats ignored.*signing with this --signing-key"):
         signed_link.wait_heartbeat(0.05)
