@@ -42,11 +42,13 @@ ERROR_MARKERS = ("Traceback (most recent call last)", "event=crashed", "event=ha
 
 
 def rss_mb(pid: int) -> float | None:
-    """Resident set size of ``pid`` in MiB (Linux ``/proc``), None once it is gone."""
+    """Resident set size of ``pid`` in MiB (Linux ``/proc``); None once it is gone, or while it
+    is still being exec'd (VmRSS reads 0 then, which made the first sample a bogus "start 0.0")."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
             if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
+                kib = int(line.split()[1])
+                return kib / 1024.0 if kib > 0 else None
     except (OSError, ValueError, IndexError):
         return None
     return None
