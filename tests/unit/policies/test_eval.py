@@ -136,9 +136,10 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
 
     policy = make_policy(variant)
     assert policy.name == variant and policy.frames == NetworkSpec.for_variant(variant).frames
-    # the shipped policy clones the privileged cost-to-go planner; its ablations (trained
-    # before it) the goal-shield controller
-    teacher = "cost-to-go" if variant == "proposed" else "goal-shield"
+    # the shipped policy and its ablations clone the privileged cost-to-go planner (the
+    # ablations since session 7); the ppo baseline's network the goal-shield controller
+    teacher = {"proposed": "cost-to-go", "no-lstm": "cost-to-go", "no-stack": "goal-shield",
+               "no-shield": "goal-shield", "ppo": "goal-shield"}[variant]
     assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
 
 
