@@ -138,8 +138,7 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
     assert policy.name == variant and policy.frames == NetworkSpec.for_variant(variant).frames
     # the shipped policy and its ablations clone the privileged cost-to-go planner (the
     # ablations since session 7); the ppo baseline's network the goal-shield controller
-    teacher = {"proposed": "cost-to-go", "no-lstm": "cost-to-go", "no-stack": "cost-to-go",
-               "no-shield": "goal-shield", "ppo": "goal-shield"}[variant]
+    teacher = "goal-shield" if variant == "ppo" else "cost-to-go"
     assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
 
 
