@@ -266,23 +266,28 @@ def robustness_points(summaries: Sequence[Sequence[dict[str, Any]]]) -> list[Rob
     return points
 
 
+def _perturbed(cond: tuple[float, ...]) -> list[str]:
+    """The axes a condition perturbs (none for the clean run)."""
+    return [a for a, v in zip(ROBUSTNESS_AXES, cond, strict=True) if v != 0.0]
+
+
 def _axis_of(cond: tuple[float, ...]) -> str | None:
     """The one perturbed axis of a condition (None for the clean run); two at once is refused."""
-    hot = [a for a, v in zip(ROBUSTNESS_AXES, cond, strict=True) if v != 0.0]
+    hot = _perturbed(cond)
     if len(hot) > 1:
         raise CompanionError(f"uav-plot robustness: a run perturbs {' and '.join(hot)} at once; "
                              "give one perturbation per run (or a single --axis)")
     return hot[0] if hot else None
 
 
-def plot_robustness(summaries: Sequence[Sequence[dict[str, Any]]], out: Path, axis: str = "all") -> Path:
+def plot_robustness(points: Sequence[RobustnessPoint], out: Path, axis: str = "all") -> Path:
     """Success rate against each perturbation, a line per method (mean over the run's scenarios,
-    error bars the std over instances). ``axis="all"``: one panel per perturbed axis, each run
-    placed by the one perturbation it applies, the clean run at 0 in every panel."""
+    error bars the std over instances), from :func:`robustness_points`. ``axis="all"``: one
+    panel per perturbed axis, each run placed by the one perturbation it applies, the clean run
+    at 0 in every panel."""
     plt = _pyplot()
     if axis != "all" and axis not in ROBUSTNESS_AXES:
         raise CompanionError(f"uav-plot robustness: --axis must be 'all' or one of {', '.join(ROBUSTNESS_AXES)}")
-    points = robustness_points(summaries)
     if not points:
         raise CompanionError("uav-plot robustness: the summaries hold no rows")
     k = list(ROBUSTNESS_AXES)
@@ -309,28 +314,37 @@ def plot_robustness(summaries: Sequence[Sequence[dict[str, Any]]], out: Path, ax
     return _save(fig, out)
 
 
-def robustness_table(summaries: Sequence[Sequence[dict[str, Any]]]) -> str:
-    """Markdown: a row per perturbation level, a column per method, success % ± std over instances."""
-    points = robustness_points(summaries)
+def robustness_table(points: Sequence[RobustnessPoint]) -> str:
+    """Markdown from :func:`robustness_points`: a row per condition (clean first, then by axis
+    and level), a column per method, success % ± std over instances."""
     methods = list(dict.fromkeys(p.method for p in points))
     names = list(ROBUSTNESS_AXES)
     label = {"lidar_noise_m": "range noise σ = {:g} m", "lidar_dropout": "{:.0%} of returns lost",
              "control_delay_ms": "{:g} ms control delay"}
     by = {(p.condition, p.method): p for p in points}
 
-    def order(c: tuple[float, float, float]) -> tuple[int, float]:
-        a = _axis_of(c)
-        return (-1, 0.0) if a is None else (names.index(a), c[names.index(a)])
+    def order(c: tuple[float, float, float]) -> tuple[int, list[int], tuple[float, ...]]:
+        hot = _perturbed(c)
+        return len(hot), [names.index(a) for a in hot], c
 
     lines = ["| condition | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
     for c in sorted({p.condition for p in points}, key=order):
-        a = _axis_of(c)
+        name = ", ".join(label[a].format(c[names.index(a)]) for a in _perturbed(c)) or "clean"
         cells = []
         for m in methods:
             p = by.get((c, m))
             cells.append("—" if p is None else f"{100 * p.success:.1f} ± {100 * p.std:.1f}")
-        lines.append(f"| {'clean' if a is None else label[a].format(c[names.index(a)])} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _read_summary(path: Path) -> list[dict[str, Any]]:
+    """The summary rows of a ``uav-eval --out`` ``summary.json`` (or a bare list of rows)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CompanionError(f"uav-plot: cannot read {path}: {exc}") from exc
+    return data["summary"] if isinstance(data, dict) else data
 
 
 def _save(fig: Any, out: Path) -> Path:
@@ -391,26 +405,15 @@ def main(argv: list[str] | None = None) -> int:
                 raise CompanionError("uav-plot training: give one --label per --logs")
             path = plot_training(args.logs, args.out, args.label)
         elif args.cmd == "robustness":
-            runs = []
-            for f in args.summary:
-                try:
-                    data = json.loads(f.read_text())
-                except (OSError, json.JSONDecodeError) as exc:
-                    raise CompanionError(f"uav-plot: cannot read {f}: {exc}") from exc
-                runs.append(data["summary"] if isinstance(data, dict) else data)
-            path = plot_robustness(runs, args.out, args.axis)
-            table = robustness_table(runs)
+            points = robustness_points([_read_summary(f) for f in args.summary])
+            path = plot_robustness(points, args.out, args.axis)
+            table = robustness_table(points)
             print(table, end="")
             if args.table:
                 args.table.parent.mkdir(parents=True, exist_ok=True)
                 args.table.write_text(table)
         else:
-            try:
-                data = json.loads(args.summary.read_text())
-            except (OSError, json.JSONDecodeError) as exc:
-                raise CompanionError(f"uav-plot: cannot read {args.summary}: {exc}") from exc
-            rows = data["summary"] if isinstance(data, dict) else data
-            path = plot_bars(rows, args.out)
+            path = plot_bars(_read_summary(args.summary), args.out)
     except CompanionError as exc:
         print(f"uav-plot: {exc}", file=sys.stderr)
         return 2

@@ -6,7 +6,6 @@ change by a second client are in test_companion_hil.py.)"""
 from __future__ import annotations
 
 import json
-import os
 import random
 import re
 import signal
@@ -86,7 +85,6 @@ def _stranger_frames(rng: random.Random) -> list[bytes]:
     """What a stranger on the network sends a companion: another "autopilot" (sysid 42, and
     component 99 of the vehicle's own system) claiming POSCTL, a position 1 km away and a
     denied mode change; frames cut short; random bytes."""
-    os.environ["MAVLINK20"] = "1"
     from pymavlink.dialects.v20 import common as mav
 
     out = []

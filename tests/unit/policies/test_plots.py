@@ -104,3 +104,6 @@ def test_robustness_refuses_a_run_with_two_perturbations(tmp_path: Path,
     both = _robust_run(tmp_path / "both.json", noise=0.05, delay=50.0)
     assert main(["robustness", "--summary", str(both), "--out", str(tmp_path / "r.png")]) == 2
     assert "lidar_noise_m and control_delay_ms at once" in capsys.readouterr().err
+    # as the message says, one --axis takes it (the table names both perturbations)
+    assert main(["robustness", "--summary", str(both), "--axis", "lidar_noise_m", "--out", str(tmp_path / "r.png")]) == 0
+    assert "| range noise σ = 0.05 m, 50 ms control delay | " in capsys.readouterr().out
