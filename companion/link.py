@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core import px4
+from companion.core.logcount import worth_logging
 from companion.core.obstacle_distance import ObstacleDistance
 from companion.core.signing import enable_signing, is_signature_reject
 from companion.errors import LinkError
@@ -159,7 +160,7 @@ class MavlinkLink:
         if t == "BAD_DATA":
             if is_signature_reject(str(getattr(msg, "reason", ""))):
                 self.signature_rejects += 1
-                if self.signature_rejects in (1, 10, 100) or self.signature_rejects % 1000 == 0:
+                if worth_logging(self.signature_rejects):
                     log.warning("event=signature_rejected count=%d (unsigned, forged or replayed frame)",
                                 self.signature_rejects)
             return
@@ -173,7 +174,7 @@ class MavlinkLink:
                 # unsigned one claiming to be the autopilot must neither be adopted as it nor
                 # move its mode, armed state or liveness.
                 self.unsigned_heartbeats += 1
-                if self.unsigned_heartbeats in (1, 10, 100) or self.unsigned_heartbeats % 1000 == 0:
+                if worth_logging(self.unsigned_heartbeats):
                     log.warning("event=unsigned_heartbeat_ignored count=%d sysid=%d compid=%d",
                                 self.unsigned_heartbeats, src_sys, src_comp)
                 return

@@ -9,6 +9,7 @@ import numpy as np
 
 from companion.core import frames, wire
 from companion.core.errors import ConfigError
+from companion.core.logcount import worth_logging
 from simulator.lidar import AnalyticLidar
 from simulator.obstacles import ObstacleField
 
@@ -48,7 +49,7 @@ class LidarStream:
             self.sock.sendto(data, self.dest)
         except OSError as exc:
             self.send_errors += 1
-            if self.send_errors in (1, 10, 100) or self.send_errors % 10000 == 0:
+            if worth_logging(self.send_errors, 10000):
                 log.warning("event=lidar_send_failed dest=%s count=%d error=%s", self.dest, self.send_errors, exc)
         return data
 

@@ -16,6 +16,7 @@ import socket
 from dataclasses import dataclass
 
 from companion.core.errors import ConfigError
+from companion.core.logcount import worth_logging
 from companion.core.signing import enable_signing, is_signature_reject
 from companion.mavlink import mavlink2
 from simulator.input_rejects import RejectLog
@@ -132,7 +133,7 @@ class MavlinkEndpoint:
             self.sock.sendto(buf, addr)
         except OSError as exc:  # full buffer, unreachable peer: drop, count, go on
             self.send_errors += 1
-            if self.send_errors in (1, 10, 100) or self.send_errors % 10000 == 0:
+            if worth_logging(self.send_errors, 10000):
                 log.warning("event=send_failed link=%s addr=%s count=%d error=%s", self.url, addr,
                             self.send_errors, exc)
 

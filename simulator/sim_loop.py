@@ -20,6 +20,7 @@ import numpy as np
 
 from companion.core import frames
 from companion.core.errors import ConfigError
+from companion.core.logcount import worth_logging
 from companion.core.signing import load_signing_key
 from companion.core.spec import LIDAR
 from simulator.autopilot import Autopilot, ControlOutput, VehicleSample
@@ -181,7 +182,7 @@ class SimRunner:
                 replies = self.handler.handle(msg, src, now)
             except Exception:  # a handler bug must not stop the vehicle; log (rate-limited) and go on
                 self.stats["handler_errors"] += 1
-                if self.stats["handler_errors"] in (1, 10, 100) or self.stats["handler_errors"] % 1000 == 0:
+                if worth_logging(self.stats["handler_errors"]):
                     log.exception("event=handler_error type=%s count=%d", msg.get_type(), self.stats["handler_errors"])
                 continue
             for r in replies:
@@ -205,7 +206,7 @@ class SimRunner:
             if remaining <= 0:
                 self.stats["lockstep_timeouts"] += 1
                 n = self.stats["lockstep_timeouts"]
-                if n in (1, 10, 100) or n % 1000 == 0:
+                if worth_logging(n):
                     log.warning("event=lockstep_timeout stamp_ms=%s count=%d", self._pending_ms, n)
                 break
             self._service(remaining)
