@@ -14,6 +14,8 @@ rounds is kept and the network is trained on it with
 * the actor's Gaussian mean regressed on the expert action (MSE), and
 * the critic regressed on the discounted Monte-Carlo return of the flown episode
   (normalised by the returns' standard deviation), so PPO starts with a useful baseline.
+  The returns are taken in the reward units of the fine-tuning config the resume directory
+  carries (its ``reward_scale``), so the critic predicts what ``uav-train --resume`` feeds it.
 
 The fused layer after the CNN sees 5,760 LiDAR features and 15 state values (goal, velocity,
 previous action, aux) under one default initialisation, so the goal starts as a whisper: a
@@ -255,8 +257,8 @@ class _Episode:
         self.reward: list[float] = []
         self.h0: list[np.ndarray] = []  # one per chunk
 
-    def chunks(self, seq_len: int, gamma: float) -> list[Chunk]:
-        ret = discounted_returns(np.asarray(self.reward), gamma).astype(np.float32)
+    def chunks(self, seq_len: int, gamma: float, reward_scale: float = 1.0) -> list[Chunk]:
+        ret = discounted_returns(np.asarray(self.reward) * reward_scale, gamma).astype(np.float32)
         lidar = np.stack(self.lidar)
         state = np.stack(self.state)
         target = np.stack(self.target).astype(np.float32)
@@ -272,10 +274,11 @@ def _obs_tensors(obs: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
 
 @torch.no_grad()
 def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
-            expert_fraction: float, cfg: PretrainConfig, rng: np.random.Generator
-            ) -> tuple[list[list[Chunk]], RoundStats]:
+            expert_fraction: float, cfg: PretrainConfig, rng: np.random.Generator,
+            reward_scale: float = 1.0) -> tuple[list[list[Chunk]], RoundStats]:
     """Fly ``steps`` env steps over ``envs``; every step labelled by that env's expert.
-    Returns the data as episodes, each a list of consecutive chunks."""
+    Returns the data as episodes, each a list of consecutive chunks; their returns are in
+    ``reward_scale`` units (the fine-tuning config's, see the module doc)."""
     policy.set_training_mode(False)
     n = len(envs)
     recurrent = is_recurrent(policy)
@@ -312,7 +315,7 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
             obs[i], reward, terminated, truncated, info = env.step(action)
             ep.reward.append(float(reward))
             if terminated or truncated:
-                chunks.append(ep.chunks(cfg.seq_len, cfg.gamma))
+                chunks.append(ep.chunks(cfg.seq_len, cfg.gamma, reward_scale))
                 outcomes.append((ep.expert_driven, str(info["outcome"])))
                 obs[i] = env.reset()[0]
                 _begin(experts[i], env)
@@ -323,7 +326,7 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
     # unfinished episodes: keep their steps as data (returns truncated at the cut)
     for ep in episodes:
         if ep.reward:
-            chunks.append(ep.chunks(cfg.seq_len, cfg.gamma))
+            chunks.append(ep.chunks(cfg.seq_len, cfg.gamma, reward_scale))
     learner_runs = [o for e, o in outcomes if not e]
     stats = RoundStats(
         steps=int(sum(len(c) for ep in chunks for c in ep)), episodes=len(outcomes),
@@ -514,7 +517,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
             t0 = time.perf_counter()
             if cfg.fresh_data and cfg.fresh_data[k]:
                 data = []
-            new, cstats = collect(policy, envs, experts, steps, frac, cfg, rng)
+            new, cstats = collect(policy, envs, experts, steps, frac, cfg, rng, train_cfg.reward_scale)
             data.extend(new)
             t1 = time.perf_counter()
             logger.info("pretrain round=%d collected=%d episodes=%d success=%.3f learner_success=%.3f "

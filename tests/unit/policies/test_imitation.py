@@ -112,6 +112,34 @@ def test_collection_labels_with_the_expert_and_training_fits_it() -> None:
     np.testing.assert_allclose(ep[2].h0[3], st.vf[1][0, 0].numpy(), rtol=1e-5, atol=1e-4)
 
 
+def test_critic_targets_are_in_the_fine_tune_reward_units() -> None:
+    """The resume directory declares the fine-tune's ``reward_scale``; the critic must be fitted
+    to returns in those units, or PPO starts with a value head 1/scale off (seen: value loss
+    ~500 against a policy loss of ~0.007 on resuming the shipped clone)."""
+    import gymnasium as gym
+
+    import simulator  # noqa: F401
+    from policies.episode import make_policy
+
+    cfg = load_pretrain_config(None, ["seq_len=16"])
+    policy = build_policy(variant_spec("proposed"))
+
+    def returns(scale: float) -> np.ndarray:
+        envs = [gym.make("UAVNav-v0", scenario="empty", instance=None, split="train", max_steps=40)
+                for _ in range(2)]
+        try:
+            episodes, _ = collect(policy, envs, [make_policy("goal-shield") for _ in envs], 80, 1.0,
+                                  cfg, np.random.default_rng(3), reward_scale=scale)
+        finally:
+            for e in envs:
+                e.close()
+        return np.concatenate([c.ret for e in episodes for c in e])
+
+    raw, scaled = returns(1.0), returns(0.01)
+    assert np.abs(raw).max() > 0.1
+    np.testing.assert_allclose(scaled, 0.01 * raw, rtol=1e-5, atol=1e-7)
+
+
 @pytest.mark.slow
 def test_uav_pretrain_writes_a_runner_file_and_a_resume_dir(tmp_path: Path) -> None:
     out = tmp_path / "pt"
