@@ -201,7 +201,7 @@ class EvalCheckpointCallback(BaseCallback):
         if self.state.best_score is None or score > self.state.best_score:
             self.state.best_score = score
             self.state.best_steps = self.num_timesteps
-            export_actor(actor, self.cfg.resolved_export_path(), training_steps=self.num_timesteps,
+            export_actor(actor, self.cfg.resolved_export_path(self.run_dir), training_steps=self.num_timesteps,
                          evaluation=record, extra=meta)
             self.model.save(self.run_dir / "best.zip")
             logger.info("new best steps=%d success=%.3f", self.num_timesteps, summary.success_rate)

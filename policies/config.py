@@ -104,7 +104,8 @@ class TrainConfig(_Frozen):
     checkpoint_every_updates: int = Field(1, ge=1)
     keep_checkpoints: int = Field(3, ge=1, description="rolling checkpoints kept besides best")
     export_path: Path | None = Field(
-        None, description="safetensors path for the best policy; default policies/weights/<variant>")
+        None, description="safetensors path for the best policy; default <run dir>/best.safetensors "
+                          "(a run never replaces the shipped policies/weights/ unless told to here)")
     curriculum: CurriculumConfig = CurriculumConfig()
     evaluation: EvalConfig = EvalConfig()
 
@@ -126,8 +127,8 @@ class TrainConfig(_Frozen):
     def frame_stack(self) -> bool:
         return self.variant not in SINGLE_FRAME
 
-    def resolved_export_path(self) -> Path:
-        return self.export_path or WEIGHTS_DIR / f"{self.variant}.safetensors"
+    def resolved_export_path(self, run_dir: Path) -> Path:
+        return self.export_path or Path(run_dir) / "best.safetensors"
 
 
 def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:

@@ -14,8 +14,9 @@ A run directory holds ``config.json`` / ``config.toml`` (the resolved config),
 ``logs/`` (TensorBoard + CSV), ``checkpoints/`` (SB3 zips with model, optimizer and step
 count, plus ``*.state.json``), ``resume/`` (the same state as the newest checkpoint,
 pickle-free), ``best.zip``, ``latest.safetensors`` and ``evaluations.json``. The best actor
-so far is exported to ``policies/weights/<variant>`` (or ``export_path``) at every
-evaluation that improves on it.
+so far is exported to ``best.safetensors`` (+ ``.json``) in the run directory (or to
+``export_path``) at every evaluation that improves on it; shipping it is a deliberate copy
+to ``policies/weights/<variant>.*``, never a side effect of a run.
 
 Resuming: ``--resume`` takes an SB3 checkpoint zip or a resume directory
 (:mod:`policies.train_state`: ``policy.safetensors``, ``optimizer.safetensors``,

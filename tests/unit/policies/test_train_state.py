@@ -21,8 +21,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import policies.train_state as ts
 from companion.core.errors import ConfigError
 from companion.errors import PolicyLoadError
-from policies.config import TrainConfig, load_config, ppo_kwargs
+from policies.config import WEIGHTS_DIR, TrainConfig, load_config, ppo_kwargs
 from policies.model import algorithm_class, build_model, observation_space, variant_spec
+from policies.runner import PolicyRunner
 from policies.train import ScaleReward, adapt_resumed, main, make_vec_env
 from policies.train_state import (
     TrainState,
@@ -228,9 +229,13 @@ def test_sb3_zip_conversion_round_trips(saved: Any, tmp_path: Path) -> None:
 
 def test_uav_train_writes_resume_dir_and_resumes_from_it(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    sets = [*TINY, "total_timesteps=128", f"export_path=\"{tmp_path / 'w.safetensors'}\""]
+    sets = [*TINY, "total_timesteps=128"]  # no export_path: the best actor stays in the run
     flags = ["--no-progress", "--log-level", "WARNING"]
+    shipped = WEIGHTS_DIR / "proposed.safetensors"
+    before = shipped.stat().st_mtime_ns, shipped.read_bytes()
     assert main(["--out", str(run), *flags, *[a for s in sets for a in ("--set", s)]]) == 0
+    assert (shipped.stat().st_mtime_ns, shipped.read_bytes()) == before  # never replaced by a run
+    assert PolicyRunner.load(run / "best.safetensors").metadata["training_steps"] == 128
     meta = json.loads((run / "resume" / "train_state.json").read_text())
     assert meta["num_timesteps"] == 128 and meta["source"].endswith("ckpt_000000128.zip")
     assert len(meta["train_state"]["evaluations"]) == 1  # the final evaluation came first
