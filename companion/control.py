@@ -501,6 +501,8 @@ class Companion:
         self.phase = Phase.DONE
         link_stats = {"signature_rejects": int(getattr(self.link, "signature_rejects", 0)),
                       "unsigned_heartbeats": int(getattr(self.link, "unsigned_heartbeats", 0)),
+                      "foreign_datagrams": int(getattr(getattr(self.link, "udp_peer", None),
+                                                       "foreign_datagrams", 0)),
                       "signing": bool(getattr(self.link, "signing", False))}
         return FlightResult(outcome, reason, self._n_decisions, flight,
                             {**self.counters, **vars(self.lidar.stats), **link_stats})

@@ -25,6 +25,7 @@ from companion.core.signing import enable_signing, is_signature_reject
 from companion.errors import LinkError
 from companion.mavlink import mavlink2, mavutil
 from companion.tlog import TlogWriter
+from companion.udp_peer import UdpPeer
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +96,8 @@ class MavlinkLink:
         #: with signing on: autopilot-looking heartbeats that came unsigned (anyone can send one)
         self.unsigned_heartbeats = 0
         self.signing = signing_key is not None
+        #: on a listening UDP link: answer the autopilot's address only (companion/udp_peer.py)
+        self.udp_peer = UdpPeer.install_if_listening(self.conn)
         if signing_key is not None:
             enable_signing(self.conn.mav, signing_key, sign_outgoing=True)
         if tlog is not None:
@@ -185,6 +188,8 @@ class MavlinkLink:
                              msg.autopilot)
                 if (src_sys, src_comp) != (st.sysid, st.compid):
                     return
+                if self.udp_peer is not None:
+                    self.udp_peer.pin()
                 st.autopilot = msg.autopilot
                 st.heartbeat_time = now
                 st.custom_mode = int(msg.custom_mode)

@@ -26,27 +26,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from companion.core import frames
-from simulator.scenarios import resolve, sample_episode, sample_layout
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def goal_ned(scenario: str, instance: int, seed: int, split: str) -> list[float]:
-    cfg = resolve(scenario)
-    ep = sample_episode(cfg, sample_layout(cfg, instance, split), instance, seed, split)
-    return [float(v) for v in frames.enu_to_ned(ep.goal_enu_m)]
+from simulator.fly import episode_goal_ned, free_udp_port
 
 
 def run_pair(args: argparse.Namespace, lockstep: bool, workdir: Path) -> dict:
     mav_port, lidar_port = free_udp_port(), free_udp_port()
     tag = "lockstep" if lockstep else "realtime"
     outcome, report = workdir / f"{tag}_outcome.json", workdir / f"{tag}_responder.json"
-    goal = goal_ned(args.scenario, args.instance, args.episode_seed, "test")
+    goal = list(episode_goal_ned(args.scenario, args.instance, args.episode_seed, "test"))
     responder = subprocess.Popen(
         [sys.executable, "-m", "simulator.lockstep_responder", "--mode", "fly", "--goal-ned", *map(str, goal),
          "--lidar", f"127.0.0.1:{lidar_port}", "--mavlink", f"udpin:127.0.0.1:{mav_port}",

@@ -19,13 +19,9 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil
 
+from simulator.fly import free_udp_port as free_port
+
 BIN = Path(sys.executable).parent
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def spawn(name: str, *args: str, log: Path | None = None) -> subprocess.Popen:

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from companion.core.errors import ConfigError
 from companion.mavlink import mavlink2 as mav
+from simulator.fly import free_udp_port
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_commands import Outgoing
 from simulator.mavlink_io import LinkUrl, MavlinkLinks, new_parser, parse_datagram
@@ -76,12 +77,6 @@ def test_link_url_parsing() -> None:
             LinkUrl.parse(bad)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _recv(sock: socket.socket, timeout: float = 2.0) -> list:
     sock.settimeout(timeout)
     data, _ = sock.recvfrom(65535)
@@ -90,7 +85,7 @@ def _recv(sock: socket.socket, timeout: float = 2.0) -> list:
 
 
 def test_udpin_link_answers_each_sender_and_broadcasts_to_all() -> None:
-    port = _free_port()
+    port = free_udp_port()
     links = MavlinkLinks([("links.mavlink", f"udpin:127.0.0.1:{port}")], RejectLog(), time.monotonic)
     a, b = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
     try:
@@ -136,7 +131,7 @@ def test_udpout_link_sends_from_an_ephemeral_port_with_our_ids() -> None:
 
 
 def test_flood_is_read_in_bounded_batches() -> None:
-    port = _free_port()
+    port = free_udp_port()
     links = MavlinkLinks([("links.mavlink", f"udpin:127.0.0.1:{port}")], RejectLog(), time.monotonic)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
