@@ -35,6 +35,7 @@ which both formats restore.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import logging
 import sys
@@ -45,7 +46,7 @@ from typing import Any
 import gymnasium as gym
 import torch
 from stable_baselines3.common.callbacks import CallbackList
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import CSVOutputFormat, configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
@@ -116,6 +117,29 @@ class ScaleReward(VecEnvWrapper):
     def step_wait(self) -> Any:
         obs, rewards, dones, infos = self.venv.step_wait()
         return obs, rewards * self.scale, dones, infos
+
+
+class ResumableCSV(CSVOutputFormat):
+    """SB3's ``progress.csv`` writer, but a resumed run continues the file instead of
+    truncating it (SB3 opens it with ``"w+"``: resuming a run erased its curve). Rows logged
+    after ``resume_steps`` (past the checkpoint, by the run that was stopped) are dropped, so
+    the curve has each step once."""
+
+    def __init__(self, filename: str, resume_steps: int | None = None) -> None:
+        path = Path(filename)
+        rows: list[list[str]] = []
+        if resume_steps is not None and path.is_file() and path.stat().st_size:
+            with path.open(newline="") as f:
+                rows = list(csv.reader(f))
+        super().__init__(filename)  # truncates; the kept rows are written back below
+        if rows:
+            self.keys = rows[0]
+            col = self.keys.index("time/total_timesteps") if "time/total_timesteps" in self.keys else None
+            keep = [r for r in rows[1:] if col is None or not r[col] or float(r[col]) <= resume_steps]
+            w = csv.writer(self.file, lineterminator="\n")
+            w.writerow(self.keys)
+            w.writerows(keep)
+            self.file.flush()
 
 
 def make_vec_env(cfg: TrainConfig) -> VecEnv:
@@ -242,7 +266,10 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     else:
         model = build_model(spec, venv, seed=cfg.seed, **ppo_kwargs(cfg))
         state = TrainState()
-    model.set_logger(configure(str(run_dir / "logs"), ["tensorboard", "csv"]))
+    sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])
+    sb3_logger.output_formats.append(ResumableCSV(
+        str(run_dir / "logs" / "progress.csv"), model.num_timesteps if resume is not None else None))
+    model.set_logger(sb3_logger)
     stats = EpisodeStatsCallback()
     callbacks: list[Any] = [
         ThreadsCallback(cfg.rollout_threads, cfg.torch_threads),

@@ -3,6 +3,7 @@ TrainState exactly; training continues as if never interrupted; bad files are re
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import pickle
@@ -249,6 +250,10 @@ def test_uav_train_writes_resume_dir_and_resumes_from_it(tmp_path: Path) -> None
     assert meta["config"]["n_envs"] == 2  # the rest came from the saved config
     assert len(meta["train_state"]["evaluations"]) == 2  # history carried over
     assert (run / "checkpoints" / "ckpt_000000192.zip").is_file()
+    # the resumed run continued the training curve rather than truncating it (SB3 does)
+    with (run / "logs" / "progress.csv").open() as f:
+        steps = [int(float(r["time/total_timesteps"])) for r in csv.DictReader(f)]
+    assert steps == [64, 128, 192]
     assert main(["--resume", str(tmp_path / "nowhere"), *flags]) == 2
 
 
@@ -295,3 +300,18 @@ def test_scale_reward_scales_what_ppo_sees_only() -> None:
         _, rewards, _, _ = venv.step(np.zeros((2, 1), dtype=np.float32))
         assert np.allclose(rewards, 0.02)
     assert venv.envs[0].get_episode_rewards() == [] and venv.envs[0].rewards == [2.0, 2.0, 2.0]
+
+
+def test_resumed_progress_csv_drops_rows_logged_past_the_checkpoint(tmp_path: Path) -> None:
+    from policies.train import ResumableCSV
+
+    path = tmp_path / "progress.csv"
+    path.write_text("time/total_timesteps,train/loss\n64,1.0\n128,0.5\n192,0.25\n")  # died after 192
+    out = ResumableCSV(str(path), resume_steps=128)  # ... but its last checkpoint was 128
+    out.write({"time/total_timesteps": 192, "train/loss": 0.3, "rollout/success_rate": 0.9},
+              {k: () for k in ("time/total_timesteps", "train/loss", "rollout/success_rate")})
+    out.close()
+    rows = list(csv.DictReader(path.open()))
+    assert [(r["time/total_timesteps"], r["train/loss"]) for r in rows] == \
+        [("64", "1.0"), ("128", "0.5"), ("192", "0.3")]
+    assert rows[2]["rollout/success_rate"] == "0.9" and rows[0]["rollout/success_rate"] == ""
