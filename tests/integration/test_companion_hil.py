@@ -163,18 +163,37 @@ def test_hostile_lidar_stream_is_survived(tmp_path: Path) -> None:
 
 def test_an_ablation_flies_over_mavlink_as_it_does_in_process() -> None:
     """uav-eval --transport mavlink runs a learned variant through the real companion with its
-    own weights (no-shield also without the shield): the same episode, the same outcome."""
+    own weights and observation (no-stack: one LiDAR frame): the same episode, the same outcome.
+    (The HIL episode starts after a real takeoff, so its first state differs from the env's by
+    millimetres; a shielded policy absorbs that, the no-shield one can diverge from it, seen
+    under CPU load: it is checked for what it must show instead, below.)"""
     import io
 
     from policies.eval_cli import main
 
     out = io.StringIO()
-    rc = main(["--methods", "no-shield", "--transport", "inprocess,mavlink", "--scenarios", "a",
+    rc = main(["--methods", "no-stack", "--transport", "inprocess,mavlink", "--scenarios", "a",
                "--instances", "1", "--episodes", "1", "--workers", "1", "--no-progress", "--json", "-"], out=out)
     assert rc == 0
     text = out.getvalue()
     rows, _ = json.JSONDecoder().raw_decode(text[text.index("["):])  # the summary rows; text follows
     by = {r["transport"]: r for r in rows}
     assert set(by) == {"inprocess", "mavlink"}
-    assert by["inprocess"]["success_rate"] == by["mavlink"]["success_rate"]
+    assert by["inprocess"]["success_rate"] == by["mavlink"]["success_rate"] == 1.0
     assert by["inprocess"]["path_length_m"] == pytest.approx(by["mavlink"]["path_length_m"], abs=0.05)
+
+
+def test_the_no_shield_ablation_flies_over_mavlink_without_the_shield(tmp_path: Path) -> None:
+    """uav-eval's mavlink transport hands the no-shield weights to the companion with
+    --no-shield: every decision it logs is the policy's velocity, uncorrected."""
+    from policies.config import WEIGHTS_DIR
+    from policies.eval_cli import _companion_args
+
+    policy, weights, extra = _companion_args("no-shield", None)
+    assert weights == str(WEIGHTS_DIR / "no-shield.safetensors") and extra == ["--no-shield"]
+    out = fly("a", 0, 0, policy=policy, weights=weights, log_dir=tmp_path, extra_companion=extra)
+    assert out.sim["episode_started"] and out.sim["decisions"] > 100, out
+    rows = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
+    flown = [r for r in rows if r["watchdog"] == "ok"]
+    assert len(flown) > 100
+    assert all(r["shield_correction_m_s"] == 0.0 and r["shield_sectors"] == 0 for r in flown)
