@@ -25,7 +25,7 @@ AUX_NAMES = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per decision: a frozen dataclass costs ~2 us to build
 class Observation:
     """``lidar`` float32 (frames, layers, sectors) in [0, 1]; ``state`` float32 (15,)."""
 

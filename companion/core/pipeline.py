@@ -31,7 +31,7 @@ from companion.core.spec import (
 from companion.core.types import VehicleState, VelocityCommand
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per decision: a frozen dataclass costs ~2 us to build
 class DecisionInput:
     """What :meth:`DecisionCore.observe` derived, kept for the command and the reward."""
 

@@ -47,7 +47,7 @@ class LidarScan:
     geometry: LidarGeometry = LIDAR
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per decision: a frozen dataclass costs ~2 us to build
 class VelocityCommand:
     """A velocity setpoint in the heading frame plus the shield's bookkeeping.
 

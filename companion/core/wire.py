@@ -76,7 +76,7 @@ class LidarDecodeError(CompanionError):
     """A datagram that is not a valid LiDAR frame; the message says why."""
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # per decision: a frozen dataclass costs ~2 us to build
 class LidarFrame:
     """A decoded frame: ``ranges_m`` (layers, rays) float64; +inf where there was no
     return, NaN where the sensor flagged the ray invalid."""
