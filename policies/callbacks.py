@@ -204,6 +204,11 @@ class EvalCheckpointCallback(BaseCallback):
             export_actor(actor, self.cfg.resolved_export_path(self.run_dir), training_steps=self.num_timesteps,
                          evaluation=record, extra=meta)
             self.model.save(self.run_dir / "best.zip")
+            self.state.save(state_path(self.run_dir / "best.zip"))
+            # the best as a pickle-free resume directory too: what to commit next to its weights
+            # (policies/weights/<variant>-train) so a checkout continues from the shipped policy
+            save_train_state(self.model, self.state, self.cfg, self.run_dir / "best-resume",
+                             source=f"best of {self.run_dir} at {self.num_timesteps} steps")
             logger.info("new best steps=%d success=%.3f", self.num_timesteps, summary.success_rate)
         (self.run_dir / "evaluations.json").write_text(json.dumps(self.state.evaluations, indent=1))
         return summary

@@ -29,6 +29,7 @@ from policies.train import ScaleReward, adapt_resumed, main, make_vec_env
 from policies.train_state import (
     TrainState,
     load_train_state,
+    read_train_state_meta,
     save_train_state,
     state_path,
 )
@@ -237,6 +238,7 @@ def test_uav_train_writes_resume_dir_and_resumes_from_it(tmp_path: Path) -> None
     assert main(["--out", str(run), *flags, *[a for s in sets for a in ("--set", s)]]) == 0
     assert (shipped.stat().st_mtime_ns, shipped.read_bytes()) == before  # never replaced by a run
     assert PolicyRunner.load(run / "best.safetensors").metadata["training_steps"] == 128
+    assert read_train_state_meta(run / "best-resume")["num_timesteps"] == 128  # resumable best
     meta = json.loads((run / "resume" / "train_state.json").read_text())
     assert meta["num_timesteps"] == 128 and meta["source"].endswith("ckpt_000000128.zip")
     assert len(meta["train_state"]["evaluations"]) == 1  # the final evaluation came first
