@@ -39,31 +39,32 @@ log = logging.getLogger(__name__)
 Address = tuple[str, int]
 
 
+def _listening(conn) -> bool:
+    return isinstance(conn, mavutil.mavudp) and conn.udp_server
+
+
 class UdpPeer:
     """Installed on a listening ``mavutil.mavudp``; see the module doc."""
 
     def __init__(self, conn: mavutil.mavudp, silent_s: float = 3.0, max_peers: int = 16) -> None:
-        if not (isinstance(conn, mavutil.mavudp) and conn.udp_server):
+        if not _listening(conn):
             raise TypeError("UdpPeer needs a listening pymavlink UDP connection (udp:/udpin:)")
         self.conn = conn
         self.silent_s = float(silent_s)
         self.max_peers = int(max_peers)
-        #: address of the datagram the last returned message came from
+        #: address of the datagram now in the parser's buffer, so of the last message returned
         self.last_address: Address | None = None
         self.pinned: Address | None = None
         self._pinned_heard = -float("inf")
         self._peers: OrderedDict[Address, float] = OrderedDict()
         #: datagrams from other addresses dropped while the pinned autopilot was talking
         self.foreign_datagrams = 0
-        self._current: Address | None = None  # the datagram now in the parser's buffer
         conn.recv_msg = self.recv_msg
         conn.write = self.write
 
     @classmethod
     def install_if_listening(cls, conn, silent_s: float = 3.0) -> UdpPeer | None:
-        if isinstance(conn, mavutil.mavudp) and conn.udp_server:
-            return cls(conn, silent_s=silent_s)
-        return None
+        return cls(conn, silent_s=silent_s) if _listening(conn) else None
 
     # -- pin --------------------------------------------------------------------------
     def pin(self) -> None:
@@ -87,7 +88,6 @@ class UdpPeer:
         if mav.buf_len() > 0:  # frames left from the datagram already read come first
             m = mav.parse_char(b"")
             if m is not None:
-                self.last_address = self._current
                 conn.post_message(m)
                 return m
         data = self._read()
@@ -98,7 +98,6 @@ class UdpPeer:
             mav = conn.mav
         m = mav.parse_char(data)
         if m is not None:
-            self.last_address = self._current
             conn.post_message(m)
         return m
 
@@ -125,11 +124,11 @@ class UdpPeer:
                 self._peers.move_to_end(addr)
                 while len(self._peers) > self.max_peers:
                     self._peers.popitem(last=False)
-            if self._current is not None and self._current != addr and self.conn.mav.buf_len() > 0:
+            if self.last_address not in (None, addr) and self.conn.mav.buf_len() > 0:
                 # a partial frame from one sender must not be completed by another's bytes (a
                 # frame may span datagrams from one sender: serial-to-UDP bridges split anywhere)
                 self._drop_partial()
-            self._current = addr
+            self.last_address = addr
             return data
 
     def _drop_partial(self) -> None:
@@ -139,8 +138,7 @@ class UdpPeer:
         mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def write(self, buf) -> None:
-        targets = (self.pinned,) if self.pinned is not None else tuple(self._peers)
-        for addr in targets:
+        for addr in self.peers:
             with contextlib.suppress(OSError):  # as pymavlink: a send error drops the frame
                 self.conn.port.sendto(buf, addr)
 
