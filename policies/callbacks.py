@@ -120,7 +120,7 @@ class ThreadsCallback(BaseCallback):
 
 class EvalCheckpointCallback(BaseCallback):
     """After every update: checkpoint (SB3 zip and the pickle-free ``resume/``); every
-    ``evaluation.every_updates``: evaluate, export the latest actor to the run dir and, when
+    it is the best so far, to the export path and as the resume directory ``best-resume/``."""
     it is the best so far, to the export path."""
 
     def __init__(self, cfg: TrainConfig, run_dir: Path, state: TrainState) -> None:
@@ -203,10 +203,9 @@ class EvalCheckpointCallback(BaseCallback):
             self.state.best_steps = self.num_timesteps
             export_actor(actor, self.cfg.resolved_export_path(self.run_dir), training_steps=self.num_timesteps,
                          evaluation=record, extra=meta)
-            self.model.save(self.run_dir / "best.zip")
-            self.state.save(state_path(self.run_dir / "best.zip"))
-            # the best as a pickle-free resume directory too: what to commit next to its weights
-            # (policies/weights/<variant>-train) so a checkout continues from the shipped policy
+            # the best as a pickle-free resume directory (model, optimizer, steps, history): what
+            # to commit next to its weights (policies/weights/<variant>-train) so a checkout
+            # continues from the shipped policy; `--resume` takes it like any resume directory
             save_train_state(self.model, self.state, self.cfg, self.run_dir / "best-resume",
                              source=f"best of {self.run_dir} at {self.num_timesteps} steps")
             logger.info("new best steps=%d success=%.3f", self.num_timesteps, summary.success_rate)

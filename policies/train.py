@@ -13,7 +13,7 @@ Examples::
 A run directory holds ``config.json`` / ``config.toml`` (the resolved config),
 ``logs/`` (TensorBoard + CSV), ``checkpoints/`` (SB3 zips with model, optimizer and step
 count, plus ``*.state.json``), ``resume/`` (the same state as the newest checkpoint,
-pickle-free), ``best.zip`` and ``best-resume/`` (the best as a resume directory),
+pickle-free), ``best-resume/`` (the best so far, the same way),
 ``latest.safetensors`` and ``evaluations.json``. The best actor
 so far is exported to ``best.safetensors`` (+ ``.json``) in the run directory (or to
 ``export_path``) at every evaluation that improves on it; shipping it is a deliberate copy
