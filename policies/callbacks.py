@@ -120,8 +120,8 @@ class ThreadsCallback(BaseCallback):
 
 class EvalCheckpointCallback(BaseCallback):
     """After every update: checkpoint (SB3 zip and the pickle-free ``resume/``); every
+    ``evaluation.every_updates``: evaluate, export the latest actor to the run dir and, when
     it is the best so far, to the export path and as the resume directory ``best-resume/``."""
-    it is the best so far, to the export path."""
 
     def __init__(self, cfg: TrainConfig, run_dir: Path, state: TrainState) -> None:
         super().__init__()
