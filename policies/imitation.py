@@ -41,6 +41,11 @@ Every network variant goes through it: the feedforward ones (``no-lstm``, and ``
 single-frame baseline) train on the same chunks step by step, with no state to carry, so
 an ablation differs from the shipped policy in its network only, not in its training.
 
+Any exported actor becomes a PPO warm start the same way: ``init_actor`` loads it (the
+critic starts fresh) and ``fit = "critic"`` freezes the actor path, so the rounds — flown by
+that actor, with the action noise PPO will explore with — only fit the critic to its returns
+(``policies/configs/critic-fit.toml``; how the ablations and the PPO baseline were fine-tuned).
+
 Writes to ``--out`` (default ``runs/pretrain``): ``resume/`` (a train-state directory whose
 config is the PPO fine-tuning config: continue with ``uav-train --resume <out>/resume``),
 ``pretrain.safetensors`` (+ ``.json``, the actor, loadable by ``policies.runner``),
@@ -77,12 +82,14 @@ from companion.core import action as action_mod
 from companion.core.errors import ConfigError
 from companion.core.shield import Shield
 from companion.core.spec import ACTION
+from companion.errors import PolicyLoadError
 from policies.config import TrainConfig, apply_overrides, load_config
 from policies.evaluation import episode_set, evaluate
 from policies.export import export_actor
-from policies.model import actor_from_policy, build_model, variant_spec
-from policies.network import Variant
+from policies.model import actor_from_policy, build_model, load_actor_into_policy, variant_spec
+from policies.network import SB3_ACTOR_PREFIXES, Variant
 from policies.rollout import Policy
+from policies.runner import PolicyRunner
 from policies.train_state import TrainState, load_policy_weights, save_train_state
 
 logger = logging.getLogger(__name__)
@@ -130,6 +137,14 @@ class PretrainConfig(BaseModel):
     init_from: Path | None = Field(
         None, description="start from this train-state directory's policy (e.g. an earlier uav-pretrain's "
                           "resume/) instead of a fresh network; state_init_gain is then not applied")
+    init_actor: Path | None = Field(
+        None, description="start the actor from this exported policy (.safetensors + .json, e.g. "
+                          "policies/weights/no-stack.safetensors) and the critic from scratch; with "
+                          "fit = \"critic\" this turns any shipped actor into a PPO warm start")
+    fit: Literal["actor-critic", "critic"] = Field(
+        "actor-critic", description="what the rounds train: the actor (on the expert's labels) and the "
+                                    "critic, or only the critic (the actor path, shared encoder "
+                                    "included, frozen: its exported weights come out unchanged)")
     validation: bool = Field(True, description="fly the uav-train validation set after each round")
     fresh_data: tuple[bool, ...] = Field(
         (), description="per round: drop the data of the rounds before it (default: keep all, as DAgger "
@@ -147,6 +162,8 @@ class PretrainConfig(BaseModel):
             raise ValueError("expert_fraction entries must lie in [0, 1]")
         if self.fresh_data and len(self.fresh_data) != n:
             raise ValueError("fresh_data needs one entry per round (or none)")
+        if self.init_from is not None and self.init_actor is not None:
+            raise ValueError("init_from and init_actor both set: start from one of them")
         return self
 
 
@@ -470,6 +487,19 @@ def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: Pre
     return stats
 
 
+def freeze_actor(policy: Any) -> int:
+    """``requires_grad = False`` on the actor path (:data:`SB3_ACTOR_PREFIXES`: the shared
+    extractor, the actor LSTM, the pi head, action_net, log_std); returns how many tensors.
+    The actor loss is still computed and logged, it just moves nothing."""
+    prefixes = tuple(SB3_ACTOR_PREFIXES.values())
+    n = 0
+    for name, p in policy.named_parameters():
+        if name.startswith(prefixes):
+            p.requires_grad_(False)
+            n += 1
+    return n
+
+
 def scale_state_inputs(policy: Any, gain: float) -> None:
     """Multiply the initial weights from the state vector into the extractor's first fused
     layer by ``gain``: an initialisation choice, the network is unchanged."""
@@ -504,8 +534,14 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
     if cfg.init_from is not None:
         load_policy_weights(policy, cfg.init_from, cfg.variant)
         logger.info("pretrain init_from=%s", cfg.init_from)
+    elif cfg.init_actor is not None:
+        load_actor_into_policy(policy, PolicyRunner.load(cfg.init_actor, expected_variant=cfg.variant).actor)
+        logger.info("pretrain init_actor=%s", cfg.init_actor)
     else:
         scale_state_inputs(policy, cfg.state_init_gain)
+    if cfg.fit == "critic":
+        frozen = freeze_actor(policy)
+        logger.info("pretrain fit=critic: %d actor-path tensors frozen", frozen)
     experts = [_expert(cfg.expert, through_shield=not train_cfg.shield) for _ in envs]
     if not train_cfg.shield:
         logger.info("pretrain variant=%s flies without the shield: labels are %s", cfg.variant, experts[0].name)
@@ -528,8 +564,9 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
             record: dict[str, Any] = {"round": k, "expert_fraction": frac, "collected": vars(cstats),
                                       "dataset_steps": int(sum(len(c) for e in data for c in e)),
                                       "losses": losses, "collect_s": t1 - t0, "train_s": t2 - t1}
-            with torch.no_grad():
-                policy.log_std.fill_(cfg.init_log_std)
+            if cfg.fit == "actor-critic":
+                with torch.no_grad():
+                    policy.log_std.fill_(cfg.init_log_std)
             actor = actor_from_policy(policy, spec)
             if cfg.validation:
                 summary = evaluate(actor, episode_set(train_cfg.evaluation), shield=train_cfg.shield,
@@ -567,7 +604,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = load_pretrain_config(args.config, args.overrides)
         train_cfg = finetune_config(cfg, args.train_config)
         rounds = pretrain(cfg, args.out, train_cfg)
-    except ConfigError as exc:
+    except (ConfigError, PolicyLoadError) as exc:
         print(f"uav-pretrain: {exc}", file=sys.stderr)
         return 2
     last = rounds[-1] if rounds else {}

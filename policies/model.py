@@ -23,6 +23,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from companion.core.spec import LIDAR, OBSERVATION
+from companion.errors import PolicyLoadError
 from policies.network import (
     SB3_ACTOR_PREFIXES,
     ActorNet,
@@ -134,6 +135,26 @@ def actor_state_dict(policy: torch.nn.Module) -> dict[str, torch.Tensor]:
             if key == theirs or (theirs.endswith(".") and key.startswith(theirs)):
                 out[ours + key[len(theirs):]] = value.detach().cpu().contiguous().clone()
     return out
+
+
+def load_actor_into_policy(policy: torch.nn.Module, actor: ActorNet) -> None:
+    """Copy ``actor``'s weights onto the SB3 policy's actor path (the inverse of
+    :func:`actor_state_dict`); the critic's LSTM and heads are left as they are. Raises
+    PolicyLoadError if the two networks differ in any actor tensor's name or shape."""
+    theirs: dict[str, torch.Tensor] = {}
+    for key, value in actor.state_dict().items():
+        for ours, prefix in SB3_ACTOR_PREFIXES.items():
+            if key == ours or (ours.endswith(".") and key.startswith(ours)):
+                theirs[prefix + key[len(ours):]] = value
+                break
+    try:
+        _, unexpected = policy.load_state_dict(theirs, strict=False)
+    except RuntimeError as exc:  # a shape mismatch
+        raise PolicyLoadError(f"actor does not fit the policy: {exc}") from exc
+    loaded = actor_state_dict(policy)
+    if unexpected or loaded.keys() != actor.state_dict().keys():
+        raise PolicyLoadError(f"actor does not fit the policy: unexpected {unexpected}, "
+                              f"missing {sorted(loaded.keys() - actor.state_dict().keys())}")
 
 
 def actor_from_policy(policy: torch.nn.Module, spec: NetworkSpec) -> ActorNet:

@@ -306,3 +306,69 @@ def test_prev_action_noise_perturbs_only_the_observed_previous_action(monkeypatc
         np.testing.assert_array_equal(b["target"].numpy(), 0.25)
     assert not np.array_equal(seen[0]["state"].numpy(), seen[1]["state"].numpy())  # fresh each epoch
     np.testing.assert_array_equal(chunks[0].state, state)  # the stored data is untouched
+
+
+@pytest.mark.parametrize("variant", ["proposed", "ppo"])
+def test_an_exported_actor_loads_onto_the_policy_and_leaves_the_critic(variant: str) -> None:
+    from companion.errors import PolicyLoadError
+    from policies.model import actor_from_policy, actor_state_dict, load_actor_into_policy
+
+    spec = variant_spec(variant)
+    torch.manual_seed(0)
+    actor = actor_from_policy(build_policy(spec), spec)
+    torch.manual_seed(1)
+    target = build_policy(spec)
+    critic_before = {k: v.clone() for k, v in target.state_dict().items() if "value" in k}
+    load_actor_into_policy(target, actor)
+    got = actor_state_dict(target)
+    assert got.keys() == actor.state_dict().keys()
+    for k, v in actor.state_dict().items():
+        assert torch.equal(got[k], v), k
+    for k, v in critic_before.items():
+        assert torch.equal(target.state_dict()[k], v), k
+    other = "no-stack" if variant == "proposed" else "no-lstm"  # one LiDAR frame vs two
+    with pytest.raises(PolicyLoadError, match="does not fit"):
+        load_actor_into_policy(build_policy(variant_spec(other)), actor)
+
+
+def test_init_actor_and_init_from_together_are_refused() -> None:
+    with pytest.raises(ConfigError, match="init_from and init_actor"):
+        load_pretrain_config(None, ['init_from="a"', 'init_actor="b.safetensors"'])
+
+
+@pytest.mark.slow
+def test_critic_fit_keeps_the_actor_and_trains_only_the_critic(tmp_path: Path) -> None:
+    """``fit = "critic"`` from an exported actor: the exported weights come back bit for bit,
+    the resume dir carries that actor, and the critic moved."""
+    from safetensors.torch import load_file
+
+    from policies.export import export_actor
+    from policies.model import actor_from_policy
+    from policies.train_state import _policy_state_dict
+
+    spec = variant_spec("no-lstm")
+    torch.manual_seed(3)
+    src = tmp_path / "src.safetensors"
+    export_actor(actor_from_policy(build_policy(spec), spec), src)
+    runs = {}
+    for epochs in (0, 2):
+        out = tmp_path / f"cf{epochs}"
+        assert main(["--config", "policies/configs/critic-fit.toml", "--out", str(out), "--log-level", "WARNING",
+                     "--set", 'variant="no-lstm"', "--set", f'init_actor="{src}"',
+                     "--set", "steps_per_round=[96]", "--set", f"epochs_per_round=[{epochs}]",
+                     "--set", "n_envs=2", "--set", "seq_len=16", "--set", "validation=false",
+                     "--set", "torch_threads=1"]) == 0
+        exported = load_file(str(out / "pretrain.safetensors"))
+        for k, v in load_file(str(src)).items():
+            assert torch.equal(exported[k], v), k
+        runs[epochs] = _policy_state_dict(out / "resume", read_train_state_meta(out / "resume"))
+    assert torch.equal(runs[0]["action_net.weight"], runs[2]["action_net.weight"])
+    assert torch.equal(runs[0]["features_extractor.mlp.0.weight"], runs[2]["features_extractor.mlp.0.weight"])
+    assert not torch.equal(runs[0]["value_net.weight"], runs[2]["value_net.weight"])
+
+
+def test_a_missing_init_actor_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["--out", str(tmp_path / "x"), "--set", f'init_actor="{tmp_path / "none.safetensors"}"',
+               "--set", "validation=false"])
+    assert rc == 2
+    assert "policy weights missing" in capsys.readouterr().err
