@@ -24,6 +24,7 @@ from companion.core.obstacle_distance import ObstacleDistance
 from companion.core.signing import enable_signing, is_signature_reject
 from companion.errors import LinkError
 from companion.mavlink import mavlink2, mavutil
+from companion.setpoint_wire import SetpointPacker
 from companion.tlog import TlogWriter
 from companion.udp_peer import UdpPeer
 
@@ -102,6 +103,7 @@ class MavlinkLink:
             enable_signing(self.conn.mav, signing_key, sign_outgoing=True)
         if tlog is not None:
             self.conn.mav.set_send_callback(self._on_send)
+        self._setpoints = SetpointPacker(self.conn)
 
     # -- lifecycle ------------------------------------------------------------------
     def start(self) -> None:
@@ -315,13 +317,23 @@ class MavlinkLink:
                         what="land", **kw)
 
     def send_velocity(self, velocity_ned_m_s: np.ndarray, yaw_ned_rad: float, time_boot_ms: int) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED, LOCAL_NED frame, velocity + yaw (type_mask 0x9C7)."""
+        """SET_POSITION_TARGET_LOCAL_NED, LOCAL_NED frame, velocity + yaw (type_mask 0x9C7):
+        packed by :class:`SetpointPacker` (pymavlink's bytes, a fifth of its time), through
+        pymavlink when signing."""
         st = self.state
         vn, ve, vd = (float(v) for v in velocity_ned_m_s)
-        self._send(self.conn.mav.set_position_target_local_ned_send, int(time_boot_ms) & 0xFFFFFFFF,
-                   st.sysid or 1, st.compid or 1, mavlink2.MAV_FRAME_LOCAL_NED,
-                   px4.TYPE_MASK_VELOCITY_YAW, 0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0,
-                   float(yaw_ned_rad), 0.0)
+        t_ms, target, comp = int(time_boot_ms) & 0xFFFFFFFF, st.sysid or 1, st.compid or 1
+        with self._lock:
+            frame = self._setpoints.pack(t_ms, target, comp, vn, ve, vd, float(yaw_ned_rad))
+            if frame is None:
+                self.conn.mav.set_position_target_local_ned_send(
+                    t_ms, target, comp, mavlink2.MAV_FRAME_LOCAL_NED, px4.TYPE_MASK_VELOCITY_YAW,
+                    0.0, 0.0, 0.0, vn, ve, vd, 0.0, 0.0, 0.0, float(yaw_ned_rad), 0.0)
+                return
+            self.conn.write(frame)
+            self._setpoints.sent(frame)
+            if self.tlog is not None:
+                self.tlog.write(frame)
 
     def send_obstacle_distance(self, od: ObstacleDistance, time_usec: int) -> None:
         """OBSTACLE_DISTANCE (330) with the extension fields (increment_f, angle_offset, frame)."""

@@ -13,6 +13,7 @@ import json
 import os
 import sys
 import time
+from types import SimpleNamespace
 from typing import TextIO
 
 import numpy as np
@@ -98,6 +99,7 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     from companion.core.lidar import fill_invalid
     from companion.core.pipeline import DecisionCore
     from companion.mavlink import mavlink2
+    from companion.setpoint_wire import SetpointPacker
     from policies.runner import PolicyRunner
 
     torch.set_num_threads(1)
@@ -111,7 +113,7 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     core = DecisionCore(frame_stack=runner.frames == 2)
     gc.collect()  # as the companion does once loaded (companion.cli)
     gc.freeze()
-    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+    packer = SetpointPacker(SimpleNamespace(mav=mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)))
     goal = recorded[-1][1].position_ned_m + 3.0
     stages = {k: np.empty(n) for k in ("decode", "observation", "policy", "shield", "encode", "total")}
     prev = None
@@ -128,9 +130,8 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
         _a, cmd = core.command(action)
         v = cmd.velocity_ned_m_s(frame.yaw_ned_rad)
         t4 = pc()
-        msg = mavlink2.MAVLink_set_position_target_local_ned_message(
-            frame.stamp_us // 1000, 1, 1, 1, 0x9C7, 0, 0, 0, *v.tolist(), 0, 0, 0, 0.0, 0.0)
-        msg.pack(mav)
+        vn, ve, vd = v.tolist()  # as MavlinkLink.send_velocity packs it
+        packer.pack((frame.stamp_us // 1000) & 0xFFFFFFFF, 1, 1, vn, ve, vd, frame.yaw_ned_rad)
         t5 = pc()
         prev = ranges
         j = i - 50
