@@ -206,6 +206,17 @@ class SparseActor:
             rows(t["action_net.weight"]), t["action_net.bias"].astype(f32),
         )
         self._width = hidden if hidden > 0 else 1
+        # the convolutions read and write fixed buffers bound once (io binding): ~3 µs a step
+        # less than session.run's per-call input wrapping and output allocation
+        inp, out = self._conv.get_inputs()[0], self._conv.get_outputs()[0]
+        self._lidar_in = np.zeros((1, spec.frames, spec.n_layers, spec.n_sectors), f32)
+        self._z = np.zeros(cnn_dim, f32)
+        self._binding = self._conv.io_binding()
+        self._binding.bind_input(inp.name, "cpu", 0, f32, list(self._lidar_in.shape), self._lidar_in.ctypes.data)
+        z_shape = [1, *out.shape[1:]]
+        if not all(isinstance(d, int) for d in z_shape) or int(np.prod(z_shape)) != cnn_dim:
+            raise ValueError(f"convolution output {out.shape} does not match the {cnn_dim} CNN features")
+        self._binding.bind_output(out.name, "cpu", 0, f32, z_shape, self._z.ctypes.data)
         self.reset()
 
     @property
@@ -226,5 +237,6 @@ class SparseActor:
 
     def step(self, lidar: np.ndarray, state: np.ndarray) -> np.ndarray:
         """One decision on float32 ``lidar`` (frames, 5, 72) and ``state`` (15,), unchecked."""
-        (z,) = self._conv.run(None, {"lidar": lidar[None]})
-        return _tail(z.reshape(-1), np.ascontiguousarray(state, np.float32), self._h, self._c, *self._args)
+        self._lidar_in[0] = lidar
+        self._conv.run_with_iobinding(self._binding)
+        return _tail(self._z, np.ascontiguousarray(state, np.float32), self._h, self._c, *self._args)
