@@ -140,7 +140,9 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
     # ablations since session 7); the ppo baseline's network the goal-shield controller
     teacher = "goal-shield" if variant == "ppo" else "cost-to-go"
     assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
-    if variant == "proposed":  # since session 8: the clone fine-tuned by RecurrentPPO
+    # fine-tuned by (Recurrent)PPO from that clone: the proposed policy since session 8, the
+    # others since session 9 (critic refitted by uav-pretrain fit=critic, then uav-train)
+    if variant in ("proposed", "ppo"):
         assert policy.metadata["training"]["ppo_steps"] == policy.metadata["training_steps"] > 0
 
 
