@@ -142,7 +142,7 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
     assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
     # fine-tuned by (Recurrent)PPO from that clone: the proposed policy since session 8, the
     # others since session 9 (critic refitted by uav-pretrain fit=critic, then uav-train)
-    if variant in ("proposed", "ppo", "no-stack"):
+    if variant in ("proposed", "ppo", "no-stack", "no-lstm"):
         assert policy.metadata["training"]["ppo_steps"] == policy.metadata["training_steps"] > 0
 
 
