@@ -140,10 +140,9 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
     # ablations since session 7); the ppo baseline's network the goal-shield controller
     teacher = "goal-shield" if variant == "ppo" else "cost-to-go"
     assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
-    # fine-tuned by (Recurrent)PPO from that clone: the proposed policy since session 8, the
-    # others since session 9 (critic refitted by uav-pretrain fit=critic, then uav-train)
-    if variant in ("proposed", "ppo", "no-stack", "no-lstm"):
-        assert policy.metadata["training"]["ppo_steps"] == policy.metadata["training_steps"] > 0
+    # each fine-tuned by (Recurrent)PPO from that clone: the proposed policy since session 8,
+    # the others since session 9 (critic refitted by uav-pretrain fit=critic, then uav-train)
+    assert policy.metadata["training"]["ppo_steps"] == policy.metadata["training_steps"] > 0
 
 
 def test_mavlink_transport_flies_the_variants_as_the_companion_runs_them(
