@@ -11,8 +11,8 @@ steps, config and every validation of the run, and the commands that reproduce i
         --command "uav-pretrain --config policies/configs/critic-fit.toml ..." \\
         --command "uav-train --config policies/configs/finetune.toml ..."
 
-The actor file's SHA-256 is checked against the run's metadata before anything is written,
-and the result is loaded back through :class:`~policies.runner.PolicyRunner`.
+The run's actor is loaded through :class:`~policies.runner.PolicyRunner` (its SHA-256, network
+and observation version checked) before anything is written, and the shipped file after.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from typing import Any
 
 from companion.errors import PolicyLoadError
 from policies.config import WEIGHTS_DIR
-from policies.export import metadata_path, sha256_file
+from policies.export import metadata_path
 from policies.runner import PolicyRunner, read_metadata
 
 
@@ -38,12 +38,9 @@ def _read_json(path: Path, what: str) -> Any:
         raise PolicyLoadError(f"cannot read {what} {path}: {exc}") from exc
 
 
-def shipped_metadata(run: Path, replaced: dict[str, Any] | None, warm_start: Path | None,
-                     commands: list[str], method: str) -> dict[str, Any]:
-    """The metadata of ``run``'s best actor as a shipped file (see module doc)."""
-    best = read_metadata(run / "best.safetensors")
-    if sha256_file(run / "best.safetensors") != best.get("sha256"):
-        raise PolicyLoadError(f"{run / 'best.safetensors'} does not match its SHA-256")
+def shipped_metadata(best: dict[str, Any], run: Path, replaced: dict[str, Any] | None,
+                     warm_start: Path | None, commands: list[str], method: str) -> dict[str, Any]:
+    """``best`` (the metadata of ``run``'s best actor) as a shipped file's (see module doc)."""
     evaluations = _read_json(run / "evaluations.json", "the run's validations")
     meta = {k: v for k, v in best.items() if k not in ("config", "run_dir")}
     training: dict[str, Any] = {"method": method, "commands": commands}
@@ -74,17 +71,25 @@ def shipped_metadata(run: Path, replaced: dict[str, Any] | None, warm_start: Pat
     return meta
 
 
-def ship(run: Path, to: Path, warm_start: Path | None, commands: list[str], method: str) -> dict[str, Any]:
+def ship(run: Path, to: Path | None, warm_start: Path | None, commands: list[str],
+         method: str) -> tuple[Path, dict[str, Any]]:
+    """Ship ``run``'s best actor to ``to`` (default: the shipped file of its variant); returns
+    the path and the metadata written."""
+    source = run / "best.safetensors"
+    best = PolicyRunner.load(source).metadata  # SHA-256, network and observation version checked
+    if best.get("sha256") is None:
+        raise PolicyLoadError(f"{source} has no SHA-256 in its metadata")
+    to = to or WEIGHTS_DIR / f"{best['variant']}.safetensors"
     replaced = read_metadata(to) if to.exists() else None
-    meta = shipped_metadata(run, replaced, warm_start, commands, method)
+    meta = shipped_metadata(best, run, replaced, warm_start, commands, method)
     to.parent.mkdir(parents=True, exist_ok=True)
     tmp, meta_tmp = to.with_name(to.name + ".tmp"), metadata_path(to).with_name(metadata_path(to).name + ".tmp")
-    shutil.copyfile(run / "best.safetensors", tmp)
+    shutil.copyfile(source, tmp)
     meta_tmp.write_text(json.dumps(meta, indent=2) + "\n")
     tmp.replace(to)
     meta_tmp.replace(metadata_path(to))
     PolicyRunner.load(to, expected_variant=meta["variant"])  # what every consumer will do
-    return meta
+    return to, meta
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,9 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                                         "loop (uav-train); best of the run by the validation set")
     args = p.parse_args(argv)
     try:
-        variant = read_metadata(args.run / "best.safetensors").get("variant")
-        to = args.to or WEIGHTS_DIR / f"{variant}.safetensors"
-        meta = ship(args.run, to, args.warm_start, args.commands, args.method)
+        to, meta = ship(args.run, args.to, args.warm_start, args.commands, args.method)
     except PolicyLoadError as exc:
         print(f"uav-ship: {exc}", file=sys.stderr)
         return 2
