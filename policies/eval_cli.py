@@ -45,9 +45,13 @@ class Row:
     decision_ms: float
 
 
-#: seed chunks per worker and (method, scenario, instance): small chunks keep both workers busy
-#: to the end (episodes differ in length); with the cache below a chunk costs no set-up
-CHUNKS_PER_WORKER = 8
+#: guided self-scheduling: each chunk takes 1/(CHUNK_SHARE × workers) of the episodes still
+#: unplanned, so chunks start large and shrink to single episodes at the end, where a long last
+#: chunk would leave the other worker idle (episodes differ in length); with the cache below a
+#: chunk costs no set-up
+CHUNK_SHARE = 4
+#: and at most this many episodes, so the progress bar and its ETA move every few seconds
+MAX_CHUNK = 50
 
 #: per worker process: policies by (method, weights) and envs by their arguments, built once
 #: and reused by every chunk the worker runs (each episode resets both from its seeds, so a
@@ -123,6 +127,27 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
                         float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)),
                         -1, float(np.median(lat)) if lat else float("nan")))
     return rows
+
+
+def plan_calls(transports: list[str], methods: list[str], scenarios: list[str], instances: int, episodes: int,
+               workers: int, weights: str | None = None, perturb: dict | None = None,
+               backend: str = DEFAULT_BACKEND) -> list[tuple]:
+    """The chunk calls of one evaluation, in order: ``(fn, method, scenario, instance, seeds,
+    weights, perturb, backend)`` covering seeds 0..episodes-1 of every transport × method ×
+    scenario × instance, sized by guided self-scheduling (``CHUNK_SHARE``, ``MAX_CHUNK``); a chunk never spans
+    two of those groups. Which worker runs a chunk does not change its rows."""
+    groups = [(t, m, sc, i) for t in transports for m in methods for sc in scenarios for i in range(instances)]
+    remaining = len(groups) * episodes
+    calls = []
+    for t, m, sc, i in groups:
+        seed = 0
+        while seed < episodes:
+            size = min(episodes - seed, MAX_CHUNK, max(1, -(-remaining // (CHUNK_SHARE * max(1, workers)))))
+            calls.append((_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, sc, i,
+                          list(range(seed, seed + size)), weights, perturb or {}, backend))
+            seed += size
+            remaining -= size
+    return calls
 
 
 def _pool_map(calls: list[tuple], workers: int):
@@ -317,7 +342,8 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
                     help="also write success bars and one trajectory comparison per scenario (PNG)")
     ap.add_argument("--from-csv", type=Path, action="append", metavar="CSV",
                     help="summarise (and McNemar-compare) episodes.csv files of earlier runs instead of flying; "
-                         "repeatable")
+                         "repeatable; --out then gets summary.json (naming the inputs) and summary.md, not a "
+                         "copy of the episodes")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -359,10 +385,8 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     except Exception as exc:  # pydantic names the bad value
         print(f"uav-eval: bad perturbation: {exc}", file=sys.stderr)
         return 2
-    seeds = list(range(args.episodes))
-    jobs = [(t, m, s, i, chunk) for t in transports for m in methods for s in scenarios
-            for i in range(args.instances) for chunk in np.array_split(seeds, max(1, args.workers) * CHUNKS_PER_WORKER)
-            if len(chunk)]
+    calls = plan_calls(transports, methods, scenarios, args.instances, args.episodes, args.workers,
+                       args.weights, perturb, args.backend)
     rows: list[Row] = []
     if args.from_csv:
         try:
@@ -370,15 +394,12 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
         except (OSError, KeyError, ValueError) as exc:
             print(f"uav-eval: --from-csv: {exc}", file=sys.stderr)
             return 2
-        jobs = []
+        calls = []
         methods = sorted({r.method for r in rows})
         scenarios = sorted({r.scenario for r in rows})
     from tqdm import tqdm
 
-    bar = tqdm(total=len(jobs) and sum(len(j[4]) for j in jobs), unit="ep", disable=args.no_progress,
-               file=sys.stderr)
-    calls = [(_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, sc, i, [int(x) for x in chunk],
-              args.weights, perturb, args.backend) for t, m, sc, i, chunk in jobs]
+    bar = tqdm(total=sum(len(c[4]) for c in calls), unit="ep", disable=args.no_progress, file=sys.stderr)
     try:
         for part in (_ray_map(calls, args.ray, args.workers) if args.ray else _pool_map(calls, args.workers)):
             rows += part
@@ -406,15 +427,17 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
               file=out)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        with open(args.out / "episodes.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()) if rows else ["method"])
-            w.writeheader()
-            for r in rows:
-                w.writerow(asdict(r))
+        if not args.from_csv:  # a merge's episodes are its input files: summarise, do not copy them
+            with open(args.out / "episodes.csv", "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()) if rows else ["method"])
+                w.writeheader()
+                for r in rows:
+                    w.writerow(asdict(r))
         (args.out / "summary.md").write_text(markdown_table(summary))
+        sources = {"from_csv": [str(p) for p in args.from_csv]} if args.from_csv else {}
         (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree,
-                                                                "mcnemar": tests, "condition": condition},
-                                                               indent=2))
+                                                                "mcnemar": tests, "condition": condition,
+                                                                **sources}, indent=2))
     if args.figures:
         _figures(args.figures, summary, methods, scenarios, args.weights, out)
     if args.json:
