@@ -3,6 +3,7 @@
     uav-bench env --scenario c --json -        env steps/s with a random policy, one core
     uav-bench latency --json -                 per-decision companion pipeline, one thread
     uav-bench latency --backend auto --json -  the same with the fastest agreeing actor backend
+    uav-bench scaling --workers 2 --json -     uav-eval throughput, 1 worker against N, alternated
 """
 
 from __future__ import annotations
@@ -153,6 +154,84 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     }
 
 
+def _timed_chunk(fn, *args) -> tuple[int, float, float, list]:
+    """Run one evaluation chunk in a pool worker: (pid, start, end, rows), wall-clock times."""
+    t0 = time.time()
+    rows = fn(*args)
+    return os.getpid(), t0, time.time(), rows
+
+
+def _one_pool_run(calls: list[tuple], workers: int) -> tuple[dict, list]:
+    from policies.eval_cli import _pool_map
+
+    t0 = time.time()
+    chunks = list(_pool_map([(_timed_chunk, *c) for c in calls], workers))
+    wall = time.time() - t0
+    by_pid: dict[int, list[tuple[float, float]]] = {}
+    rows = []
+    for pid, start, end, part in chunks:
+        by_pid.setdefault(pid, []).append((start, end))
+        rows += part
+    busy = sum(end - start for spans in by_pid.values() for start, end in spans)
+    return {
+        "workers": workers,
+        "wall_s": wall,
+        "episodes_per_s": len(rows) / wall,
+        # the pool's own cost: forking, each worker's first policy/env build is inside its first chunk
+        "first_chunk_start_s": min(s for spans in by_pid.values() for s, _ in spans) - t0,
+        "last_worker_idle_s": max(e for spans in by_pid.values() for _, e in spans)
+        - min(max(e for _, e in spans) for spans in by_pid.values()),
+        "busy_s_per_episode": busy / len(rows),
+        "processes": len(by_pid),
+    }, rows
+
+
+def bench_scaling(methods: list[str], scenarios: list[str], instances: int, episodes: int, workers: int,
+                  rounds: int, weights: str | None = None, backend: str = DEFAULT_BACKEND) -> dict:
+    """``uav-eval``'s in-process episodes on a fresh process pool of 1 worker and of ``workers``,
+    alternated (1, N, N, 1, 1, N, ...: this VM's speed drifts by minutes, so each pair is
+    measured side by side); the speed-up of a round is its 1-worker wall over its N-worker wall.
+    The episodes of every run must be identical apart from their timing column."""
+    from policies.episode import make_policy
+    from policies.eval_cli import plan_calls
+
+    for m in methods:  # load once here: a bad name fails now, and the forked workers inherit the imports
+        make_policy(m, weights, backend)
+    plan = {w: plan_calls(["inprocess"], methods, scenarios, instances, episodes, w, weights, None, backend)
+            for w in (1, workers)}
+    runs, speedups, reference = [], [], None
+    identical = True
+    for r in range(rounds):
+        order = (1, workers) if r % 2 == 0 else (workers, 1)
+        walls = {}
+        for w in order:
+            run, rows = _one_pool_run(plan[w], w)
+            run["round"] = r
+            runs.append(run)
+            walls[w] = run["wall_s"]
+            key = sorted((x.method, x.scenario, x.instance, x.seed, x.outcome, round(x.path_length_m, 9), x.steps,
+                          x.shield_activations) for x in rows)
+            reference = reference or key
+            identical &= key == reference
+        speedups.append(walls[1] / walls[workers])
+    one = [x for x in runs if x["workers"] == 1]
+    many = [x for x in runs if x["workers"] == workers]
+    return {
+        "workers": workers,
+        "episodes": len(reference or []),
+        "rounds": rounds,
+        "speedup_median": float(np.median(speedups)),
+        "speedups": speedups,
+        # the same ratio from the time the workers spent inside chunks: what the hardware gave,
+        # without the pool's start-up and the last chunk's wait
+        "compute_speedup": workers * float(np.median([x["busy_s_per_episode"] for x in one]))
+        / float(np.median([x["busy_s_per_episode"] for x in many])),
+        "identical_episodes": bool(identical),
+        "runs": runs,
+        "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+    }
+
+
 def _emit(result: dict, json_path: str | None, out: TextIO) -> None:
     if json_path == "-":
         print(json.dumps(result, indent=2), file=out)
@@ -165,6 +244,24 @@ def _emit(result: dict, json_path: str | None, out: TextIO) -> None:
             print(f"{k:26s} {v:10.3f}", file=out)
         else:
             print(f"{k:26s} {v!s:>10s}", file=out)
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(result, f, indent=2)
+
+
+def _emit_scaling(result: dict, json_path: str | None, out: TextIO) -> None:
+    if json_path == "-":
+        print(json.dumps(result, indent=2), file=out)
+        return
+    print(f"{'round':>5s} {'workers':>7s} {'wall s':>8s} {'ep/s':>7s} {'busy ms/ep':>10s} {'start s':>7s} "
+          f"{'tail s':>6s}", file=out)
+    for r in result["runs"]:
+        print(f"{r['round']:5d} {r['workers']:7d} {r['wall_s']:8.2f} {r['episodes_per_s']:7.2f} "
+              f"{1e3 * r['busy_s_per_episode']:10.1f} {r['first_chunk_start_s']:7.2f} {r['last_worker_idle_s']:6.2f}",
+              file=out)
+    print(f"speed-up, {result['workers']} workers over 1: median {result['speedup_median']:.3f} "
+          f"(rounds {', '.join(f'{x:.3f}' for x in result['speedups'])}); compute {result['compute_speedup']:.3f}; "
+          f"{result['episodes']} episodes, identical: {result['identical_episodes']}", file=out)
     if json_path:
         with open(json_path, "w") as f:
             json.dump(result, f, indent=2)
@@ -192,7 +289,33 @@ def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
     lat.add_argument("--seed", type=int, default=0)
     lat.add_argument("--no-pin", action="store_true")
     lat.add_argument("--json", metavar="PATH")
+    sc = sub.add_parser("scaling", help="uav-eval throughput with 1 worker against N, alternated rounds")
+    sc.add_argument("--methods", default="proposed")
+    sc.add_argument("--scenarios", default="a")
+    sc.add_argument("--instances", type=int, default=1)
+    sc.add_argument("--episodes", type=int, default=150, help="episodes per instance")
+    sc.add_argument("--workers", type=int, default=2)
+    sc.add_argument("--rounds", type=int, default=4, help="1-worker / N-worker pairs, order alternated")
+    sc.add_argument("--weights", default=None)
+    sc.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
+    sc.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
+    if args.what == "scaling":
+        if args.workers < 2 or args.rounds < 1 or args.episodes < 1 or args.instances < 1:
+            print("uav-bench scaling: --workers must be >= 2; --rounds, --episodes, --instances >= 1",
+                  file=sys.stderr)
+            return 2
+        from companion.core.errors import CompanionError
+
+        try:
+            result = bench_scaling([m.strip() for m in args.methods.split(",") if m.strip()],
+                                   [s.strip() for s in args.scenarios.split(",") if s.strip()], args.instances,
+                                   args.episodes, args.workers, args.rounds, args.weights, args.backend)
+        except CompanionError as exc:
+            print(f"uav-bench scaling: {exc}", file=sys.stderr)
+            return 2
+        _emit_scaling(result, args.json, out)
+        return 0
     if args.what == "latency":
         cpu = None if args.no_pin else _pin_one_core()
         result = bench_latency(args.weights, args.backend, args.decisions, args.seed)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from policies.eval_cli import Row, main, mcnemar_rows, summarize
+from policies.eval_cli import CHUNK_SHARE, MAX_CHUNK, Row, main, mcnemar_rows, plan_calls, summarize
 from policies.stats import compare_success, mcnemar_exact
 
 
@@ -83,6 +83,8 @@ def test_one_worker_and_two_give_identical_episodes(tmp_path: Path) -> None:
     a = json.loads((tmp_path / "w1" / "summary.json").read_text())
     b = json.loads((out / "summary.json").read_text())
     assert a["summary"] == b["summary"] and a["mcnemar"] == b["mcnemar"]
+    assert b["from_csv"] == [str(tmp_path / "w1" / "episodes.csv")]
+    assert not (out / "episodes.csv").exists()  # the merge names its inputs instead of copying them
     pytest.importorskip("ray")
     assert run(2, "--ray", "local") == one
 
@@ -168,3 +170,37 @@ def test_backend_option_reaches_the_runner_and_the_companion(capsys: pytest.Capt
     with pytest.raises(SystemExit):
         main(["--methods", "proposed", "--backend", "int4"], out=io.StringIO())
     assert "invalid choice: 'int4'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("workers", "instances", "episodes"), [(1, 1, 150), (2, 1, 150), (2, 3, 500), (3, 2, 7)])
+def test_chunks_cover_every_episode_once_and_shrink_to_single_episodes(workers: int, instances: int,
+                                                                        episodes: int) -> None:
+    calls = plan_calls(["inprocess"], ["proposed", "apf"], ["a", "d"], instances, episodes, workers)
+    covered = [(c[1], c[2], c[3], s) for c in calls for s in c[4]]
+    expected = [(m, sc, i, s) for m in ("proposed", "apf") for sc in ("a", "d") for i in range(instances)
+                for s in range(episodes)]
+    assert covered == expected  # in order, each once; a chunk is one (method, scenario, instance)
+    sizes = [len(c[4]) for c in calls]
+    assert max(sizes) <= MAX_CHUNK and sizes[-1] == 1
+    # guided self-scheduling: no chunk is more than its share of what was still to plan
+    remaining = len(expected)
+    for size in sizes:
+        assert size <= max(1, -(-remaining // (CHUNK_SHARE * workers)))
+        remaining -= size
+
+
+@pytest.mark.slow
+def test_uav_bench_scaling_alternates_worker_counts_on_identical_episodes(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies import bench
+
+    assert bench.main(["scaling", "--methods", "goal-shield", "--scenarios", "empty", "--episodes", "3",
+                       "--rounds", "2", "--json", "-"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert [(x["round"], x["workers"]) for x in r["runs"]] == [(0, 1), (0, 2), (1, 2), (1, 1)]
+    assert r["identical_episodes"] and r["episodes"] == 3 and len(r["speedups"]) == 2
+    assert [min(x["processes"], 2) for x in r["runs"]] == [x["processes"] for x in r["runs"]]
+    assert r["runs"][0]["processes"] == r["runs"][3]["processes"] == 1  # a fresh pool of its size each run
+    assert r["speedup_median"] > 0 and r["compute_speedup"] > 0
+    assert bench.main(["scaling", "--workers", "1"]) == 2
+    assert bench.main(["scaling", "--methods", "nonsense", "--episodes", "1", "--rounds", "1"]) == 2
+    assert "nonsense" in capsys.readouterr().err
