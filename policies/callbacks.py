@@ -123,8 +123,9 @@ class EvalCheckpointCallback(BaseCallback):
     ``evaluation.every_updates``: evaluate, export the latest actor to the run dir and, when
     it is the best so far, to the export path and as the resume directory ``best-resume/``."""
 
-    def __init__(self, cfg: TrainConfig, run_dir: Path, state: TrainState) -> None:
+    def __init__(self, cfg: TrainConfig, run_dir: Path, state: TrainState, warm_started: bool = False) -> None:
         super().__init__()
+        self.warm_started = warm_started  # resumed from a step-0 state (a uav-pretrain warm start)
         self.cfg = cfg
         self.run_dir = run_dir
         self.ckpt_dir = run_dir / "checkpoints"
@@ -135,6 +136,11 @@ class EvalCheckpointCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         self.last_update = self._update_index()  # a resumed run already checkpointed this one
+        if (self.cfg.evaluation.warm_start and self.num_timesteps == 0 and self.warm_started
+                and not self.state.evaluations):
+            # the warm start competes for best: a fine-tune that only makes it worse exports it
+            self.evaluate_and_export()
+            self.logger.dump(step=0)
 
     def _update_index(self) -> int:
         return self.num_timesteps // self.cfg.rollout_steps

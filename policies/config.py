@@ -62,6 +62,10 @@ class EvalConfig(_Frozen):
     instances: tuple[int, ...] = (0, 1)
     episode_seeds: tuple[int, ...] = (0, 1, 2)
     max_steps: int = Field(1000, gt=0, description="decision steps per evaluation episode")
+    warm_start: bool = Field(
+        True, description="a run that starts from a warm start (a uav-pretrain resume directory at step 0) "
+                          "validates it before the first update, so the run's best can be the warm start "
+                          "itself when PPO does not improve on it")
 
     @property
     def n_episodes(self) -> int:

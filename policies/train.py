@@ -276,7 +276,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         ThreadsCallback(cfg.rollout_threads, cfg.torch_threads),
         CurriculumCallback(cfg.curriculum, cfg.total_timesteps),
         stats,
-        EvalCheckpointCallback(cfg, run_dir, state),
+        EvalCheckpointCallback(cfg, run_dir, state, warm_started=resume is not None and model.num_timesteps == 0),
     ]
     if progress:
         callbacks.append(ProgressCallback(cfg.total_timesteps, stats))

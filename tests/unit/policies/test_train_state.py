@@ -317,3 +317,25 @@ def test_resumed_progress_csv_drops_rows_logged_past_the_checkpoint(tmp_path: Pa
     assert [(r["time/total_timesteps"], r["train/loss"]) for r in rows] == \
         [("64", "1.0"), ("128", "0.5"), ("192", "0.3")]
     assert rows[2]["rollout/success_rate"] == "0.9" and rows[0]["rollout/success_rate"] == ""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("validate_warm_start", [True, False])
+def test_a_warm_start_is_validated_first_and_stays_best_unless_beaten(tmp_path: Path,
+                                                                      validate_warm_start: bool) -> None:
+    cfg = _cfg()
+    torch.set_num_threads(1)
+    start = save_train_state(build_model(variant_spec(cfg.variant), make_vec_env(cfg), seed=cfg.seed,
+                                         **ppo_kwargs(cfg)), TrainState(), cfg, tmp_path / "warm")  # step 0
+    run = tmp_path / "run"
+    assert main(["--resume", str(start), "--out", str(run), "--no-progress", "--log-level", "WARNING",
+                 "--set", "total_timesteps=64", "--set", f"evaluation.warm_start={str(validate_warm_start).lower()}"]) == 0
+    evals = json.loads((run / "evaluations.json").read_text())
+    assert [e["steps"] for e in evals] == ([0, 64] if validate_warm_start else [64])
+    best = PolicyRunner.load(run / "best.safetensors").metadata
+    state = json.loads((run / "resume" / "train_state.json").read_text())["train_state"]
+    if validate_warm_start:  # the update has to beat the warm start's score to replace it
+        scores = [[e["success_rate"], -e["collision_rate"], e["mean_return"]] for e in evals]
+        assert best["training_steps"] == state["best_steps"] == (64 if scores[1] > scores[0] else 0)
+    else:
+        assert best["training_steps"] == 64
