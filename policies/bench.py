@@ -267,7 +267,8 @@ def _emit_scaling(result: dict, json_path: str | None, out: TextIO) -> None:
             json.dump(result, f, indent=2)
 
 
-def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
+def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
+    out = out if out is not None else sys.stdout  # looked up per call, not bound at import
     ap = argparse.ArgumentParser(prog="uav-bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)

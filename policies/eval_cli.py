@@ -308,7 +308,8 @@ def _table(summary: list[dict], out: TextIO) -> None:
               f"{s['path_length_m']:7.2f} {s['decision_ms_p50']:7.3f}", file=out)
 
 
-def main(argv: list[str] | None = None, out: TextIO = sys.stdout) -> int:
+def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
+    out = out if out is not None else sys.stdout  # looked up per call, not bound at import
     ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--methods", default="proposed",
