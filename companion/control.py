@@ -27,7 +27,7 @@ import numpy as np
 
 from companion.config import CompanionConfig
 from companion.core import px4
-from companion.core.lidar import fill_invalid, pool_sectors
+from companion.core.lidar import condition_scan, pool_sectors
 from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
@@ -43,7 +43,6 @@ log = logging.getLogger(__name__)
 
 #: how an episode ends in uav-sim's "Episode <outcome>" STATUSTEXT (and the flights that go on)
 EPISODE_OUTCOMES = ("goal", "collision", "timeout")
-MAX_INVALID_FRACTION = 0.2  # a scan with more invalid rays than this is not flown on
 
 
 class Phase(StrEnum):
@@ -416,11 +415,13 @@ class Companion:
 
     def _decide(self, rf: ReceivedFrame, st) -> None:
         frame = rf.frame
-        ranges, n_bad = fill_invalid(frame.ranges_m, self._prev_ranges)  # +inf (no return) -> max range there
+        # +inf (no return) -> max range; NaN (invalid) held from the last scan; over
+        # core.lidar.MAX_INVALID_FRACTION invalid -> not flown on
+        ranges, n_bad, usable = condition_scan(frame.ranges_m, self._prev_ranges)
         self._prev_ranges = ranges
         if n_bad:
             self.counters["invalid_rays"] += n_bad
-        if n_bad > MAX_INVALID_FRACTION * ranges.size:
+        if not usable:
             self.counters["unusable_frames"] += 1
             self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, ranges.size)
             self._send_zero(frame.stamp_us // 1000, self._hold_yaw)

@@ -333,6 +333,10 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                    help="Gaussian range noise on every return, sigma in metres")
     g.add_argument("--lidar-dropout", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of rays whose return is lost (reads as no return)")
+    g.add_argument("--lidar-invalid", type=float, default=0.0, metavar="FRACTION",
+                   help="fraction of rays the sensor flags invalid (NaN); conditioned as the companion does "
+                        "(held from the last scan; a scan over 20%% invalid is hovered through, not flown by "
+                        "the policy)")
     g.add_argument("--control-delay-ms", type=float, default=0.0, metavar="MS",
                    help="setpoint transport delay (physics-tick resolution, 4.2 ms)")
     ap.add_argument("--ray", metavar="ADDRESS", default=None,
@@ -374,9 +378,11 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                   "(the planners run in-process only)", file=sys.stderr)
             return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
-                                 ("control_delay_ms", args.control_delay_ms)) if v}
+                                 ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms))
+               if v}
     if perturb and "mavlink" in transports:
-        print("uav-eval: --lidar-noise/--lidar-dropout/--control-delay-ms apply to --transport inprocess only",
+        print("uav-eval: --lidar-noise/--lidar-dropout/--lidar-invalid/--control-delay-ms apply to --transport "
+              "inprocess only",
               file=sys.stderr)
         return 2
     try:
@@ -413,7 +419,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
     summary = summarize(rows)
     condition = {"lidar_noise_m": args.lidar_noise, "lidar_dropout": args.lidar_dropout,
-                 "control_delay_ms": args.control_delay_ms}
+                 "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms}
     for srow in summary:
         srow.update(condition)
     _table(summary, out)

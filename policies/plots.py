@@ -236,7 +236,7 @@ def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> 
 
 
 ROBUSTNESS_AXES = {"lidar_noise_m": "LiDAR range noise σ (m)", "lidar_dropout": "lost returns (fraction)",
-                   "control_delay_ms": "control delay (ms)"}
+                   "lidar_invalid": "rays flagged invalid (fraction)", "control_delay_ms": "control delay (ms)"}
 
 
 @dataclass(frozen=True)
@@ -244,7 +244,7 @@ class RobustnessPoint:
     """One method under one perturbation level: success averaged over the run's scenarios."""
 
     method: str
-    condition: tuple[float, float, float]  # (lidar_noise_m, lidar_dropout, control_delay_ms)
+    condition: tuple[float, ...]  # one value per ROBUSTNESS_AXES key, in its order
     success: float
     std: float  # mean over the scenarios of the std over instances
     episodes: int
@@ -254,7 +254,7 @@ def robustness_points(summaries: Sequence[Sequence[dict[str, Any]]]) -> list[Rob
     """Flatten ``uav-eval`` summary rows (one run per perturbation level) into points."""
     points = []
     for rows in summaries:
-        by: dict[tuple[str, tuple[float, float, float]], list[dict[str, Any]]] = {}
+        by: dict[tuple[str, tuple[float, ...]], list[dict[str, Any]]] = {}
         for r in rows:
             cond = tuple(float(r.get(a, 0.0)) for a in ROBUSTNESS_AXES)
             by.setdefault((r["method"], cond), []).append(r)  # type: ignore[arg-type]
@@ -320,10 +320,10 @@ def robustness_table(points: Sequence[RobustnessPoint]) -> str:
     methods = list(dict.fromkeys(p.method for p in points))
     names = list(ROBUSTNESS_AXES)
     label = {"lidar_noise_m": "range noise σ = {:g} m", "lidar_dropout": "{:.0%} of returns lost",
-             "control_delay_ms": "{:g} ms control delay"}
+             "lidar_invalid": "{:.0%} of rays flagged invalid", "control_delay_ms": "{:g} ms control delay"}
     by = {(p.condition, p.method): p for p in points}
 
-    def order(c: tuple[float, float, float]) -> tuple[int, list[int], tuple[float, ...]]:
+    def order(c: tuple[float, ...]) -> tuple[int, list[int], tuple[float, ...]]:
         hot = _perturbed(c)
         return len(hot), [names.index(a) for a in hot], c
 

@@ -23,7 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from companion.core import frames
 from companion.core import reward as rw
 from companion.core.errors import ConfigError
-from companion.core.lidar import quantize_mm
+from companion.core.lidar import condition_scan, quantize_mm
 from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
 from simulator.errors import SamplingError
@@ -68,6 +68,12 @@ class EnvConfig(BaseModel):
     lidar_noise_m: float = Field(0.0, ge=0.0, le=1.0, description="Gaussian range noise (sigma, m) on returns")
     lidar_dropout: float = Field(0.0, ge=0.0, le=1.0, description="fraction of rays whose return is lost "
                                                                   "(read as no return: max range)")
+    lidar_invalid: float = Field(0.0, ge=0.0, le=1.0, description="fraction of rays the sensor flags invalid "
+                                                                  "(NaN), conditioned as the companion does: held "
+                                                                  "from the last scan, and a scan with more than "
+                                                                  "core.lidar.MAX_INVALID_FRACTION invalid is not "
+                                                                  "shown to the policy, the vehicle hovering for "
+                                                                  "that decision instead")
     control_delay_ms: float = Field(0.0, ge=0.0, le=1000.0, description="setpoint transport delay, "
                                                                         "applied at physics-tick resolution")
 
@@ -108,7 +114,7 @@ class UAVNavEnv(gym.Env):
         self._layouts: dict[tuple[str, int], StaticLayout] = {}
         self.timings: dict[str, float] = dict.fromkeys(("physics", "lidar", "observation", "shield", "reward"), 0.0)
         self.episode: Episode | None = None
-        self._perturbed = cfg.lidar_noise_m > 0.0 or cfg.lidar_dropout > 0.0
+        self._perturbed = cfg.lidar_noise_m > 0.0 or cfg.lidar_dropout > 0.0 or cfg.lidar_invalid > 0.0
         self._delay_ticks = round(cfg.control_delay_ms * 1e-3 * cfg.physics_hz)
         self._pending: deque[np.ndarray] = deque()
         self._noise_rng = np.random.default_rng(0)
@@ -138,7 +144,10 @@ class UAVNavEnv(gym.Env):
         self.path_length_m = 0.0
         self.shield_activations = 0
         self.shield_correction_total = 0.0
+        self.unusable_scans = 0  # lidar_invalid: decisions hovered through instead of flown by the policy
         self.outcome: Outcome | None = None
+        self._prev_scan: np.ndarray | None = None
+        self._reset_end: tuple[str | None] | None = None  # lidar_invalid: (collision or None) if reset's hover ended it
 
     def _pick(self, rng: np.random.Generator) -> tuple[ScenarioConfig, int]:
         s = self._scenario
@@ -194,6 +203,11 @@ class UAVNavEnv(gym.Env):
         self._noise_rng = np.random.default_rng([episode_seed, instance, 0x5E75])
         self._pending = deque([np.zeros(3)] * self._delay_ticks)
         obs = self._observe()
+        if obs is None:  # lidar_invalid: hover until a scan is usable, as the companion does
+            obs, hit = self._hover_while_unusable()
+            if obs is None:  # it ended first (hit, goal or time): the first step reports it, flying nothing
+                self._reset_end = (hit,)
+                obs = self._observe(force=True)
         info = {"scenario": cfg.name, "instance": instance, "episode_seed": episode_seed}
         return obs, info
 
@@ -208,9 +222,13 @@ class UAVNavEnv(gym.Env):
             r[hit] = np.clip(r[hit] + rng.normal(0.0, cfg.lidar_noise_m, int(hit.sum())), lo, hi)
         if cfg.lidar_dropout > 0.0:
             r[rng.random(r.shape) < cfg.lidar_dropout] = hi
+        if cfg.lidar_invalid > 0.0:
+            r[rng.random(r.shape) < cfg.lidar_invalid] = np.nan
         return r
 
-    def _observe(self) -> dict[str, np.ndarray]:
+    def _observe(self, force: bool = False) -> dict[str, np.ndarray] | None:
+        """The policy's observation of the current state; None for a scan the companion would
+        not fly on (only with ``lidar_invalid``; ``force`` observes it anyway)."""
         t0 = perf_counter() if self.config.timing else 0.0
         snap = self.world.snapshot()
         self._position = snap.position_enu_m
@@ -218,6 +236,10 @@ class UAVNavEnv(gym.Env):
         if self._perturbed:
             ranges = self._perturb(ranges)
         ranges = quantize_mm(ranges)
+        usable = True
+        if self.config.lidar_invalid > 0.0:
+            ranges, _n_bad, usable = condition_scan(ranges, self._prev_scan)
+            self._prev_scan = ranges
         if self.config.timing:
             t1 = perf_counter()
             self.timings["lidar"] += t1 - t0
@@ -225,7 +247,11 @@ class UAVNavEnv(gym.Env):
         self.last_ranges_m = ranges
         state = snap.to_vehicle_state(self.world.time_s)
         self._yaw_enu = snap.yaw_enu_rad
+        if not (usable or force):
+            self._goal_distance = float(np.linalg.norm(state.goal_rel_heading(self._goal_ned)))
+            return None
         obs = self.core.observe(ranges, state, self._goal_ned).as_dict()
+        self._goal_distance = self.core.last.goal_distance_m
         if self.config.timing:
             self.timings["observation"] += perf_counter() - t0
         return obs
@@ -249,21 +275,26 @@ class UAVNavEnv(gym.Env):
             self.shield_correction_total += cmd.shield_correction_m_s
         v_enu = frames.heading_to_enu(cmd.velocity_heading_m_s, self._yaw_enu)
         pos_before = self._position
-        if self._delay_ticks:
-            hit = self._step_delayed(v_enu)
+        if self._reset_end is not None:  # lidar_invalid: the episode ended while reset hovered
+            (hit,), obs, self._reset_end = self._reset_end, None, None
         else:
-            hit = self.world.step(v_enu, self.substeps, altitude_band=self._band)
-        if timing:
-            self.timings["physics"] += perf_counter() - t0
-        obs = self._observe()
+            hit = self._fly(v_enu)
+            if timing:
+                self.timings["physics"] += perf_counter() - t0
+            obs = self._observe()
         t0 = perf_counter() if timing else 0.0
-        cur = self.core.last
         self.steps += 1
         self.path_length_m += float(np.linalg.norm(self._position - pos_before))
+        if obs is None:  # lidar_invalid only
+            if hit is None and self._goal_distance >= self._goal_radius and self.steps < self.config.max_steps:
+                obs, hit = self._hover_while_unusable()
+            if obs is None:  # the episode ends before a usable scan: observed anyway, never acted on
+                obs = self._observe(force=True)
+        cur = self.core.last
         outcome: Outcome | None = None
         if hit is not None:
             outcome = "collision"
-        elif cur.goal_distance_m < self._goal_radius:
+        elif self._goal_distance < self._goal_radius:
             outcome = "goal"
         terminated = outcome is not None
         truncated = not terminated and self.steps >= self.config.max_steps
@@ -301,8 +332,32 @@ class UAVNavEnv(gym.Env):
                 steps=self.steps,
                 shield_activations=self.shield_activations,
                 shield_correction_total=self.shield_correction_total,
+                unusable_scans=self.unusable_scans,
             )
         return obs, float(terms.total), terminated, truncated, info
+
+    def _fly(self, v_enu: np.ndarray):
+        """One decision period at ``v_enu``; the collision, if any."""
+        if self._delay_ticks:
+            return self._step_delayed(v_enu)
+        return self.world.step(v_enu, self.substeps, altitude_band=self._band)
+
+    def _hover_while_unusable(self) -> tuple[dict[str, np.ndarray] | None, str | None]:
+        """Zero velocity one decision at a time, as the companion answers a scan it will not fly
+        on, until a scan is usable, something is hit, the goal is reached or time runs out.
+        Returns (the usable observation or None, the collision or None); each hovered decision
+        counts as a step."""
+        zero = np.zeros(3)
+        while True:
+            pos_before = self._position
+            hit = self._fly(zero)
+            obs = self._observe()
+            self.steps += 1
+            self.unusable_scans += 1
+            self.path_length_m += float(np.linalg.norm(self._position - pos_before))
+            if (obs is not None or hit is not None or self._goal_distance < self._goal_radius
+                    or self.steps >= self.config.max_steps):
+                return obs, hit
 
     def _step_delayed(self, v_enu: np.ndarray):
         """Each tick flies the command sent ``control_delay_ms`` earlier (hover before the first)."""

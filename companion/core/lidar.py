@@ -71,6 +71,21 @@ def fill_invalid(ranges_m: np.ndarray, previous_m: np.ndarray | None,
     return _fill(r, prev, True, geometry.max_range_m)
 
 
+#: a scan with more invalid (sensor-flagged) rays than this fraction is not flown on: the
+#: companion answers it with zero velocity and does not run the policy on it; the env's
+#: ``lidar_invalid`` perturbation does the same (``simulator.env``)
+MAX_INVALID_FRACTION = 0.2
+
+
+def condition_scan(ranges_m: np.ndarray, previous_m: np.ndarray | None,
+                   geometry: LidarGeometry = LIDAR) -> tuple[np.ndarray, int, bool]:
+    """:func:`fill_invalid`, and whether the scan may be flown on (at most
+    :data:`MAX_INVALID_FRACTION` of its rays invalid). Returns (ranges, invalid rays, usable);
+    the filled ranges are the next scan's ``previous_m`` whether usable or not."""
+    ranges, n_bad = fill_invalid(ranges_m, previous_m, geometry)
+    return ranges, n_bad, n_bad <= MAX_INVALID_FRACTION * ranges.size
+
+
 # The two per-frame passes below are numba kernels (compiled once, cached on disk): as numpy
 # they were a copy, two masks and a masked store each, ~15 us of call overhead a decision.
 @njit(cache=True, nogil=True)

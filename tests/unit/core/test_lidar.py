@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 
 from companion.core.lidar import (
+    MAX_INVALID_FRACTION,
+    condition_scan,
+    fill_invalid,
     pool_sectors,
     quantize_mm,
     ray_directions,
@@ -180,3 +183,26 @@ def test_ray_zero_points_forward_and_ray_54_left() -> None:
     # middle layer, ray 0: forward (1, 0, 0); ray 54 = 54 * 5/3 = 90 deg: left (0, 1, 0)
     np.testing.assert_allclose(rays[2, 0], [1.0, 0.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(rays[2, 54], [0.0, 1.0, 0.0], atol=1e-15)
+
+
+def test_invalid_rays_are_held_from_the_last_scan_and_no_return_reads_max_range() -> None:
+    prev = np.full((LIDAR.n_layers, LIDAR.rays_per_layer), 3.0)
+    scan = np.full_like(prev, 5.0)
+    scan[0, 0], scan[1, 7], scan[4, 215] = np.nan, np.inf, np.nan
+    out, n_bad = fill_invalid(scan, prev)
+    assert n_bad == 2 and out[0, 0] == 3.0 and out[4, 215] == 3.0 and out[1, 7] == LIDAR.max_range_m
+    assert np.isnan(scan[0, 0])  # the input is left alone
+    first, n = fill_invalid(scan, None)  # no previous scan: invalid reads as max range
+    assert n == 2 and first[0, 0] == LIDAR.max_range_m
+    with pytest.raises(ValueError, match="shape"):
+        fill_invalid(scan, prev[:2])
+
+
+def test_a_scan_over_the_invalid_limit_is_not_flown_on() -> None:
+    size = LIDAR.n_layers * LIDAR.rays_per_layer
+    limit = int(MAX_INVALID_FRACTION * size)  # 216 of 1,080
+    for n_bad, usable in ((0, True), (limit, True), (limit + 1, False), (size, False)):
+        scan = np.full(size, 4.0)
+        scan[:n_bad] = np.nan
+        out, n, ok = condition_scan(scan.reshape(LIDAR.n_layers, -1), None)
+        assert (n, ok) == (n_bad, usable) and np.all(np.isfinite(out))

@@ -65,10 +65,11 @@ def test_uav_eval_figures_writes_bars_and_trajectories(tmp_path: Path) -> None:
     assert _is_png(tmp_path / "success.png") and _is_png(tmp_path / "trajectories-empty.png")
 
 
-def _robust_run(path: Path, noise: float = 0.0, dropout: float = 0.0, delay: float = 0.0) -> Path:
-    cond = {"lidar_noise_m": noise, "lidar_dropout": dropout, "control_delay_ms": delay}
+def _robust_run(path: Path, noise: float = 0.0, dropout: float = 0.0, delay: float = 0.0,
+                invalid: float = 0.0) -> Path:
+    cond = {"lidar_noise_m": noise, "lidar_dropout": dropout, "lidar_invalid": invalid, "control_delay_ms": delay}
     rows = [{"method": m, "transport": "inprocess", "scenario": s, "instances": 3, "episodes": 25,
-             "success_rate": base - noise - dropout / 4 - delay / 1000 + (0.02 if s == "a" else 0.0),
+             "success_rate": base - noise - dropout / 4 - invalid / 2 - delay / 1000 + (0.02 if s == "a" else 0.0),
              "success_std": 0.01, **cond}
             for m, base in (("proposed", 0.9), ("rrt-dwa", 0.8)) for s in "ad"]
     path.write_text(json.dumps({"summary": rows, "condition": cond}))
@@ -80,7 +81,8 @@ def test_robustness_figure_has_a_panel_per_perturbation_and_a_table(
     from policies.plots import robustness_points
 
     runs = [_robust_run(tmp_path / "clean.json"), _robust_run(tmp_path / "n.json", noise=0.1),
-            _robust_run(tmp_path / "x.json", dropout=0.4), _robust_run(tmp_path / "d.json", delay=100.0)]
+            _robust_run(tmp_path / "x.json", dropout=0.4), _robust_run(tmp_path / "d.json", delay=100.0),
+            _robust_run(tmp_path / "i.json", invalid=0.2)]
     args = [a for r in runs for a in ("--summary", str(r))]
     assert main(["robustness", *args, "--out", str(tmp_path / "r.png"), "--table", str(tmp_path / "r.md")]) == 0
     assert _is_png(tmp_path / "r.png")
@@ -92,7 +94,8 @@ def test_robustness_figure_has_a_panel_per_perturbation_and_a_table(
     assert lines[2] == "| clean | 91.0 ± 1.0 | 81.0 ± 1.0 |"
     assert lines[3].startswith("| range noise σ = 0.1 m | 81.0 ± 1.0 |")
     assert lines[4].startswith("| 40% of returns lost | 81.0 ± 1.0 |")
-    assert lines[5].startswith("| 100 ms control delay | 81.0 ± 1.0 |")
+    assert lines[5].startswith("| 20% of rays flagged invalid | 81.0 ± 1.0 |")
+    assert lines[6].startswith("| 100 ms control delay | 81.0 ± 1.0 |")
     pts = robustness_points([json.loads(r.read_text())["summary"] for r in runs])
     assert {p.episodes for p in pts} == {150}  # 2 scenarios x 3 instances x 25
     # one axis only: the old single-panel form still works

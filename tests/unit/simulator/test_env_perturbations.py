@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from companion.core.errors import ConfigError
+from companion.core.lidar import MAX_INVALID_FRACTION
 from companion.core.spec import LIDAR
 from simulator.env import UAVNavEnv
 
@@ -31,6 +32,61 @@ def test_noise_and_dropout_are_seeded_and_bounded() -> None:
     dropped = _first_scan(lidar_dropout=0.5)
     lost = (dropped == LIDAR.max_range_m) & hit
     assert 0.4 < lost.sum() / hit.sum() < 0.6
+
+
+def test_a_few_invalid_rays_are_held_from_the_last_scan_and_the_policy_flies() -> None:
+    # the first scan has no previous one: its invalid rays read as max range
+    first, clean = _first_scan(lidar_invalid=0.05), _first_scan()
+    changed = first != clean
+    assert 0.02 < changed.mean() < 0.08 and np.all(first[changed] == LIDAR.max_range_m)
+
+    def fly(**kw) -> tuple[np.ndarray, int]:
+        env = UAVNavEnv(scenario="empty", split="test", **kw)
+        try:
+            env.reset(options={"instance": 0, "episode_seed": 0})
+            for _ in range(30):
+                obs, _r, _term, _trunc, _info = env.step(np.array([1.0, 0.0, 0.0]))
+                assert np.all(np.isfinite(obs["lidar"])) and np.all(np.isfinite(env.last_ranges_m))
+            return env.position_enu_m - env.episode.start_enu_m, env.unusable_scans
+        finally:
+            env.close()
+
+    moved, unusable = fly(lidar_invalid=0.05)
+    assert unusable == 0  # ~5 % invalid: every scan is flown on, as without any
+    assert np.linalg.norm(moved) > 0.3 and np.allclose(moved, fly()[0], atol=0.05)
+
+
+@pytest.mark.parametrize("fraction", [0.5, 1.0])
+def test_scans_over_the_invalid_limit_are_hovered_through_as_the_companion_does(fraction: float) -> None:
+    assert fraction > MAX_INVALID_FRACTION
+    env = UAVNavEnv(scenario="empty", split="test", lidar_invalid=fraction, max_steps=40)
+    try:
+        env.reset(options={"instance": 0, "episode_seed": 0})  # reset hovers until time runs out
+        start = env.episode.start_enu_m
+        obs, _r, term, trunc, info = env.step(np.array([1.0, 0.0, 0.0]))  # never flown: the episode is over
+        assert trunc and not term and info["outcome"] == "timeout"
+        assert info["unusable_scans"] == env.steps - 1 >= 39
+        assert np.linalg.norm(env.position_enu_m - start) < 0.2  # hovered
+        assert np.all(np.isfinite(obs["lidar"]))
+    finally:
+        env.close()
+
+
+def test_at_the_limit_the_policy_flies_the_usable_scans_and_hovers_through_the_rest() -> None:
+    env = UAVNavEnv(scenario="empty", split="test", lidar_invalid=MAX_INVALID_FRACTION)  # ~half over the limit
+    try:
+        env.reset(options={"instance": 0, "episode_seed": 0})
+        decisions = 0
+        for _ in range(30):
+            _obs, _r, term, trunc, _info = env.step(np.array([1.0, 0.0, 0.0]))
+            decisions += 1
+            if term or trunc:
+                break
+        assert 5 < env.unusable_scans < 3 * decisions
+        assert env.steps == decisions + env.unusable_scans  # every hovered scan took a decision period
+        assert np.linalg.norm(env.position_enu_m - env.episode.start_enu_m) > 0.5
+    finally:
+        env.close()
 
 
 def test_control_delay_lags_the_response() -> None:
