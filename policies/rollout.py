@@ -47,17 +47,19 @@ class EpisodeResult:
 
 
 def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int) -> EpisodeResult:
-    """Run one fixed episode to its end; ``decision_ms_mean`` times ``policy.act`` only."""
+    """Run one fixed episode to its end; ``decision_ms_mean`` times ``policy.act`` only, per call."""
     obs, info = env.reset(options={"instance": instance, "episode_seed": episode_seed})
     policy.reset()
     begin = getattr(policy, "begin_episode", None)
     if begin is not None:  # planners that plan on the mission's static map (RRT-DWA)
         begin(env.episode)
     spent = 0.0
+    calls = 0  # fewer than steps when the env hovers through unusable scans (lidar_invalid)
     while True:
         t0 = time.perf_counter()
         action = policy.act(obs)
         spent += time.perf_counter() - t0
+        calls += 1
         obs, _reward, terminated, truncated, info = env.step(action)
         if terminated or truncated:
             break
@@ -72,7 +74,7 @@ def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int
         steps=steps,
         shield_activations=int(info["shield_activations"]),
         shield_correction_total=float(info["shield_correction_total"]),
-        decision_ms_mean=1e3 * spent / max(steps, 1),
+        decision_ms_mean=1e3 * spent / max(calls, 1),
     )
 
 

@@ -115,3 +115,30 @@ def test_uav_eval_refuses_perturbations_over_mavlink(capsys: pytest.CaptureFixtu
     assert main(["--methods", "goal-shield", "--transport", "mavlink", "--lidar-noise", "0.1"],
                 out=io.StringIO()) == 2
     assert "inprocess only" in capsys.readouterr().err
+
+
+def test_policy_time_is_per_call_when_scans_are_hovered_through() -> None:
+    import time
+
+    from policies.rollout import run_episode
+
+    class Slow:
+        name = "slow"
+        calls = 0
+
+        def reset(self) -> None:
+            pass
+
+        def act(self, obs: dict) -> np.ndarray:
+            self.calls += 1
+            time.sleep(0.002)
+            return np.array([1.0, 0.0, 0.0])
+
+    pilot = Slow()
+    env = UAVNavEnv(scenario="empty", split="test", lidar_invalid=MAX_INVALID_FRACTION, max_steps=60)
+    try:
+        r = run_episode(env, pilot, 0, 0)
+    finally:
+        env.close()
+    assert pilot.calls < r.steps  # the hovered decisions ran no policy
+    assert r.decision_ms_mean >= 2.0  # 2 ms a call, not spread over the hovered decisions
