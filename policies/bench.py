@@ -192,11 +192,15 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
     alternated (1, N, N, 1, 1, N, ...: this VM's speed drifts by minutes, so each pair is
     measured side by side); the speed-up of a round is its 1-worker wall over its N-worker wall.
     The episodes of every run must be identical apart from their timing column."""
+    from companion.core.errors import CompanionError
     from policies.episode import make_policy
     from policies.eval_cli import plan_calls
 
     for m in methods:  # load once here: a bad name fails now, and the forked workers inherit the imports
-        make_policy(m, weights, backend)
+        try:
+            make_policy(m, weights, backend)
+        except CompanionError as exc:
+            raise CompanionError(f"--methods {m}: {exc}") from exc
     plan = {w: plan_calls(["inprocess"], methods, scenarios, instances, episodes, w, weights, None, backend)
             for w in (1, workers)}
     runs, speedups, reference = [], [], None
