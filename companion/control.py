@@ -83,12 +83,15 @@ class _Pending:
     def __init__(self, link: MavlinkLink, command: int, params: tuple, what: str, timeout_s: float) -> None:
         self.link, self.command, self.params, self.what, self.timeout_s = link, command, params, what, timeout_s
         self.sent = 0.0
+        self.first_sent = 0.0
         self.tries = 0
 
     def send(self) -> None:
         st = self.link.snapshot()
         p = (list(self.params) + [0.0] * 7)[:7]
         self.sent = time.monotonic()
+        if not self.tries:
+            self.first_sent = self.sent
         self.link._send(self.link.conn.mav.command_long_send, st.sysid or 1, st.compid or 1,
                         self.command, self.tries, *p)
         self.tries += 1
@@ -278,8 +281,8 @@ class Companion:
                 self._issue(mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, alt), "takeoff")
             else:
                 r = self._poll_pending()
-                if r == mavlink2.MAV_RESULT_ACCEPTED:
-                    self._enter(Phase.CLIMB)
+                if r == mavlink2.MAV_RESULT_ACCEPTED or self._mode_shows(px4.AUTO_TAKEOFF, st):
+                    self._enter(Phase.CLIMB)  # the ack, or (its ack lost) the vehicle already taking off
                 elif r is not None:
                     return self._finish("rejected", f"takeoff refused ({r})")
         elif self.phase == Phase.CLIMB:
@@ -310,13 +313,19 @@ class Companion:
                 self._set_mode(px4.OFFBOARD)
             else:
                 r = self._poll_pending()
-                if r == mavlink2.MAV_RESULT_ACCEPTED:
+                if r == mavlink2.MAV_RESULT_ACCEPTED or self._mode_shows(px4.OFFBOARD, st):
                     self._start_offboard(st, now)
                 elif r is not None:
                     if in_phase > 10.0:
                         return self._finish("rejected", f"OFFBOARD refused ({r})")
                     self._pending = None
         return None
+
+    def _mode_shows(self, mode: int, st) -> bool:
+        """The pending command's effect seen in a HEARTBEAT received after it was first sent:
+        acceptance even when every COMMAND_ACK was lost on the way back."""
+        p = self._pending
+        return p is not None and st.custom_mode == mode and st.heartbeat_time > p.first_sent
 
     def _start_offboard(self, st, now: float) -> None:
         self._offboard_t = now
@@ -334,7 +343,9 @@ class Companion:
         m = self.cfg.mission
         if self._pending is not None:
             self._poll_pending()
-        if st.custom_mode != px4.OFFBOARD and now - self._offboard_t > 0.5:
+        # judged on a HEARTBEAT received well after the switch: PX4 sends them at 1 Hz, so the
+        # latest one can still show the old mode for up to a second (two if one is lost)
+        if st.custom_mode != px4.OFFBOARD and st.heartbeat_time - self._offboard_t > 0.25:
             return self._finish("yielded", f"vehicle left OFFBOARD (now {st.mode}); not commanding")
         lidar_age = now - (self._last_frame.received_s if self._last_frame else -math.inf)
         state_age = now - min(st.attitude_time, st.position_time)
