@@ -1,6 +1,6 @@
 """The speed and latency targets of issues 2, 3, 5 and 6, measured as docs/benchmarks.md does.
 
-    .venv/bin/python -m pytest tests/benchmarks -s      # ~7 minutes on 2 cores, nothing else running
+    .venv/bin/python -m pytest tests/benchmarks -s      # ~4 minutes on 2 cores, nothing else running
 
 Not part of the default test run (``testpaths``). Each benchmark runs the documented command
 (``uav-bench``, or ``simulator.fly`` for the two real processes) in its own process, a few
