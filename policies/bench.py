@@ -192,15 +192,9 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
     alternated (1, N, N, 1, 1, N, ...: this VM's speed drifts by minutes, so each pair is
     measured side by side); the speed-up of a round is its 1-worker wall over its N-worker wall.
     The episodes of every run must be identical apart from their timing column."""
-    from companion.core.errors import CompanionError
-    from policies.episode import make_policy
-    from policies.eval_cli import plan_calls
+    from policies.eval_cli import load_methods, plan_calls
 
-    for m in methods:  # load once here: a bad name fails now, and the forked workers inherit the imports
-        try:
-            make_policy(m, weights, backend)
-        except CompanionError as exc:
-            raise CompanionError(f"--methods {m}: {exc}") from exc
+    load_methods(methods, weights, backend)  # as uav-eval: a bad name fails now, workers inherit imports
     plan = {w: plan_calls(["inprocess"], methods, scenarios, instances, episodes, w, weights, None, backend)
             for w in (1, workers)}
     runs, speedups, reference = [], [], None
@@ -236,10 +230,19 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
     }
 
 
-def _emit(result: dict, json_path: str | None, out: TextIO) -> None:
+def _emit(result: dict, json_path: str | None, out: TextIO, table=None) -> None:
+    """The result as JSON on stdout (``json_path`` "-"), else as a table (``table(result, out)``,
+    default: one line per key) and, with a path, also as a JSON file."""
     if json_path == "-":
         print(json.dumps(result, indent=2), file=out)
         return
+    (table or _key_table)(result, out)
+    if json_path:
+        with open(json_path, "w") as f:
+            json.dump(result, f, indent=2)
+
+
+def _key_table(result: dict, out: TextIO) -> None:
     for k, v in result.items():
         if isinstance(v, dict):
             for kk, vv in v.items():
@@ -248,15 +251,9 @@ def _emit(result: dict, json_path: str | None, out: TextIO) -> None:
             print(f"{k:26s} {v:10.3f}", file=out)
         else:
             print(f"{k:26s} {v!s:>10s}", file=out)
-    if json_path:
-        with open(json_path, "w") as f:
-            json.dump(result, f, indent=2)
 
 
-def _emit_scaling(result: dict, json_path: str | None, out: TextIO) -> None:
-    if json_path == "-":
-        print(json.dumps(result, indent=2), file=out)
-        return
+def _scaling_table(result: dict, out: TextIO) -> None:
     print(f"{'round':>5s} {'workers':>7s} {'wall s':>8s} {'ep/s':>7s} {'busy ms/ep':>10s} {'start s':>7s} "
           f"{'tail s':>6s}", file=out)
     for r in result["runs"]:
@@ -266,9 +263,6 @@ def _emit_scaling(result: dict, json_path: str | None, out: TextIO) -> None:
     print(f"speed-up, {result['workers']} workers over 1: median {result['speedup_median']:.3f} "
           f"(rounds {', '.join(f'{x:.3f}' for x in result['speedups'])}); compute {result['compute_speedup']:.3f}; "
           f"{result['episodes']} episodes, identical: {result['identical_episodes']}", file=out)
-    if json_path:
-        with open(json_path, "w") as f:
-            json.dump(result, f, indent=2)
 
 
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
@@ -319,7 +313,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         except CompanionError as exc:
             print(f"uav-bench scaling: {exc}", file=sys.stderr)
             return 2
-        _emit_scaling(result, args.json, out)
+        _emit(result, args.json, out, _scaling_table)
         return 0
     if args.what == "latency":
         cpu = None if args.no_pin else _pin_one_core()

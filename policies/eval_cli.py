@@ -129,6 +129,20 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
     return rows
 
 
+def load_methods(methods: list[str], weights: str | None, backend: str = DEFAULT_BACKEND) -> None:
+    """Build every method's policy once, before any worker starts: a bad name or weights file
+    fails here as a CompanionError naming the method (``--methods NAME: ...``), and workers
+    forked afterwards inherit the imports."""
+    from companion.core.errors import CompanionError
+    from policies.episode import make_policy
+
+    for m in methods:
+        try:
+            make_policy(m, weights, backend)
+        except CompanionError as exc:
+            raise CompanionError(f"--methods {m}: {exc}") from exc
+
+
 def plan_calls(transports: list[str], methods: list[str], scenarios: list[str], instances: int, episodes: int,
                workers: int, weights: str | None = None, perturb: dict | None = None,
                backend: str = DEFAULT_BACKEND) -> list[tuple]:
@@ -360,14 +374,12 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             return 2
     if not args.from_csv:  # every method loads here first: a bad name or file fails before any worker starts
         from companion.core.errors import CompanionError
-        from policies.episode import make_policy
 
-        for m in methods:
-            try:
-                make_policy(m, args.weights, args.backend)
-            except CompanionError as exc:
-                print(f"uav-eval: --methods {m}: {exc}", file=sys.stderr)
-                return 2
+        try:
+            load_methods(methods, args.weights, args.backend)
+        except CompanionError as exc:
+            print(f"uav-eval: {exc}", file=sys.stderr)
+            return 2
     if "mavlink" in transports and not args.from_csv:
         from policies.network import VARIANTS
 
@@ -392,16 +404,17 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     except Exception as exc:  # pydantic names the bad value
         print(f"uav-eval: bad perturbation: {exc}", file=sys.stderr)
         return 2
-    calls = plan_calls(transports, methods, scenarios, args.instances, args.episodes, args.workers,
-                       args.weights, perturb, args.backend)
     rows: list[Row] = []
-    if args.from_csv:
+    calls: list[tuple] = []
+    if not args.from_csv:
+        calls = plan_calls(transports, methods, scenarios, args.instances, args.episodes, args.workers,
+                           args.weights, perturb, args.backend)
+    else:
         try:
             rows = read_rows(args.from_csv)
         except (OSError, KeyError, ValueError) as exc:
             print(f"uav-eval: --from-csv: {exc}", file=sys.stderr)
             return 2
-        calls = []
         methods = sorted({r.method for r in rows})
         scenarios = sorted({r.scenario for r in rows})
     from tqdm import tqdm
