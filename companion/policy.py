@@ -31,11 +31,10 @@ def load_policy(name: str, weights: Path | None = None, backend: str = DEFAULT_B
 
         return GoalShieldPolicy()
     if name == "proposed":
-        import torch
+        from policies.runner import DEFAULT_WEIGHTS, PolicyRunner, limit_torch_threads
 
-        from policies.runner import DEFAULT_WEIGHTS, PolicyRunner
-
-        torch.set_num_threads(threads)  # batch 1 at 30 Hz: more threads only add jitter
-        return PolicyRunner.load(weights if weights is not None else DEFAULT_WEIGHTS, backend=backend,
-                                 threads=threads)
+        runner = PolicyRunner.load(weights if weights is not None else DEFAULT_WEIGHTS, backend=backend,
+                                   threads=threads)
+        limit_torch_threads(threads)  # the torch backend: batch 1 at 30 Hz, more threads only add jitter
+        return runner
     raise PolicyLoadError(f"policy.name: unknown policy {name!r}")

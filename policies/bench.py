@@ -94,22 +94,20 @@ def _record_frames(scenario: str, n: int, seed: int) -> list[tuple[bytes, object
 
 def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario: str = "a") -> dict:
     """Time each stage of one decision as the companion runs it, on recorded frames."""
-    import torch
-
     from companion.core import wire
     from companion.core.lidar import fill_invalid
     from companion.core.pipeline import DecisionCore
     from companion.mavlink import mavlink2
     from companion.setpoint_wire import SetpointPacker
-    from policies.runner import PolicyRunner
+    from policies.runner import PolicyRunner, limit_torch_threads
 
-    torch.set_num_threads(1)
-    if weights == "untrained":  # latency does not depend on the weights' values
+    if weights == "untrained":  # torch's initialisation (the sparse engine's speed depends on the zeros)
         from policies.network import ActorNet, NetworkSpec
 
         runner = PolicyRunner(ActorNet(NetworkSpec()), backend=backend)
     else:
         runner = PolicyRunner.load(weights, backend=backend) if weights else PolicyRunner.load(backend=backend)
+    limit_torch_threads(1)
     recorded = _record_frames(scenario, n + 50, seed)
     core = DecisionCore(frame_stack=runner.frames == 2)
     gc.collect()  # as the companion does once loaded (companion.cli)
@@ -150,7 +148,7 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
         "pipeline_p99_ms": float(np.percentile(ms["total"], 99)),
         "stages_p50_ms": {k: float(np.percentile(v, 50)) for k, v in ms.items() if k != "total"},
         "decisions": n,
-        "threads": torch.get_num_threads(),
+        "threads": runner.threads,
     }
 
 

@@ -18,7 +18,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from companion.core.errors import ConfigError
-from policies.network import SINGLE_FRAME, Variant
+from policies.netspec import SINGLE_FRAME, Variant
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 

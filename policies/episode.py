@@ -45,7 +45,7 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
         from policies.baselines.cost_to_go import CostToGoExpert
 
         return CostToGoExpert()
-    from policies.network import VARIANTS
+    from policies.netspec import VARIANTS
 
     if name in VARIANTS:  # the shipped policy, its ablations and the PPO baseline
         from policies.config import WEIGHTS_DIR

@@ -70,14 +70,13 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
                      weights: str | None, perturb: dict | None = None,
                      backend: str = DEFAULT_BACKEND) -> list[Row]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-
     from policies.episode import make_policy
     from policies.rollout import run_episode
+    from policies.runner import limit_torch_threads
     from simulator.env import UAVNavEnv
 
-    torch.set_num_threads(1)
     policy = _cached(("policy", method, weights, backend), lambda: make_policy(method, weights, backend))
+    limit_torch_threads(1)  # only the torch backend imports torch
     frame_stack = getattr(policy, "frames", 2) == 2
     spec = getattr(policy, "spec", None)
     shield = spec is None or spec.variant != "no-shield"  # the ablation flies (and trained) without it
@@ -381,7 +380,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             print(f"uav-eval: {exc}", file=sys.stderr)
             return 2
     if "mavlink" in transports and not args.from_csv:
-        from policies.network import VARIANTS
+        from policies.netspec import VARIANTS
 
         flyable = ("goal-shield", *VARIANTS)  # the companion runs goal-shield and any learned variant
         unsupported = [m for m in methods if m not in flyable]

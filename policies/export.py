@@ -14,7 +14,6 @@ never leaves a truncated file under the real name. No pickle anywhere.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -27,11 +26,11 @@ import torch
 from safetensors.torch import save_file
 
 from companion.core.spec import OBSERVATION
+from policies.netspec import FORMAT, metadata_path, sha256_file  # sha256_file: re-exported
 from policies.network import ActorNet
 
 logger = logging.getLogger(__name__)
 
-FORMAT = "uav-actor-v1"
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -44,18 +43,6 @@ def git_revision(cwd: Path = REPO_ROOT) -> str | None:
         return None
     rev = out.stdout.strip()
     return rev if out.returncode == 0 and rev else None
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def metadata_path(weights_path: Path) -> Path:
-    return Path(weights_path).with_suffix(".json")
 
 
 def export_actor(actor: ActorNet, path: Path | str, *, training_steps: int = 0,

@@ -15,24 +15,27 @@ Its parameter names map one-to-one onto SB3's (see :data:`SB3_ACTOR_PREFIXES`).
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from torch import nn
 from torch.nn import functional
 
 from companion.core.spec import LIDAR, OBSERVATION
+from policies.netspec import (  # noqa: F401  (the torch-free description of the network, re-exported)
+    CONV1_CHANNELS,
+    CONV1_KERNEL,
+    CONV2_CHANNELS,
+    CONV2_KERNEL,
+    FEEDFORWARD,
+    SINGLE_FRAME,
+    VARIANTS,
+    NetworkSpec,
+    Variant,
+)
 
 # torch.backends.mkldnn.flags() warns about Intel-GPU TF32 on every CPU build (see run_lstm)
 warnings.filterwarnings("ignore", message="TF32 acceleration on top of oneDNN")
-
-Variant = Literal["proposed", "no-stack", "no-lstm", "no-shield", "ppo"]
-#: the paper's network, its three ablations, and the feedforward single-frame PPO baseline
-VARIANTS: tuple[Variant, ...] = ("proposed", "no-stack", "no-lstm", "no-shield", "ppo")
-#: variants that see one LiDAR frame / have no LSTM
-SINGLE_FRAME: tuple[Variant, ...] = ("no-stack", "ppo")
-FEEDFORWARD: tuple[Variant, ...] = ("no-lstm", "ppo")
 
 #: Our actor-module prefix -> SB3 policy state-dict prefix.
 SB3_ACTOR_PREFIXES: dict[str, str] = {
@@ -42,40 +45,6 @@ SB3_ACTOR_PREFIXES: dict[str, str] = {
     "action_net.": "action_net.",
     "log_std": "log_std",
 }
-
-
-@dataclass(frozen=True)
-class NetworkSpec:
-    """What it takes to rebuild the actor: written into the weights' JSON metadata."""
-
-    variant: Variant = "proposed"
-    frames: int = 2
-    n_layers: int = LIDAR.n_layers
-    n_sectors: int = LIDAR.sectors_per_layer
-    state_dim: int = OBSERVATION.state_dim
-    features_dim: int = 256
-    lstm_hidden: int = 256  # 0: no LSTM (the no-lstm ablation)
-    pi_hidden: int = 256
-    action_dim: int = 3
-    head_activation: str = "tanh"  # SB3's default activation_fn for net_arch
-
-    @classmethod
-    def for_variant(cls, variant: Variant) -> NetworkSpec:
-        if variant not in VARIANTS:
-            raise ValueError(f"unknown variant {variant!r}; expected one of {VARIANTS}")
-        return cls(
-            variant=variant,
-            frames=1 if variant in SINGLE_FRAME else 2,
-            lstm_hidden=0 if variant in FEEDFORWARD else 256,
-        )
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> NetworkSpec:
-        known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
-        return cls(**known)
 
 
 def pad_lidar(x: torch.Tensor, azimuth: int, pitch: int) -> torch.Tensor:
@@ -110,11 +79,9 @@ class LidarStateEncoder(nn.Module):
         self.lidar_shape = lidar_shape
         self.state_dim = state_dim
         self._features_dim = features_dim
-        self.conv1 = nn.Conv2d(c, 32, kernel_size=(3, 5), stride=(1, 2))
-        self.conv2 = nn.Conv2d(32, 64, kernel_size=(3, 3), stride=(1, 2))
-        w1 = (w + 4 - 5) // 2 + 1
-        w2 = (w1 + 2 - 3) // 2 + 1
-        self.cnn_dim = 64 * h * w2  # 64·5·18 = 5,760 for the 5×72 grid
+        self.conv1 = nn.Conv2d(c, CONV1_CHANNELS, kernel_size=CONV1_KERNEL, stride=(1, 2))
+        self.conv2 = nn.Conv2d(CONV1_CHANNELS, CONV2_CHANNELS, kernel_size=CONV2_KERNEL, stride=(1, 2))
+        self.cnn_dim = NetworkSpec(frames=c, n_layers=h, n_sectors=w).cnn_dim  # 64·5·18 = 5,760 for 5×72
         self.mlp = nn.Sequential(
             nn.Linear(self.cnn_dim + state_dim, features_dim), nn.ReLU(),
             nn.Linear(features_dim, features_dim), nn.ReLU(),

@@ -1,8 +1,9 @@
 """The actor step written directly as an ONNX graph, in fp32 or with int8 weights on the big layer.
 
-Built in memory from an :class:`~policies.network.ActorNet`'s tensors (no tracing, no file),
-so an onnxruntime session can be made at load time even where the package directory is
-read-only. Inputs and outputs are those of :func:`policies.export.export_onnx`::
+Built in memory from an actor's tensors (:class:`~policies.netspec.ActorWeights`, or an
+:class:`~policies.network.ActorNet`) — no tracing, no file, and neither torch nor the ``onnx``
+package (:mod:`policies.onnx_proto` writes the bytes) — so an onnxruntime session can be made
+at load time even where the package directory is read-only. Inputs and outputs are those of :func:`policies.export.export_onnx`::
 
     lidar (N, frames, 5, 72), state (N, 15), h (1, N, H), c (1, N, H)
       -> action (N, 3) in [-1, 1], h_out (1, N, H), c_out (1, N, H)
@@ -23,20 +24,21 @@ fp32 numbers are in :mod:`policies.runner`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from policies.network import ActorNet
+from policies import onnx_proto
+from policies.netspec import ActorWeights
+
+if TYPE_CHECKING:
+    from policies.network import ActorNet
 
 OPSET = 19  # Pad mode "wrap" needs 19
+IR_VERSION = 9
 INT8_BLOCK = 32
 #: ORT's MatMulNBits reads 8-bit codes as unsigned with this implicit zero point.
 _ZERO_POINT = 128
-
-
-def _onnx():  # imported lazily: onnx is an optional extra ([onnx])
-    import onnx
-
-    return onnx
 
 
 def quantize_blockwise_int8(weight: np.ndarray, block_size: int = INT8_BLOCK
@@ -69,27 +71,24 @@ def dequantize_blockwise_int8(codes: np.ndarray, scales: np.ndarray, k: int) -> 
 
 
 class _Graph:
-    """Nodes and initializers under construction, with generated value names."""
+    """Nodes and initializers under construction (serialized by :mod:`policies.onnx_proto`),
+    with generated value names."""
 
     def __init__(self) -> None:
-        self.nodes: list = []
-        self.initializers: list = []
+        self.nodes: list[bytes] = []
+        self.initializers: list[bytes] = []
         self._n = 0
 
     def const(self, name: str, value: np.ndarray) -> str:
-        self.initializers.append(_onnx().numpy_helper.from_array(np.ascontiguousarray(value), name))
+        self.initializers.append(onnx_proto.tensor(name, np.ascontiguousarray(value)))
         return name
 
     def op(self, op_type: str, inputs: list[str], n_out: int = 1, domain: str = "",
            outputs: list[str] | None = None, **attrs) -> str | list[str]:
         self._n += 1
         outs = outputs or [f"{op_type.lower()}_{self._n}_{i}" for i in range(n_out)]
-        self.nodes.append(_onnx().helper.make_node(op_type, inputs, outs, domain=domain, **attrs))
+        self.nodes.append(onnx_proto.node(op_type, inputs, outs, domain=domain, **attrs))
         return outs[0] if len(outs) == 1 else outs
-
-
-def _tensors(actor: ActorNet) -> dict[str, np.ndarray]:
-    return {k: v.detach().cpu().float().numpy() for k, v in actor.state_dict().items()}
 
 
 def _conv_front(g: _Graph, t: dict[str, np.ndarray]) -> str:
@@ -104,36 +103,34 @@ def _conv_front(g: _Graph, t: dict[str, np.ndarray]) -> str:
     return g.op("Relu", [x])
 
 
-def _model(g: _Graph, name: str, inputs: list, outputs: list) -> bytes:
-    onnx = _onnx()
-    graph = onnx.helper.make_graph(g.nodes, name, inputs, outputs, g.initializers)
-    model = onnx.helper.make_model(graph, producer_name="policies.onnx_graph", opset_imports=[
-        onnx.helper.make_opsetid("", OPSET), onnx.helper.make_opsetid("com.microsoft", 1)])
-    model.ir_version = 9
-    return model.SerializeToString()
+def _model(g: _Graph, name: str, inputs: list[bytes], outputs: list[bytes]) -> bytes:
+    graph = onnx_proto.graph(g.nodes, name, inputs, outputs, g.initializers)
+    return onnx_proto.model(graph, {"": OPSET, "com.microsoft": 1}, ir_version=IR_VERSION,
+                            producer_name="policies.onnx_graph")
 
 
-def build_conv_model(actor: ActorNet) -> bytes:
+def build_conv_model(actor: ActorWeights | ActorNet) -> bytes:
     """Serialized ONNX model of the actor's two convolutions only: ``lidar`` (N, frames, 5,
     72) -> ``features`` (N, 64, 5, 18) after the ReLU (the front of
     :class:`policies.sparse_actor.SparseActor`)."""
-    onnx = _onnx()
-    spec = actor.spec
+    weights = ActorWeights.of(actor)
+    spec = weights.spec
     g = _Graph()
-    g.op("Identity", [_conv_front(g, _tensors(actor))], outputs=["features"])
-    f32 = onnx.TensorProto.FLOAT
-    vi = onnx.helper.make_tensor_value_info
+    g.op("Identity", [_conv_front(g, weights.tensors)], outputs=["features"])
+    f32 = onnx_proto.FLOAT
+    vi = onnx_proto.value_info
     return _model(g, f"conv-{spec.variant}", [vi("lidar", f32, ["N", spec.frames, spec.n_layers, spec.n_sectors])],
                   [vi("features", f32, ["N", 64, spec.n_layers, "W"])])
 
 
-def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = INT8_BLOCK) -> bytes:
+def build_actor_model(actor: ActorWeights | ActorNet, *, int8: bool = False,
+                      block_size: int = INT8_BLOCK) -> bytes:
     """Serialized ONNX model of one actor step (see module doc); N (batch) is dynamic."""
-    onnx = _onnx()
-    spec = actor.spec
-    t = _tensors(actor)
+    weights = ActorWeights.of(actor)
+    spec = weights.spec
+    t = weights.tensors
     g = _Graph()
-    hidden = actor.state_size
+    hidden = weights.state_size
     x = _conv_front(g, t)
     x = g.op("Concat", [g.op("Flatten", [x], axis=1), "state"], axis=1)
     w0, b0 = t["encoder.mlp.0.weight"], t["encoder.mlp.0.bias"]
@@ -148,7 +145,7 @@ def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = 
     x = g.op("Relu", [x])
     x = g.op("Relu", [g.op("Gemm", [x, g.const("mlp2.w", t["encoder.mlp.2.weight"]),
                                     g.const("mlp2.b", t["encoder.mlp.2.bias"])], transB=1)])
-    if actor.lstm is not None:
+    if spec.lstm_hidden > 0:
         h4 = hidden
         order = np.r_[0:h4, 3 * h4:4 * h4, h4:2 * h4, 2 * h4:3 * h4]  # torch i,f,g,o -> ONNX i,o,f,c
         w = g.const("lstm.W", t["lstm.weight_ih_l0"][order][None])
@@ -170,8 +167,8 @@ def build_actor_model(actor: ActorNet, *, int8: bool = False, block_size: int = 
              transB=1)
     g.op("Clip", [x, g.const("lo", np.array(-1.0, np.float32)), g.const("hi", np.array(1.0, np.float32))],
          outputs=["action"])
-    f32 = onnx.TensorProto.FLOAT
-    vi = onnx.helper.make_tensor_value_info
+    f32 = onnx_proto.FLOAT
+    vi = onnx_proto.value_info
     inputs = [vi("lidar", f32, ["N", spec.frames, spec.n_layers, spec.n_sectors]),
               vi("state", f32, ["N", spec.state_dim]),
               vi("h", f32, [1, "N", hidden]), vi("c", f32, [1, "N", hidden])]

@@ -1,17 +1,20 @@
 """The flight-time policy runner: shipped weights -> deterministic actions, LSTM state kept.
 
-Pure torch and safetensors (no SB3, no pickle). :meth:`PolicyRunner.load` checks, in
-order: both files exist; the JSON parses and names our format; ``obs_version`` equals
-:data:`companion.core.spec.OBSERVATION.version`; the variant is the expected one; the
-weights' SHA-256 matches the metadata (a truncated or altered file fails here); the
-tensors fit the network the metadata describes. Any failure raises
+numpy and safetensors (no SB3, no pickle; torch only when the torch backend runs).
+:meth:`PolicyRunner.load` checks, in order: both files exist; the JSON parses and names our
+format; ``obs_version`` equals :data:`companion.core.spec.OBSERVATION.version`; the variant
+is the expected one; the weights' SHA-256 matches the metadata (a truncated or altered file
+fails here); every tensor the network the metadata describes needs is there, with its shape,
+floating point and finite, and nothing else is. Any failure raises
 :class:`companion.errors.PolicyLoadError` saying which check failed.
 
 Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
 p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, ``uav-bench latency
 --backend B --decisions 3000`` on a quiet machine; torch/onnx/onnx-int8 from session 4 (the
 goal-shield clone), the sparse engines from session 6 (the shipped cost-to-go clone, two
-interleaved rounds each); the error is max |Δa| against torch fp32 on the 128-step self-check:
+interleaved rounds each); the error is max |Δa| on the 128-step self-check against the fp32
+network (torch then; since session 11 the float64 :mod:`policies.reference`, which is torch
+to ~1e-7, so a sparse or ONNX load never imports torch):
 
     torch         1.23 ms        exact (the reference)
     onnx          0.58 ms        5e-7   the same network in onnxruntime, fp32
@@ -42,26 +45,30 @@ on the same two cores the p50s hold within ~10 % but every p99 becomes 4–8 ms 
 scheduler wait, whatever the backend.
 
 The ONNX backends build their graph in memory from the loaded weights
-(:mod:`policies.onnx_graph`): no extra file, nothing written.
+(:mod:`policies.onnx_graph`, serialized by :mod:`policies.onnx_proto` without the ``onnx``
+package): no extra file, nothing written.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file
+from safetensors.numpy import load_file
 
 from companion.core.spec import OBSERVATION
 from companion.errors import PolicyLoadError
 from policies.backends import AUTO_ORDER, BACKENDS
-from policies.export import FORMAT, metadata_path, sha256_file
-from policies.network import VARIANTS, ActorNet, NetworkSpec
+from policies.netspec import FORMAT, VARIANTS, ActorWeights, NetworkSpec, metadata_path, sha256_file
+from policies.reference import ReferenceActor
+
+if TYPE_CHECKING:
+    from policies.network import ActorNet
 
 logger = logging.getLogger(__name__)
 
@@ -82,7 +89,7 @@ def read_metadata(path: Path) -> dict[str, Any]:
     return meta
 
 
-#: The action budget: max |Δaction| against torch fp32 a backend may show on the self-check.
+#: The action budget: max |Δaction| against the fp32 reference a backend may show on the self-check.
 ACTION_TOLERANCE = 1e-3
 #: ``auto`` keeps half the budget as headroom: over a real 1,000-step flight the int8 error
 #: reached up to ~1.4x what the 128-step random self-check showed.
@@ -98,32 +105,67 @@ _SPARSE_PRECISION = {"sparse": "fp32", "sparse-int16": "int16", "sparse-int8": "
 class PolicyRunner:
     """Stateful actor: ``reset()`` at episode (flight) start, then ``act(obs)`` per decision.
 
-    ``backend`` (see module doc) chooses what runs :meth:`act`; ``self.actor`` is always the
-    torch module, and ``self.backend`` the backend actually in use (``auto`` resolved).
+    ``actor`` is an :class:`~policies.netspec.ActorWeights` (what :meth:`load` reads; torch is
+    then imported only if the torch backend runs) or a live torch
+    :class:`~policies.network.ActorNet` (which the torch backend then runs as it is).
+    ``backend`` (see module doc) chooses what runs :meth:`act`; ``self.backend`` is the
+    backend actually in use (``auto`` resolved), ``self.weights`` the parameters as numpy,
+    and ``self.actor`` the torch module (built from the weights on first use).
     ``threads`` sets onnxruntime's intra-op threads; the torch backend runs on the process's
     ``torch.set_num_threads`` pool (keep it at 1 beside other load: a 2-thread pool whose
     second core is busy measured ~60 ms a step).
     """
 
-    def __init__(self, actor: ActorNet, metadata: dict[str, Any] | None = None, *,
+    def __init__(self, actor: ActorNet | ActorWeights, metadata: dict[str, Any] | None = None, *,
                  backend: str = "torch", threads: int = 1) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown policy backend {backend!r}; expected one of {BACKENDS}")
-        self.actor = actor.eval()
-        for p in self.actor.parameters():
-            p.requires_grad_(False)
+        self.weights = ActorWeights.of(actor)
+        self._actor: Any = None
+        if not isinstance(actor, ActorWeights):
+            self._adopt(actor)
         self.metadata = metadata or {}
-        self.spec = actor.spec
+        self.spec = self.weights.spec
         self._engine: Any = None  # OnnxPolicyRunner or SparseActor
-        #: max |Δaction| of the backend against torch on the self-check (None for torch)
+        #: max |Δaction| of the backend against the fp32 reference on the self-check (None for torch)
         self.agreement_max_abs: float | None = None
         self.backend = "torch"
-        self.reset()
+        self._threads = threads
         if backend != "torch":
             self._select(backend, threads)
+        self.reset()
+
+    @property
+    def threads(self) -> int:
+        """The threads a step runs on: onnxruntime's intra-op threads, or torch's pool."""
+        if self._engine is not None:
+            return self._threads
+        import torch
+
+        return torch.get_num_threads()
+
+    def _adopt(self, actor: ActorNet) -> None:
+        self._actor = actor.eval()
+        for p in self._actor.parameters():
+            p.requires_grad_(False)
+
+    @property
+    def actor(self) -> ActorNet:
+        """The torch actor: the module this runner was made from, or one built from its
+        weights (imports torch)."""
+        if self._actor is None:
+            import torch
+
+            from policies.network import ActorNet
+
+            actor = ActorNet(self.spec)
+            actor.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in self.weights.tensors.items()},
+                                  strict=True)
+            self._adopt(actor)
+        return self._actor
 
     def _select(self, backend: str, threads: int) -> None:
-        """Build the requested ONNX backend (or auto's choice) and check it against torch."""
+        """Build the requested backend (or auto's choice) and check it against the reference."""
         for name in AUTO_ORDER if backend == "auto" else (backend,):
             try:
                 engine = self.sparse_runner(threads, precision=_SPARSE_PRECISION[name]) \
@@ -133,12 +175,12 @@ class PolicyRunner:
                     raise
                 logger.info("policy backend=%s unavailable: %s", name, exc)
                 continue
-            err = max_action_error(engine, self.actor)
+            err = max_action_error(engine, self.weights)
             limit = AUTO_CHECK_TOLERANCE if backend == "auto" else BACKEND_TOLERANCE.get(name, ACTION_TOLERANCE)
             if err > limit:
                 if backend != "auto":
                     raise PolicyLoadError(
-                        f"policy backend {name!r} disagrees with torch by {err:.2e} > {limit:.0e} "
+                        f"policy backend {name!r} disagrees with the fp32 reference by {err:.2e} > {limit:.0e} "
                         f"(max |action| difference); use backend='onnx' or 'torch'")
                 logger.warning("policy backend=%s rejected agreement_max_abs=%.2e limit=%.0e", name, err, limit)
                 continue
@@ -153,8 +195,9 @@ class PolicyRunner:
         """Rebuild the actor from ``path`` (.safetensors) and ``path``.json; see module doc.
 
         ``backend``: one of :data:`BACKENDS` (ValueError otherwise); an ONNX backend that
-        cannot be built (onnxruntime or onnx missing) or that disagrees with torch by more
-        than :data:`ACTION_TOLERANCE` raises PolicyLoadError, ``auto`` falls back instead.
+        cannot be built (onnxruntime missing) or that disagrees with the fp32 reference by
+        more than :data:`ACTION_TOLERANCE` raises PolicyLoadError, ``auto`` falls back instead.
+        Only the torch backend (or ``auto`` falling back to it) imports torch.
         """
         if backend not in BACKENDS:
             raise ValueError(f"unknown policy backend {backend!r}; expected one of {BACKENDS}")
@@ -182,16 +225,18 @@ class PolicyRunner:
             raise PolicyLoadError(f"policy {path}: network variant {spec.variant!r} != {variant!r}")
         try:
             tensors = load_file(str(path))
-        except (SafetensorError, OSError, ValueError) as exc:
+        except TypeError as exc:  # a dtype numpy has no type for (bfloat16, float8)
+            raise PolicyLoadError(f"policy {path}: unreadable safetensors: {exc} (the actor's tensors "
+                                  f"must be float16, float32 or float64)") from exc
+        except (SafetensorError, OSError, ValueError, KeyError) as exc:
             raise PolicyLoadError(f"policy {path}: unreadable safetensors: {exc}") from exc
-        actor = ActorNet(spec)
         try:
-            actor.load_state_dict(tensors, strict=True)
-        except RuntimeError as exc:
+            weights = ActorWeights.checked(spec, tensors)
+        except ValueError as exc:
             raise PolicyLoadError(f"policy {path}: weights do not fit variant {variant!r}: {exc}") from exc
         logger.info("policy loaded path=%s variant=%s steps=%s", path, variant,
                     meta.get("training_steps"))
-        return cls(actor, meta, backend=backend, threads=threads)
+        return cls(weights, meta, backend=backend, threads=threads)
 
     @property
     def frames(self) -> int:
@@ -204,9 +249,10 @@ class PolicyRunner:
 
     def reset(self) -> None:
         """Zero the LSTM state (start of an episode or a flight)."""
-        self._h, self._c = self.actor.initial_state(1)
         if self._engine is not None:
             self._engine.reset()
+        else:
+            self._h, self._c = self.actor.initial_state(1)
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -226,6 +272,8 @@ class PolicyRunner:
                              f"expected {want} and ({self.spec.state_dim},)")
         if self._engine is not None:
             return self._engine.step(lidar, state)
+        import torch  # the torch backend: already imported by self.actor
+
         with torch.inference_mode():
             action, self._h, self._c = self.actor(
                 torch.from_numpy(lidar).unsqueeze(0), torch.from_numpy(state).unsqueeze(0),
@@ -240,36 +288,43 @@ class PolicyRunner:
             from policies.sparse_actor import SparseActor
         except ImportError as exc:
             raise PolicyLoadError(f"the sparse backend needs numba and onnxruntime: {exc}") from exc
-        return SparseActor(self.actor, self.metadata, threads=threads, precision=precision)
+        return SparseActor(self.weights, self.metadata, threads=threads, precision=precision)
 
     def onnx_runner(self, path: Path | str | None = None, threads: int = 1, *,
                     int8: bool = False) -> OnnxPolicyRunner:
         """The same actor under onnxruntime (also written to ``path`` when given)."""
-        return OnnxPolicyRunner.from_actor(self.actor, path, threads=threads, metadata=self.metadata,
+        return OnnxPolicyRunner.from_actor(self.weights, path, threads=threads, metadata=self.metadata,
                                            int8=int8)
 
 
-def max_action_error(candidate: Any, actor: ActorNet, steps: int = 128,
-                     seed: int = 0) -> float:
-    """max |a_candidate − a_torch| over ``steps`` random observations (lidar U[0, 1), state
-    N(0, 1)), both from a reset state that is then carried; ``candidate`` is reset after."""
-    reference = PolicyRunner(actor)
-    candidate.reset()
-    spec = actor.spec
-    rng = np.random.default_rng(seed)
-    worst = 0.0
-    threads = torch.get_num_threads()
-    # batch-1 torch on a pool whose other core is busy waits ~60 ms a step at its barriers
-    torch.set_num_threads(1)
-    try:
-        for _ in range(steps):
-            obs = {"lidar": rng.random((spec.frames, spec.n_layers, spec.n_sectors), dtype=np.float32),
-                   "state": rng.standard_normal(spec.state_dim).astype(np.float32)}
-            worst = max(worst, float(np.abs(candidate.act(obs) - reference.act(obs)).max()))
-    finally:
+def limit_torch_threads(threads: int) -> None:
+    """``torch.set_num_threads(threads)`` if this process has imported torch (the torch
+    backend, or training); a process that never did is left without it."""
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(threads)
+
+
+def max_action_error(candidate: Any, actor: ActorNet | ActorWeights, steps: int = 128,
+                     seed: int = 0) -> float:
+    """max |a_candidate − a_reference| over ``steps`` random observations (lidar U[0, 1), state
+    N(0, 1)) against :class:`~policies.reference.ReferenceActor` (float64) on the same
+    weights, both from a reset state that is then carried; ``candidate`` is reset after."""
+    weights = ActorWeights.of(actor)
+    spec = weights.spec
+    rng = np.random.default_rng(seed)
+    lidar = np.empty((steps, spec.frames, spec.n_layers, spec.n_sectors), np.float32)
+    state = np.empty((steps, spec.state_dim), np.float32)
+    for k in range(steps):  # interleaved draws: the sequence the check has always used
+        lidar[k] = rng.random(lidar.shape[1:], dtype=np.float32)
+        state[k] = rng.standard_normal(spec.state_dim).astype(np.float32)
+    expected = ReferenceActor(weights).sequence(lidar, state)
     candidate.reset()
-    return worst
+    try:
+        got = np.stack([candidate.act({"lidar": lidar[k], "state": state[k]}) for k in range(steps)])
+    finally:
+        candidate.reset()
+    return float(np.abs(got - expected).max())
 
 
 def ort_session(onnx_model: Path | str | bytes, threads: int = 1) -> Any:
@@ -311,21 +366,19 @@ class OnnxPolicyRunner:
         self.reset()
 
     @classmethod
-    def from_actor(cls, actor: ActorNet, path: Path | str | None = None, threads: int = 1,
+    def from_actor(cls, actor: ActorNet | ActorWeights, path: Path | str | None = None, threads: int = 1,
                    metadata: dict[str, Any] | None = None, *, int8: bool = False) -> OnnxPolicyRunner:
         """Build the step graph from ``actor`` in memory (``int8``: see
         :func:`~policies.onnx_graph.build_actor_model`); ``path``: also save it there."""
-        try:
-            from policies.onnx_graph import build_actor_model
+        from policies.onnx_graph import build_actor_model
 
-            model = build_actor_model(actor, int8=int8)
-        except ImportError as exc:
-            raise PolicyLoadError("onnx is not installed (pip install .[onnx])") from exc
+        weights = ActorWeights.of(actor)
+        model = build_actor_model(weights, int8=int8)
         if path is not None:
             path = Path(path)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(model)
-        return cls(model, actor.spec, threads=threads, metadata=metadata)
+        return cls(model, weights.spec, threads=threads, metadata=metadata)
 
     @property
     def frames(self) -> int:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from policies.network import ActorNet, NetworkSpec
+from policies.netspec import ActorWeights, NetworkSpec
 from policies.runner import ort_session
 
 # tanh as Eigen-style odd/even rational polynomials on [-7.905, 7.905] (past that tanh is
@@ -164,11 +164,13 @@ _BITS = {"int16": 16, "int8": 8}
 
 class SparseActor:
     """:class:`~policies.runner.PolicyRunner`'s engine interface (``reset``, ``state``,
-    ``act``, ``step``) on an :class:`ActorNet`'s weights (see module doc)."""
+    ``act``, ``step``) on an actor's weights (:class:`~policies.netspec.ActorWeights`, or an
+    ActorNet's current ones; see module doc)."""
 
-    def __init__(self, actor: ActorNet, metadata: dict[str, Any] | None = None, threads: int = 1,
+    def __init__(self, actor: Any, metadata: dict[str, Any] | None = None, threads: int = 1,
                  precision: str = "fp32") -> None:
-        spec: NetworkSpec = actor.spec
+        weights = ActorWeights.of(actor)
+        spec: NetworkSpec = weights.spec
         if spec.head_activation not in ("tanh", "relu"):
             raise ValueError(f"unknown head activation {spec.head_activation!r}")
         if precision not in PRECISIONS:
@@ -178,8 +180,8 @@ class SparseActor:
         self.spec = spec
         self.precision = precision
         self.metadata = metadata or {}
-        self._conv = ort_session(build_conv_model(actor), threads)
-        t = {k: v.detach().cpu().float().numpy() for k, v in actor.state_dict().items()}
+        self._conv = ort_session(build_conv_model(weights), threads)
+        t = weights.tensors
         f32 = np.float32
 
         def rows(w: np.ndarray) -> np.ndarray:  # (out, in) -> input-major (in, out)

@@ -112,6 +112,30 @@ def test_refuses_truncated_file(shipped: Path) -> None:
         PolicyRunner.load(shipped)
 
 
+def test_refuses_non_finite_and_unreadable_weights(tmp_path: Path) -> None:
+    actor = _random_actor()
+    with torch.no_grad():
+        actor.pi[0].bias[3] = float("nan")
+    with pytest.raises(PolicyLoadError, match=r"do not fit variant 'proposed': tensor pi\.0\.bias holds NaN"):
+        PolicyRunner.load(export_actor(actor, tmp_path / "nan.safetensors"))
+    bf16 = export_actor(_random_actor().to(torch.bfloat16), tmp_path / "bf16.safetensors")
+    with pytest.raises(PolicyLoadError, match=r"bfloat16.*must be float16, float32 or float64"):
+        PolicyRunner.load(bf16)
+    # (the message depends on whether ml_dtypes has taught numpy bfloat16 in this process; the
+    # refusal does not)
+    half = export_actor(_random_actor().to(torch.float16), tmp_path / "half.safetensors")
+    assert PolicyRunner.load(half).act(_obs_seq(1)[0]).dtype == np.float32  # widened to float32
+
+
+def test_a_loaded_runner_builds_its_torch_actor_on_demand(shipped: Path) -> None:
+    runner = PolicyRunner.load(shipped, backend="sparse")
+    assert runner._actor is None  # the sparse engine and its check never needed torch's module
+    ref = _random_actor()
+    for k, v in ref.state_dict().items():
+        assert torch.equal(runner.actor.state_dict()[k], v), k
+    assert not any(p.requires_grad for p in runner.actor.parameters())
+
+
 @pytest.mark.parametrize("variant", ["proposed", "no-stack", "no-lstm"])
 def test_runner_matches_sb3_deterministic_predict(tmp_path: Path, variant: str) -> None:
     torch.manual_seed(7)
