@@ -4,6 +4,7 @@
     uav-bench latency --json -                 per-decision companion pipeline, one thread
     uav-bench latency --backend auto --json -  the same with the fastest agreeing actor backend
     uav-bench scaling --workers 2 --json -     uav-eval throughput, 1 worker against N, alternated
+    uav-bench startup --rounds 5               a fresh process's policy load and env build
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import argparse
 import gc
 import json
 import os
+import subprocess
 import sys
 import time
 from types import SimpleNamespace
@@ -228,6 +230,58 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
     }
 
 
+#: run in a fresh interpreter by bench_startup: what a companion or an uav-eval worker does first
+_STARTUP_CODE = """
+import json, sys, time
+t0 = time.perf_counter()
+from policies.episode import make_policy
+t1 = time.perf_counter()
+policy = make_policy(sys.argv[1], None if sys.argv[2] == "-" else sys.argv[2], sys.argv[3])
+t2 = time.perf_counter()
+from simulator.env import UAVNavEnv
+env = UAVNavEnv(scenario="a", split="test", frame_stack=getattr(policy, "frames", 2) == 2)
+env.reset(seed=0)
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "policy_s": t2 - t1, "env_s": t3 - t2, "total_s": t3 - t0,
+                  "backend": getattr(policy, "backend", None),
+                  "imported": sorted(m for m in ("torch", "onnx", "stable_baselines3", "ml_dtypes")
+                                     if m in sys.modules)}))
+"""
+
+
+def bench_startup(method: str, weights: str | None, backend: str, rounds: int) -> dict:
+    """A fresh interpreter's start-up, ``rounds`` times: importing the policy code, loading
+    ``method`` (building and self-checking the backend), and building and resetting the env.
+    This is the serial part of every ``uav-eval`` and what a companion spends before its first
+    decision; ``imported`` lists the heavy packages it pulled in."""
+    runs = []
+    for _ in range(rounds):
+        proc = subprocess.run([sys.executable, "-c", _STARTUP_CODE, method, weights or "-", backend],
+                              capture_output=True, text=True, timeout=300, check=False)
+        if proc.returncode != 0:
+            raise RuntimeError(f"start-up run failed: {(proc.stderr.strip().splitlines() or ['no output'])[-1]}")
+        runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    stages = ("import_s", "policy_s", "env_s", "total_s")
+    return {
+        "method": method,
+        "backend": runs[0]["backend"],
+        "rounds": rounds,
+        **{f"{k[:-2]}_p50_s": float(np.median([r[k] for r in runs])) for k in stages},
+        "total_max_s": float(max(r["total_s"] for r in runs)),
+        "imported": runs[0]["imported"],
+        "runs": runs,
+    }
+
+
+def _startup_table(result: dict, out: TextIO) -> None:
+    print(f"{'round':>5s} {'import s':>8s} {'policy s':>8s} {'env s':>6s} {'total s':>7s}", file=out)
+    for i, r in enumerate(result["runs"]):
+        print(f"{i:5d} {r['import_s']:8.3f} {r['policy_s']:8.3f} {r['env_s']:6.3f} {r['total_s']:7.3f}", file=out)
+    print(f"{result['method']} on {result['backend']}: median {result['total_p50_s']:.3f} s (import "
+          f"{result['import_p50_s']:.3f}, policy {result['policy_p50_s']:.3f}, env {result['env_p50_s']:.3f}); "
+          f"heavy imports: {', '.join(result['imported']) or 'none'}", file=out)
+
+
 def _emit(result: dict, json_path: str | None, out: TextIO, table=None) -> None:
     """The result as JSON on stdout (``json_path`` "-"), else as a table (``table(result, out)``,
     default: one line per key) and, with a path, also as a JSON file."""
@@ -296,7 +350,24 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     sc.add_argument("--weights", default=None)
     sc.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
     sc.add_argument("--json", metavar="PATH")
+    st = sub.add_parser("startup", help="a fresh process's policy load and env build, repeated")
+    st.add_argument("--method", default="proposed")
+    st.add_argument("--weights", default=None)
+    st.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
+    st.add_argument("--rounds", type=int, default=5)
+    st.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
+    if args.what == "startup":
+        if args.rounds < 1:
+            print("uav-bench startup: --rounds must be >= 1", file=sys.stderr)
+            return 2
+        try:
+            result = bench_startup(args.method, args.weights, args.backend, args.rounds)
+        except RuntimeError as exc:
+            print(f"uav-bench startup: {exc}", file=sys.stderr)
+            return 2
+        _emit(result, args.json, out, _startup_table)
+        return 0
     if args.what == "scaling":
         if args.workers < 2 or args.rounds < 1 or args.episodes < 1 or args.instances < 1:
             print("uav-bench scaling: --workers must be >= 2; --rounds, --episodes, --instances >= 1",

@@ -44,6 +44,17 @@ def test_actor_and_pipeline_latency() -> None:
     assert min(r["pipeline_p99_ms"] for r in runs) <= 0.6
 
 
+def test_startup_loads_the_policy_without_torch() -> None:
+    """Issue 6's serial start-up: a fresh process imports the flight code, loads and checks the
+    shipped policy and builds the env in <= 2 s (median of 5; ~3.5 s while the load imported
+    torch and onnx), importing neither."""
+    result = uav_bench("startup", "--rounds", "5")
+    report("startup", total_p50_s=round(result["total_p50_s"], 3), policy_p50_s=round(result["policy_p50_s"], 3),
+           imported=result["imported"])
+    assert result["imported"] == []
+    assert result["total_p50_s"] <= 2.0
+
+
 def test_hil_end_to_end_latency() -> None:
     """Issue 5: LiDAR datagram sent by uav-sim -> the answering setpoint received, p99 <= 3 ms
     (lockstep, the real uav-sim and companion processes on loopback)."""

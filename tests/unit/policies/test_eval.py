@@ -204,3 +204,20 @@ def test_uav_bench_scaling_alternates_worker_counts_on_identical_episodes(capsys
     assert bench.main(["scaling", "--workers", "1"]) == 2
     assert bench.main(["scaling", "--methods", "nonsense", "--episodes", "1", "--rounds", "1"]) == 2
     assert "nonsense" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_uav_bench_startup_times_a_fresh_process(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies import bench
+
+    assert bench.main(["startup", "--rounds", "2", "--json", "-"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["backend"] == "sparse-int16" and r["rounds"] == len(r["runs"]) == 2
+    assert r["imported"] == []  # the flight path never pulls in torch or onnx
+    for run in r["runs"]:
+        assert 0 < run["policy_s"] < run["total_s"]
+        assert run["total_s"] == pytest.approx(run["import_s"] + run["policy_s"] + run["env_s"])
+    assert r["total_max_s"] >= r["total_p50_s"] > 0
+    assert bench.main(["startup", "--method", "no-such-policy", "--rounds", "1"]) == 2
+    assert "unknown policy 'no-such-policy'" in capsys.readouterr().err
+    assert bench.main(["startup", "--rounds", "0"]) == 2
