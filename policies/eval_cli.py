@@ -104,6 +104,11 @@ def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, 
     return "proposed", path, ["--no-shield"] if method == "no-shield" else []
 
 
+#: uav-eval's LiDAR perturbations as uav-sim flags (the same faults, simulator.perturb)
+_SIM_FAULT_FLAGS = {"lidar_noise_m": "--lidar-noise", "lidar_dropout": "--lidar-dropout",
+                    "lidar_invalid": "--lidar-invalid"}
+
+
 def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None,
                    perturb: dict | None = None, backend: str = DEFAULT_BACKEND) -> list[Row]:
     from simulator.fly import fly
@@ -112,10 +117,12 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
     policy, weights, extra = _companion_args(method, weights)
     if policy == "proposed":
         extra = [*extra, "--backend", backend]
+    sim_flags = [a for key, flag in _SIM_FAULT_FLAGS.items() if (perturb or {}).get(key)
+                 for a in (flag, repr(float(perturb[key])))]
     for seed in seeds:
         with tempfile.TemporaryDirectory(prefix="uav-eval-") as tmp:
             out = fly(scenario, instance, seed, policy=policy, weights=weights, log_dir=Path(tmp),
-                      extra_companion=extra)
+                      extra_sim=sim_flags, extra_companion=extra)
             lat = []
             dec = Path(tmp) / "decisions.jsonl"
             if dec.exists():
@@ -341,7 +348,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                          "runs of their own")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
     ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md")
-    g = ap.add_argument_group("robustness (in-process only)")
+    g = ap.add_argument_group("robustness (the LiDAR faults also over MAVLink: uav-sim applies them)")
     g.add_argument("--lidar-noise", type=float, default=0.0, metavar="SIGMA_M",
                    help="Gaussian range noise on every return, sigma in metres")
     g.add_argument("--lidar-dropout", type=float, default=0.0, metavar="FRACTION",
@@ -351,7 +358,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                         "(held from the last scan; a scan over 20%% invalid is hovered through, not flown by "
                         "the policy)")
     g.add_argument("--control-delay-ms", type=float, default=0.0, metavar="MS",
-                   help="setpoint transport delay (physics-tick resolution, 4.2 ms)")
+                   help="setpoint transport delay (physics-tick resolution, 4.2 ms; in-process only)")
     ap.add_argument("--ray", metavar="ADDRESS", default=None,
                     help="fan out over a Ray cluster: its address, 'auto' (the running cluster) or "
                          "'local' (start one on this machine with --workers CPUs); default: a local "
@@ -391,10 +398,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
                                  ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms))
                if v}
-    if perturb and "mavlink" in transports:
-        print("uav-eval: --lidar-noise/--lidar-dropout/--lidar-invalid/--control-delay-ms apply to --transport "
-              "inprocess only",
-              file=sys.stderr)
+    if "control_delay_ms" in perturb and "mavlink" in transports:
+        print("uav-eval: --control-delay-ms applies to --transport inprocess only (over MAVLink the link's own "
+              "delay applies); the LiDAR faults apply to both", file=sys.stderr)
         return 2
     try:
         from simulator.env import EnvConfig

@@ -28,6 +28,7 @@ from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
 from simulator.errors import SamplingError
 from simulator.lidar import AnalyticLidar
+from simulator.perturb import LidarPerturbation
 from simulator.scenarios import (
     Episode,
     MixtureConfig,
@@ -114,7 +115,8 @@ class UAVNavEnv(gym.Env):
         self._layouts: dict[tuple[str, int], StaticLayout] = {}
         self.timings: dict[str, float] = dict.fromkeys(("physics", "lidar", "observation", "shield", "reward"), 0.0)
         self.episode: Episode | None = None
-        self._perturbed = cfg.lidar_noise_m > 0.0 or cfg.lidar_dropout > 0.0 or cfg.lidar_invalid > 0.0
+        self._lidar_faults = LidarPerturbation(cfg.lidar_noise_m, cfg.lidar_dropout, cfg.lidar_invalid)
+        self._perturbed = self._lidar_faults.active
         self._delay_ticks = round(cfg.control_delay_ms * 1e-3 * cfg.physics_hz)
         self._pending: deque[np.ndarray] = deque()
         self._noise_rng = np.random.default_rng(0)
@@ -200,7 +202,7 @@ class UAVNavEnv(gym.Env):
         self._reset_counters()
         self.core.reset()
         self._prev_action = np.zeros(3)
-        self._noise_rng = np.random.default_rng([episode_seed, instance, 0x5E75])
+        self._noise_rng = LidarPerturbation.rng(episode_seed, instance)
         self._pending = deque([np.zeros(3)] * self._delay_ticks)
         obs = self._observe()
         if obs is None:  # lidar_invalid: hover until a scan is usable, as the companion does
@@ -211,21 +213,6 @@ class UAVNavEnv(gym.Env):
         info = {"scenario": cfg.name, "instance": instance, "episode_seed": episode_seed}
         return obs, info
 
-    def _perturb(self, ranges: np.ndarray) -> np.ndarray:
-        """Range noise and lost returns (robustness evaluation); seeded per episode."""
-        cfg = self.config
-        rng = self._noise_rng
-        lo, hi = LIDAR.min_range_m, LIDAR.max_range_m
-        r = ranges.copy()
-        hit = r < hi
-        if cfg.lidar_noise_m > 0.0:
-            r[hit] = np.clip(r[hit] + rng.normal(0.0, cfg.lidar_noise_m, int(hit.sum())), lo, hi)
-        if cfg.lidar_dropout > 0.0:
-            r[rng.random(r.shape) < cfg.lidar_dropout] = hi
-        if cfg.lidar_invalid > 0.0:
-            r[rng.random(r.shape) < cfg.lidar_invalid] = np.nan
-        return r
-
     def _observe(self, force: bool = False) -> dict[str, np.ndarray] | None:
         """The policy's observation of the current state; None for a scan the companion would
         not fly on (only with ``lidar_invalid``; ``force`` observes it anyway)."""
@@ -234,7 +221,7 @@ class UAVNavEnv(gym.Env):
         self._position = snap.position_enu_m
         ranges = self.lidar.scan(snap.position_enu_m, snap.yaw_enu_rad, self.world.obstacles)
         if self._perturbed:
-            ranges = self._perturb(ranges)
+            ranges = self._lidar_faults.apply(ranges, self._noise_rng)
         ranges = quantize_mm(ranges)
         usable = True
         if self.config.lidar_invalid > 0.0:

@@ -12,6 +12,7 @@ from companion.core.errors import ConfigError
 from companion.core.logcount import worth_logging
 from simulator.lidar import AnalyticLidar
 from simulator.obstacles import ObstacleField
+from simulator.perturb import LidarPerturbation
 
 log = logging.getLogger(__name__)
 
@@ -24,9 +25,12 @@ def parse_host_port(text: str, field: str = "lidar_out") -> tuple[str, int]:
 
 
 class LidarStream:
-    """Scans at the vehicle pose and sends the frame; ``sequence`` counts frames sent."""
+    """Scans at the vehicle pose and sends the frame; ``sequence`` counts frames sent.
 
-    def __init__(self, target: str, lidar: AnalyticLidar) -> None:
+    ``faults`` (optional) corrupts each scan before it is encoded, from the stream
+    :meth:`reseed` starts for each episode."""
+
+    def __init__(self, target: str, lidar: AnalyticLidar, faults: LidarPerturbation | None = None) -> None:
         host, port = parse_host_port(target)
         try:
             self.dest = (socket.gethostbyname(host), port)
@@ -38,11 +42,19 @@ class LidarStream:
         self.sock.setblocking(False)
         self.sequence = 0
         self.send_errors = 0
+        self.faults = faults if faults is not None and faults.active else None
+        self._fault_rng = LidarPerturbation.rng(0, 0)
+
+    def reseed(self, episode_seed: int, instance: int) -> None:
+        """Start the fault stream of episode (``episode_seed``, ``instance``)."""
+        self._fault_rng = LidarPerturbation.rng(episode_seed, instance)
 
     def send(self, position_enu_m: np.ndarray, yaw_enu_rad: float, obstacles: ObstacleField,
              stamp_us: int) -> bytes:
         """Capture and send one frame stamped ``stamp_us`` (simulation time); returns it."""
         ranges = self.lidar.scan(position_enu_m, yaw_enu_rad, obstacles)
+        if self.faults is not None:
+            ranges = self.faults.apply(ranges, self._fault_rng)
         data = wire.encode(ranges, self.sequence, stamp_us, frames.yaw_enu_to_ned(yaw_enu_rad))
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF
         try:

@@ -111,6 +111,18 @@ class EpisodeConfig(_Frozen):
         return self
 
 
+class LidarFaultsConfig(_Frozen):
+    """A degraded sensor (robustness over MAVLink): applied to every streamed scan exactly as
+    ``UAVNav-v0``'s lidar_noise_m / lidar_dropout / lidar_invalid (simulator.perturb), seeded
+    by each episode's seed and instance."""
+
+    noise_m: float = Field(0.0, ge=0.0, le=1.0, description="Gaussian range noise (sigma, m) on returns")
+    dropout: float = Field(0.0, ge=0.0, le=1.0, description="fraction of rays whose return is lost (no return)")
+    invalid: float = Field(0.0, ge=0.0, le=1.0, description="fraction of rays flagged invalid on the wire "
+                                                            "(0xFFFF), which the companion holds from its "
+                                                            "last scan or hovers through")
+
+
 class AutopilotConfig(_Frozen):
     origin_lat_deg: float = Field(47.397742, ge=-89.0, le=89.0, description="latitude of the local origin")
     origin_lon_deg: float = Field(8.545594, ge=-180.0, le=180.0)
@@ -152,6 +164,7 @@ class SimConfig(_Frozen):
     timing: TimingConfig = TimingConfig()
     episode: EpisodeConfig = EpisodeConfig()
     autopilot: AutopilotConfig = AutopilotConfig()
+    lidar_faults: LidarFaultsConfig = LidarFaultsConfig()
     gui: bool = False
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
 

@@ -33,6 +33,7 @@ from simulator.mavlink_io import MavlinkLinks
 from simulator.mission import MissionServer
 from simulator.obstacles import ObstacleField
 from simulator.params import ParamStore
+from simulator.perturb import LidarPerturbation
 from simulator.px4_modes import OFFBOARD
 from simulator.scenarios import resolve, sample_episode, sample_layout
 from simulator.sim_config import SimConfig
@@ -83,7 +84,10 @@ class SimRunner:
         urls = [("links.mavlink", cfg.links.mavlink)] + ([("links.gcs", cfg.links.gcs)] if cfg.links.gcs else [])
         key = load_signing_key(cfg.links.signing_key, "links.signing_key") if cfg.links.signing_key else None
         self.links = MavlinkLinks(urls, self.rejects, clock, signing_key=key)
-        self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m))
+        f = cfg.lidar_faults
+        self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m),
+                                 LidarPerturbation(f.noise_m, f.dropout, f.invalid))
+        self.lidar.reseed(e.episode_seed, e.instance)
         self.tracker = EpisodeTracker(self.episode, arena, e.max_decisions, t.decision_hz)
         self.tick = 0
         self.stop_reason: str | None = None
@@ -138,6 +142,7 @@ class SimRunner:
         self.episode_index += 1
         seed = e.episode_seed + self.episode_index
         self.episode, _spawn, _yaw, takeoff_alt = self._place(seed)
+        self.lidar.reseed(seed, e.instance)
         if "MIS_TAKEOFF_ALT" not in self.cfg.autopilot.params:  # as at start: a configured value wins
             self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
         self.sample = self._sample()
@@ -286,6 +291,8 @@ class SimRunner:
                  cfg.links.mavlink, cfg.links.gcs, cfg.links.lidar_out, cfg.episode.scenario, cfg.timing.lockstep,
                  cfg.timing.speed, None if ep is None else np.round(ep.start_enu_m, 3).tolist(),
                  None if ep is None else np.round(ep.goal_enu_m, 3).tolist())
+        if self.lidar.faults is not None:
+            log.info("event=lidar_faults %s", " ".join(f"{k}={v:g}" for k, v in self.lidar.faults.as_dict().items()))
         lockstep = cfg.timing.lockstep
         world = self.world
         for m in self.telemetry.due(self.now_s):  # a udpin peer can only answer once it has heard us
@@ -332,6 +339,8 @@ class SimRunner:
         s["timing"] = dict(self.stats)
         s["input_rejects"] = dict(self.rejects.counts)
         s["setpoints_accepted"] = self.handler.setpoints_accepted
+        if self.lidar.faults is not None:
+            s["lidar_faults"] = self.lidar.faults.as_dict()
         if self._answers:  # HIL end to end: LiDAR datagram sent → answering setpoint in (latest window)
             lat = self.answer_latency_s[:min(self._answers, LATENCY_WINDOW)] * 1e3
             s["answer_latency_ms"] = {"n": int(lat.size), "answered": self._answers,

@@ -57,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "stamp_us // 1000) or after --lockstep-timeout-s")
     g.add_argument("--lockstep-timeout-s", type=float, help="wall seconds to wait for the answer [0.5]")
     g.add_argument("--speed", type=float, help="real-time factor without lockstep [1.0]")
+    g = ap.add_argument_group("lidar faults (robustness: the env's lidar_noise_m / _dropout / _invalid)")
+    g.add_argument("--lidar-noise", type=float, metavar="SIGMA_M", help="Gaussian range noise on returns [0]")
+    g.add_argument("--lidar-dropout", type=float, metavar="FRACTION", help="rays whose return is lost [0]")
+    g.add_argument("--lidar-invalid", type=float, metavar="FRACTION", help="rays flagged invalid on the wire [0]")
     ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
                     help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
     ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
@@ -74,6 +78,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
                   "signing_key": args.signing_key},
         "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
+        "lidar_faults": {"noise_m": args.lidar_noise, "dropout": args.lidar_dropout, "invalid": args.lidar_invalid},
     }
     out: dict[str, Any] = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in sections.items()}
     if args.stream_rate:

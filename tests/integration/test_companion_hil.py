@@ -197,3 +197,18 @@ def test_the_no_shield_ablation_flies_over_mavlink_without_the_shield(tmp_path: 
     flown = [r for r in rows if r["watchdog"] == "ok"]
     assert len(flown) > 100
     assert all(r["shield_correction_m_s"] == 0.0 and r["shield_sectors"] == 0 for r in flown)
+
+
+def test_a_degraded_lidar_over_the_wire(tmp_path: Path) -> None:
+    """uav-sim --lidar-invalid/--lidar-noise corrupts the streamed scans as the env does
+    (simulator.perturb): invalid rays reach the companion as the wire's invalid code, it counts
+    and holds them (a scan over 20 % invalid would be hovered through), and flies on them."""
+    out = fly("a", 0, 7, log_dir=tmp_path, extra_sim=["--lidar-invalid", "0.1", "--lidar-noise", "0.02"])
+    assert out.sim["lidar_faults"] == {"noise_m": 0.02, "dropout": 0.0, "invalid": 0.1}, out
+    assert out.sim["episode_started"] and out.sim["decisions"] > 100, out
+    rows = [json.loads(line) for line in (tmp_path / "decisions.jsonl").read_text().splitlines()]
+    flown = [r for r in rows if r["watchdog"] == "ok"]
+    assert len(flown) > 100
+    rays = np.array([r["invalid_rays"] for r in flown])
+    assert 80 < rays.mean() < 136 and rays.min() > 40  # 10 % of 1,080: 108 ± 10 a scan
+    assert out.companion_line.startswith("outcome=")

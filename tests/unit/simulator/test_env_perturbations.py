@@ -109,12 +109,71 @@ def test_bad_perturbation_names_the_field() -> None:
         UAVNavEnv(lidar_dropout=1.5)
 
 
-def test_uav_eval_refuses_perturbations_over_mavlink(capsys: pytest.CaptureFixture[str]) -> None:
-    from policies.eval_cli import main
+def test_uav_eval_refuses_a_control_delay_over_mavlink(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.eval_cli import _SIM_FAULT_FLAGS, main
 
-    assert main(["--methods", "goal-shield", "--transport", "mavlink", "--lidar-noise", "0.1"],
+    assert main(["--methods", "goal-shield", "--transport", "mavlink", "--control-delay-ms", "50"],
                 out=io.StringIO()) == 2
     assert "inprocess only" in capsys.readouterr().err
+    # the LiDAR faults go to uav-sim: one flag for each of the env's fields, which uav-sim accepts
+    from simulator.sim_main import build_parser, overrides_from_args
+
+    assert set(_SIM_FAULT_FLAGS) == {"lidar_noise_m", "lidar_dropout", "lidar_invalid"}
+    args = build_parser().parse_args([a for flag in _SIM_FAULT_FLAGS.values() for a in (flag, "0.25")])
+    assert overrides_from_args(args)["lidar_faults"] == {"noise_m": 0.25, "dropout": 0.25, "invalid": 0.25}
+
+
+def test_uav_sim_streams_the_faults_the_env_observes() -> None:
+    """One implementation (simulator.perturb) and one seeding: for the same episode and pose,
+    the datagram uav-sim sends with --lidar-noise/--lidar-dropout decodes to the scan the env
+    observes with lidar_noise_m/lidar_dropout; each episode's fault stream starts afresh."""
+    from companion.core import wire
+    from simulator.lidar_stream import LidarStream
+    from simulator.perturb import LidarPerturbation
+
+    env = UAVNavEnv(scenario="a", split="test", lidar_noise_m=0.05, lidar_dropout=0.2)
+    try:
+        env.reset(options={"instance": 1, "episode_seed": 4})
+        snap = env.world.snapshot()
+        stream = LidarStream("127.0.0.1:9", env.lidar, LidarPerturbation(noise_m=0.05, dropout=0.2))
+        stream.reseed(4, 1)
+
+        def frame() -> np.ndarray:
+            r = wire.decode(stream.send(snap.position_enu_m, snap.yaw_enu_rad, env.world.obstacles, 0)).ranges_m
+            return np.where(np.isinf(r), LIDAR.max_range_m, r)  # no return on the wire: the env's max range
+
+        first = frame()
+        np.testing.assert_allclose(first, env.last_ranges_m, atol=1e-9)
+        assert not np.array_equal(frame(), first)  # the stream goes on ...
+        stream.reseed(4, 1)
+        np.testing.assert_array_equal(frame(), first)  # ... and restarts with the episode
+        stream.close()
+    finally:
+        env.close()
+
+
+def test_invalid_rays_go_on_the_wire_as_invalid() -> None:
+    from companion.core import wire
+    from simulator.lidar import AnalyticLidar
+    from simulator.lidar_stream import LidarStream
+    from simulator.obstacles import ObstacleField
+    from simulator.perturb import LidarPerturbation
+
+    stream = LidarStream("127.0.0.1:9", AnalyticLidar(LIDAR), LidarPerturbation(invalid=0.3))
+    frame = wire.decode(stream.send(np.array([0.0, 0.0, 1.5]), 0.0, ObstacleField.empty(), 0))
+    assert 0.25 < frame.invalid_count / frame.ranges_m.size < 0.35 and frame.ranges_m.size == 1080
+    assert LidarStream("127.0.0.1:9", AnalyticLidar(LIDAR), LidarPerturbation()).faults is None
+
+
+@pytest.mark.parametrize("kw", [{"noise_m": -0.1}, {"dropout": 1.5}, {"invalid": float("nan")}])
+def test_bad_faults_are_refused(kw: dict) -> None:
+    from simulator.perturb import LidarPerturbation
+    from simulator.sim_config import SimConfig
+
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        LidarPerturbation(**kw)
+    with pytest.raises(ConfigError, match=next(iter(kw))):
+        SimConfig.load(None, {"lidar_faults": kw})
 
 
 def test_policy_time_is_per_call_when_scans_are_hovered_through() -> None:
