@@ -89,7 +89,7 @@ def read_metadata(path: Path) -> dict[str, Any]:
     return meta
 
 
-#: The action budget: max |Δaction| against the fp32 reference a backend may show on the self-check.
+#: The action budget: max |Δaction| against the float64 reference a backend may show on the self-check.
 ACTION_TOLERANCE = 1e-3
 #: ``auto`` keeps half the budget as headroom: over a real 1,000-step flight the int8 error
 #: reached up to ~1.4x what the 128-step random self-check showed.
@@ -127,7 +127,7 @@ class PolicyRunner:
         self.metadata = metadata or {}
         self.spec = self.weights.spec
         self._engine: Any = None  # OnnxPolicyRunner or SparseActor
-        #: max |Δaction| of the backend against the fp32 reference on the self-check (None for torch)
+        #: max |Δaction| of the backend against the float64 reference on the self-check (None for torch)
         self.agreement_max_abs: float | None = None
         self.backend = "torch"
         self._threads = threads
@@ -180,7 +180,7 @@ class PolicyRunner:
             if err > limit:
                 if backend != "auto":
                     raise PolicyLoadError(
-                        f"policy backend {name!r} disagrees with the fp32 reference by {err:.2e} > {limit:.0e} "
+                        f"policy backend {name!r} disagrees with the float64 reference by {err:.2e} > {limit:.0e} "
                         f"(max |action| difference); use backend='onnx' or 'torch'")
                 logger.warning("policy backend=%s rejected agreement_max_abs=%.2e limit=%.0e", name, err, limit)
                 continue
@@ -195,7 +195,7 @@ class PolicyRunner:
         """Rebuild the actor from ``path`` (.safetensors) and ``path``.json; see module doc.
 
         ``backend``: one of :data:`BACKENDS` (ValueError otherwise); an ONNX backend that
-        cannot be built (onnxruntime missing) or that disagrees with the fp32 reference by
+        cannot be built (onnxruntime missing) or that disagrees with the float64 reference by
         more than :data:`ACTION_TOLERANCE` raises PolicyLoadError, ``auto`` falls back instead.
         Only the torch backend (or ``auto`` falling back to it) imports torch.
         """

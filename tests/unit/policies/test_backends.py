@@ -169,7 +169,7 @@ def test_missing_onnxruntime(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_a_backend_that_disagrees_is_refused_or_skipped(monkeypatch: pytest.MonkeyPatch) -> None:
     actor = _actor(seed=12)
     monkeypatch.setattr(runner_mod, "ACTION_TOLERANCE", 1e-5)  # fp32 passes, int8 cannot
-    with pytest.raises(PolicyLoadError, match="'onnx-int8' disagrees with the fp32 reference"):
+    with pytest.raises(PolicyLoadError, match="'onnx-int8' disagrees with the float64 reference"):
         PolicyRunner(actor, backend="onnx-int8")
     assert PolicyRunner(actor, backend="onnx").backend == "onnx"
     int16_err = PolicyRunner(actor, backend="sparse-int16").agreement_max_abs
