@@ -1,4 +1,5 @@
-# Images for uav-sim and companion, built with the same install script as CI and the README.
+# Images for uav-sim and companion, built with the same install script as CI and the README
+# (its flight-only install: neither image needs torch to fly).
 #   docker build -f docker/Dockerfile --target uav-sim   -t uav-sim .
 #   docker build -f docker/Dockerfile --target companion -t uav-companion .
 # (or: docker compose -f docker/compose.yaml up --build — a simulated flight)
@@ -10,7 +11,7 @@ COPY tools/ tools/
 COPY companion/ companion/
 COPY simulator/ simulator/
 COPY policies/ policies/
-RUN tools/install.sh onnx && useradd --system --uid 1000 uav && chown -R uav /app
+RUN tools/install.sh flight && useradd --system --uid 1000 uav && chown -R uav /app
 ENV PATH=/app/.venv/bin:$PATH
 USER uav
 

@@ -154,9 +154,13 @@ class PolicyRunner:
         """The torch actor: the module this runner was made from, or one built from its
         weights (imports torch)."""
         if self._actor is None:
-            import torch
+            try:
+                import torch
 
-            from policies.network import ActorNet
+                from policies.network import ActorNet
+            except ImportError as exc:
+                raise PolicyLoadError(f"the torch backend needs torch ({exc}); a flight-only install runs the "
+                                      f"sparse and onnx backends (tools/install.sh installs torch)") from exc
 
             actor = ActorNet(self.spec)
             actor.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in self.weights.tensors.items()},

@@ -27,7 +27,7 @@ from typing import Any
 
 from companion.errors import PolicyLoadError
 from policies.config import WEIGHTS_DIR
-from policies.export import metadata_path
+from policies.netspec import metadata_path
 from policies.runner import PolicyRunner, read_metadata
 
 

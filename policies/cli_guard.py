@@ -1,0 +1,34 @@
+"""Entry points of the commands that need the training dependencies (torch, Stable-Baselines3,
+TensorBoard): on a flight-only install (``tools/install.sh flight``: the companion, uav-sim,
+uav-eval and the benchmarks, no torch) they say what to install instead of a traceback."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: the top-level packages of pyproject's ``train`` extra
+TRAINING_PACKAGES = frozenset({"torch", "stable_baselines3", "sb3_contrib", "tensorboard", "onnx"})
+
+
+def run_training_command(module: str, name: str, packages: frozenset[str] = TRAINING_PACKAGES) -> int:
+    """``module.main()``, or exit status 2 with an install hint if importing it needs one of
+    ``packages`` that is not installed."""
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        missing = (exc.name or "").split(".")[0]
+        if missing not in packages:
+            raise
+        print(f"{name}: needs the training dependencies ({missing} is not installed): run tools/install.sh, "
+              f"or pip install -e '.[train]' with torch==2.13.0", file=sys.stderr)
+        return 2
+    return int(mod.main() or 0)
+
+
+def train() -> int:
+    return run_training_command("policies.train", "uav-train")
+
+
+def pretrain() -> int:
+    return run_training_command("policies.imitation", "uav-pretrain")
