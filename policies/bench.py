@@ -242,10 +242,11 @@ from simulator.env import UAVNavEnv
 env = UAVNavEnv(scenario="a", split="test", frame_stack=getattr(policy, "frames", 2) == 2)
 env.reset(seed=0)
 t3 = time.perf_counter()
+from policies.cli_guard import TRAINING_PACKAGES
+heavy = TRAINING_PACKAGES | {"ml_dtypes"}  # (ml_dtypes: what made importing onnx slow)
 print(json.dumps({"import_s": t1 - t0, "policy_s": t2 - t1, "env_s": t3 - t2, "total_s": t3 - t0,
                   "backend": getattr(policy, "backend", None),
-                  "imported": sorted(m for m in ("torch", "onnx", "stable_baselines3", "ml_dtypes")
-                                     if m in sys.modules)}))
+                  "imported": sorted(m for m in heavy if m in sys.modules)}))
 """
 
 
