@@ -39,8 +39,11 @@ class CurriculumConfig(_Frozen):
         (0.10, 0.20, 0.30, 0.45),
         description="end fraction of stage 1 and of each stage-2 scenario; stage 3 runs to 1.0")
     beta_start: float = Field(0.3, ge=0.0, le=1.0, description="beta at step 0")
+    beta_ramp_begin: float = Field(
+        0.0, ge=0.0, lt=1.0,
+        description="fraction of training until which beta stays at beta_start (e.g. the end of stage 1)")
     beta_ramp_fraction: float = Field(0.4, gt=0.0, le=1.0,
-                                      description="fraction of training over which beta reaches 1")
+                                      description="fraction of training at which beta reaches 1")
 
     @model_validator(mode="after")
     def _check_stages(self) -> CurriculumConfig:
@@ -51,6 +54,8 @@ class CurriculumConfig(_Frozen):
             if not prev <= f <= 1.0:
                 raise ValueError("stage_ends must be non-decreasing fractions in [0, 1]")
             prev = f
+        if self.beta_ramp_begin >= self.beta_ramp_fraction:
+            raise ValueError("beta_ramp_begin must come before beta_ramp_fraction")
         return self
 
 

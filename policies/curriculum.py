@@ -3,8 +3,8 @@
 Stage 1 flies the fixed static layout ``curriculum-1`` with goal guidance; stage 2 walks
 ``curriculum-2a/2b/2c`` with a fresh random layout every episode (``instance=None``);
 stage 3 is the ``curriculum-3`` mixture of a–d. β, the weight of the policy's velocity
-against the goal-guidance velocity, rises linearly from ``beta_start`` to 1 over the
-first ``beta_ramp_fraction`` of training and stays at 1.
+against the goal-guidance velocity, stays at ``beta_start`` until ``beta_ramp_begin``, rises linearly to 1 at
+``beta_ramp_fraction`` of training and stays at 1.
 
 The schedule is a function of the step count alone, so a resumed run (whose step count
 comes back with the checkpoint) lands in the same stage with the same β.
@@ -36,7 +36,8 @@ class Stage:
 def stage_at(cfg: CurriculumConfig, step: int, total_steps: int) -> Stage:
     """The curriculum stage for env step ``step`` out of ``total_steps``."""
     frac = min(max(step / max(total_steps, 1), 0.0), 1.0)
-    ramp = min(frac / cfg.beta_ramp_fraction, 1.0)
+    span = cfg.beta_ramp_fraction - cfg.beta_ramp_begin
+    ramp = min(max(frac - cfg.beta_ramp_begin, 0.0) / span, 1.0)
     beta = cfg.beta_start + (1.0 - cfg.beta_start) * ramp
     ends = cfg.stage_ends
     if frac < ends[0]:

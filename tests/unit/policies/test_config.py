@@ -74,3 +74,15 @@ def test_curriculum_schedule() -> None:
     assert stage_at(c, 400_000, total).beta == pytest.approx(1.0)
     end = stage_at(c, total, total)
     assert (end.label, end.scenario, end.beta) == ("3", "curriculum-3", 1.0)
+
+
+def test_curriculum_beta_held_through_stage_one() -> None:
+    c = TrainConfig(curriculum={"beta_start": 0.1, "beta_ramp_begin": 0.1,
+                                "beta_ramp_fraction": 0.45}).curriculum
+    total = 1_000_000
+    assert stage_at(c, 0, total).beta == pytest.approx(0.1)
+    assert stage_at(c, 99_999, total).beta == pytest.approx(0.1)
+    assert stage_at(c, 275_000, total).beta == pytest.approx(0.1 + 0.9 * 0.5)
+    assert stage_at(c, 450_000, total).beta == pytest.approx(1.0)
+    with pytest.raises(ConfigError, match="train.curriculum: .*beta_ramp_begin must come before"):
+        load_config(overrides=["curriculum.beta_ramp_begin=0.5", "curriculum.beta_ramp_fraction=0.4"])
