@@ -5,6 +5,7 @@
     uav-bench latency --backend auto --json -  the same with the fastest agreeing actor backend
     uav-bench scaling --workers 2 --json -     uav-eval throughput, 1 worker against N, alternated
     uav-bench startup --rounds 5               a fresh process's policy load and env build
+    uav-bench train --updates 4 --json -       uav-train's env steps/s beside stock sb3-contrib
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 from types import SimpleNamespace
 from typing import TextIO
 
@@ -318,6 +320,30 @@ def _scaling_table(result: dict, out: TextIO) -> None:
           f"{result['episodes']} episodes, identical: {result['identical_episodes']}", file=out)
 
 
+def _train(args: argparse.Namespace, out: TextIO) -> int:
+    from policies.cli_guard import require_training
+
+    missing = require_training("uav-bench train")
+    if missing is not None:
+        return missing
+    from companion.core.errors import ConfigError
+    from policies.bench_train import bench_train, train_table
+
+    if args.updates < 1:
+        print("uav-bench train: --updates must be >= 1", file=sys.stderr)
+        return 2
+    if args.config is not None and not args.config.is_file():
+        print(f"uav-bench train: --config: no such file: {args.config}", file=sys.stderr)
+        return 2
+    try:
+        result = bench_train(args.config, args.overrides, args.updates, stock=not args.no_stock)
+    except (ConfigError, ValueError) as exc:
+        print(f"uav-bench train: {exc}", file=sys.stderr)
+        return 2
+    _emit(result, args.json, out, train_table)
+    return 0
+
+
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout  # looked up per call, not bound at import
     ap = argparse.ArgumentParser(prog="uav-bench", description=__doc__,
@@ -357,7 +383,18 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     st.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
     st.add_argument("--rounds", type=int, default=5)
     st.add_argument("--json", metavar="PATH")
+    tr = sub.add_parser("train", help="uav-train's env steps/s and update FLOP/s beside stock sb3-contrib")
+    tr.add_argument("--config", type=Path, help="uav-train TOML (default: uav-train's defaults)")
+    tr.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a uav-train config field, as uav-train --set")
+    tr.add_argument("--updates", type=int, default=4,
+                    help="PPO updates per run (default 4: one validation at the default "
+                         "evaluation.every_updates)")
+    tr.add_argument("--no-stock", action="store_true", help="skip the stock RecurrentPPO run")
+    tr.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
+    if args.what == "train":
+        return _train(args, out)
     if args.what == "startup":
         if args.rounds < 1:
             print("uav-bench startup: --rounds must be >= 1", file=sys.stderr)

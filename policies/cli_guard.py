@@ -5,6 +5,7 @@ uav-eval and the benchmarks, no torch) they say what to install instead of a tra
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import sys
 
 #: the top-level packages of pyproject's ``train`` extra
@@ -20,10 +21,23 @@ def run_training_command(module: str, name: str, packages: frozenset[str] = TRAI
         missing = (exc.name or "").split(".")[0]
         if missing not in packages:
             raise
-        print(f"{name}: needs the training dependencies ({missing} is not installed): run tools/install.sh, "
-              f"or pip install -e '.[train]' with torch==2.13.0", file=sys.stderr)
-        return 2
+        return _refuse(name, missing)
     return int(mod.main() or 0)
+
+
+def _refuse(name: str, missing: str) -> int:
+    print(f"{name}: needs the training dependencies ({missing} is not installed): run tools/install.sh, "
+          f"or pip install -e '.[train]' with torch==2.13.0", file=sys.stderr)
+    return 2
+
+
+def require_training(name: str, packages: tuple[str, ...] = ("torch", "stable_baselines3", "sb3_contrib")
+                     ) -> int | None:
+    """None when ``packages`` import; else the install hint printed and exit status 2."""
+    for pkg in packages:
+        if importlib.util.find_spec(pkg) is None:
+            return _refuse(name, pkg)
+    return None
 
 
 def train() -> int:

@@ -41,6 +41,7 @@ import json
 import logging
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -239,10 +240,12 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
 
 
 def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
-          progress: bool = True) -> dict[str, Any]:
+          progress: bool = True, on_model: Callable[[Any], None] | None = None) -> dict[str, Any]:
     """Run (or continue) training; returns the last evaluation record.
 
     ``resume``: an SB3 checkpoint zip or a resume directory (:mod:`policies.train_state`).
+    ``on_model``: called with the algorithm once it is built, before the first rollout
+    (``uav-bench train`` times its phases through it).
     """
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(cfg.model_dump_json(indent=2) + "\n")
@@ -271,6 +274,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     sb3_logger.output_formats.append(ResumableCSV(
         str(run_dir / "logs" / "progress.csv"), model.num_timesteps if resume is not None else None))
     model.set_logger(sb3_logger)
+    if on_model is not None:
+        on_model(model)
     stats = EpisodeStatsCallback()
     callbacks: list[Any] = [
         ThreadsCallback(cfg.rollout_threads, cfg.torch_threads),
