@@ -13,7 +13,14 @@ not import pymavlink). Then:
   than our clock (pymavlink's rule);
 * unsigned frames are accepted only for the ids in ``UNSIGNED_OK`` (HEARTBEAT and
   RADIO_STATUS, as PX4 does), so a ground station's or a radio's unsigned heartbeat still
-  shows up but cannot command anything.
+  shows up but cannot command anything;
+* the outgoing timestamp follows the clock: the MAVLink 2 signing spec asks for the time
+  since 2015-01-01 in 10 µs units, one more than the last one used when the clock has not
+  moved. pymavlink reads ``signing.timestamp`` once when it packs and then adds one, so a
+  timestamp set once at start would trail the clock by the process's uptime, and a peer that
+  meets this stream for the first time more than a minute later would refuse every frame
+  ("bad new stream"). :func:`enable_signing` gives the ``signing`` object a timestamp that
+  reads as ``max(last used + 1, clock)`` on every pack, for every packer of both processes.
 
 pymavlink's own check records a stream's timestamp *before* it compares the signature, so
 one forged frame with a far-future timestamp would make every later genuine frame on that
@@ -28,6 +35,7 @@ import hmac
 import os
 import stat
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import MethodType
 from typing import Any
@@ -77,6 +85,32 @@ def signing_timestamp(now_s: float | None = None) -> int:
     return int(max(now - _EPOCH_2015, 0.0) * 100_000)
 
 
+def _clocked_signing_class(base: type, clock: Callable[[], float]) -> type:
+    """A subclass of pymavlink's signing state whose ``timestamp`` follows ``clock``."""
+
+    def get(self) -> int:
+        return max(int(self.__dict__.get("_timestamp", 0)), signing_timestamp(clock()))
+
+    def put(self, value: int) -> None:
+        self.__dict__["_timestamp"] = int(value)
+
+    return type(f"Clocked{base.__name__}", (base,), {"timestamp": property(get, put), "clocked": True})
+
+
+def follow_clock(signing: Any, clock: Callable[[], float] = time.time) -> None:
+    """Make ``signing.timestamp`` (a pymavlink ``MAVLinkSigning``) read ``max(stored, clock)``.
+
+    Writes (pymavlink's ``+= 1`` after each signed frame, and the parser's advance to the
+    newest accepted timestamp) store the value, so timestamps never repeat or go back even if
+    the wall clock steps backwards.
+    """
+    stored = int(signing.__dict__.pop("timestamp", 0))
+    if getattr(type(signing), "clocked", False):
+        signing.__class__ = type(signing).__mro__[1]
+    signing.__class__ = _clocked_signing_class(type(signing), clock)
+    signing.timestamp = stored
+
+
 def check_signature(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
     """Verify a signed frame's signature, then its timestamp; see the module doc."""
     s = mav.signing
@@ -100,8 +134,13 @@ def check_signature(mav: Any, msgbuf: bytearray, src_system: int, src_component:
 
 
 def enable_signing(mav: Any, key: bytes, *, sign_outgoing: bool, link_id: int = 0,
-                   unsigned_ok: frozenset[int] = UNSIGNED_OK, now_s: float | None = None) -> None:
-    """Turn signing on for one pymavlink ``MAVLink`` object (parser, packer or both)."""
+                   unsigned_ok: frozenset[int] = UNSIGNED_OK, now_s: float | None = None,
+                   clock: Callable[[], float] | None = None) -> None:
+    """Turn signing on for one pymavlink ``MAVLink`` object (parser, packer or both).
+
+    The signing timestamp then follows ``clock`` (wall seconds; default :func:`time.time`, or a
+    clock frozen at ``now_s`` when only that is given), see the module doc.
+    """
     if len(key) != KEY_BYTES:
         raise ConfigError(f"signing_key: expected {KEY_BYTES} bytes, got {len(key)}")
     if not 0 <= link_id <= 255:
@@ -110,7 +149,9 @@ def enable_signing(mav: Any, key: bytes, *, sign_outgoing: bool, link_id: int = 
     s.secret_key = bytes(key)
     s.sign_outgoing = sign_outgoing
     s.link_id = link_id
-    s.timestamp = max(int(s.timestamp), signing_timestamp(now_s))
+    if clock is None:
+        clock = time.time if now_s is None else (lambda: float(now_s))
+    follow_clock(s, clock)
     allowed = frozenset(unsigned_ok)
     s.allow_unsigned_callback = lambda _mav, msg_id: msg_id in allowed
     mav.check_signature = MethodType(check_signature, mav)
