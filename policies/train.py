@@ -193,6 +193,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="write the SB3 checkpoint ZIP (+ its .state.json, config from its run's "
                         "config.json) as a pickle-free resume directory at --out, then exit")
     p.add_argument("--describe", action="store_true", help="print parameter counts as JSON and exit")
+    p.add_argument("--diagnose-gradients", type=int, metavar="N", default=None,
+                   help="collect one rollout with the config's fresh model and print, as JSON, the "
+                        "actor's and the critic's gradient norms over the shared encoder for N "
+                        "minibatches (policies/diagnostics.py); no training")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return p.parse_args(argv)
@@ -303,6 +307,13 @@ def main(argv: list[str] | None = None) -> int:
         cfg, run_dir = resolve_config(args)
         if args.describe:
             print(json.dumps(describe(variant_spec(cfg.variant))))
+            return 0
+        if args.diagnose_gradients is not None:
+            if args.diagnose_gradients < 1:
+                raise ConfigError("train: --diagnose-gradients N needs N >= 1")
+            from policies.diagnostics import gradient_report
+
+            print(json.dumps(gradient_report(cfg, args.diagnose_gradients), indent=1))
             return 0
         if args.convert_checkpoint is not None:
             out = convert_checkpoint(args.convert_checkpoint, run_dir, cfg)

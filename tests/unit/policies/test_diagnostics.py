@@ -1,0 +1,26 @@
+"""uav-train --diagnose-gradients: the actor/critic split of the update's gradient."""
+
+from __future__ import annotations
+
+import pytest
+
+from policies.config import load_config
+from policies.diagnostics import gradient_report
+
+TINY = ["rollout_steps=128", "n_envs=2", "batch_size=64", "max_episode_steps=60"]
+
+
+@pytest.mark.slow
+def test_critic_share_scales_with_the_reward_scale() -> None:
+    raw = gradient_report(load_config(overrides=[*TINY, "reward_scale=1.0"]), minibatches=2)
+    scaled = gradient_report(load_config(overrides=[*TINY, "reward_scale=0.01"]), minibatches=2)
+    for r in (raw, scaled):
+        m = r["median"]
+        assert r["minibatches"] == 2 and m["encoder_actor_grad"] > 0 and m["encoder_critic_grad"] > 0
+        assert 0 < m["clip_factor"] <= 1
+    # the actor's half does not depend on the reward scale (advantages are normalised) ...
+    assert scaled["median"]["encoder_actor_grad"] == pytest.approx(raw["median"]["encoder_actor_grad"], rel=0.5)
+    # ... while the critic's gradient, linear in the returns at a fresh critic, shrinks ~100x
+    ratio = raw["median"]["encoder_critic_grad"] / scaled["median"]["encoder_critic_grad"]
+    assert 20 < ratio < 500
+    assert raw["median"]["clip_factor"] <= scaled["median"]["clip_factor"]
