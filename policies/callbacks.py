@@ -203,6 +203,9 @@ class EvalCheckpointCallback(BaseCallback):
         meta = {"run_dir": str(self.run_dir), "config": self.cfg.model_dump(mode="json")}
         export_actor(actor, self.run_dir / "latest.safetensors", training_steps=self.num_timesteps,
                      evaluation=record, extra=meta)
+        if self.cfg.evaluation.keep_actors:
+            export_actor(actor, self.run_dir / "actors" / f"actor_{self.num_timesteps:09d}.safetensors",
+                         training_steps=self.num_timesteps, evaluation=record, extra=meta)
         score = list(summary.score())
         if self.state.best_score is None or score > self.state.best_score:
             self.state.best_score = score

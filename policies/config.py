@@ -67,6 +67,9 @@ class EvalConfig(_Frozen):
     instances: tuple[int, ...] = (0, 1)
     episode_seeds: tuple[int, ...] = (0, 1, 2)
     max_steps: int = Field(1000, gt=0, description="decision steps per evaluation episode")
+    keep_actors: bool = Field(
+        False, description="also keep every evaluated actor as actors/actor_<steps>.safetensors in the run "
+                           "dir (8.6 MB each; uav-plot checkpoints evaluates a selection of them)")
     warm_start: bool = Field(
         True, description="a run that starts from a warm start (a uav-pretrain resume directory at step 0) "
                           "validates it before the first update, so the run's best can be the warm start "

@@ -26,7 +26,7 @@ def _args(out: Path, total: int) -> list[str]:
         "curriculum.stage_ends=[1.0]", "curriculum.beta_start=1.0",
         'evaluation.scenarios=["empty"]', "evaluation.instances=[0]",
         "evaluation.episode_seeds=[0]", f"evaluation.max_steps={MAX_STEPS}",
-        "evaluation.every_updates=100", f"export_path=\"{out / 'w' / 'proposed.safetensors'}\"",
+        "evaluation.every_updates=100", "evaluation.keep_actors=true", f"export_path=\"{out / 'w' / 'proposed.safetensors'}\"",
     ]
     return ["--out", str(out / "run"), "--no-progress", "--log-level", "WARNING"] + [
         a for s in sets for a in ("--set", s)]
@@ -50,6 +50,8 @@ def test_short_training_improves_on_the_untrained_policy(tmp_path: Path) -> None
     ckpt = run / "checkpoints" / "ckpt_000002048.zip"
     assert ckpt.is_file() and (run / "checkpoints" / "ckpt_000002048.state.json").is_file()
     assert (run / "logs").is_dir() and any((run / "logs").glob("events.out.tfevents.*"))
+    kept = PolicyRunner.load(run / "actors" / "actor_000004096.safetensors", expected_variant="proposed")
+    assert kept.metadata["training_steps"] == 4096
     assert main(["--resume", str(ckpt), "--no-progress", "--log-level", "WARNING",
                  "--set", "total_timesteps=3072"]) == 0
     assert (run / "checkpoints" / "ckpt_000003072.zip").is_file()
