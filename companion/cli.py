@@ -4,8 +4,9 @@
 
 Listens for the autopilot where PX4 sends (``udp:0.0.0.0:14540``) or connects anywhere
 pymavlink can (``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``/dev/ttyACM0,921600``); reads
-the LiDAR stream (``--lidar udp:0.0.0.0:14600``). Exit code 0 when the goal was reached;
-otherwise non-zero with the reason printed (3 collision, 4 timeout, 5 yielded to the
+the LiDAR stream (``--lidar udp:127.0.0.1:14600``; a sensor on another host needs an
+explicit ``udp:0.0.0.0:14600``, best with ``--lidar-source`` and ``--lidar-key``). Exit code
+0 when the goal was reached; otherwise non-zero with the reason printed (3 collision, 4 timeout, 5 yielded to the
 pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot, 2 bad configuration).
 
 Back to back (``--flights N``, e.g. a soak against ``uav-sim --episodes N --goal-mission``):
@@ -46,7 +47,12 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="companion", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--connect", help="autopilot link (pymavlink URL); default udp:127.0.0.1:14540")
-    ap.add_argument("--lidar", help="LiDAR stream to bind, udp:HOST:PORT; default udp:0.0.0.0:14600")
+    ap.add_argument("--lidar", help="LiDAR stream to bind, udp:HOST:PORT; default udp:127.0.0.1:14600 (loopback; "
+                                    "udp:0.0.0.0:PORT listens on every interface: pin --lidar-source, set --lidar-key)")
+    ap.add_argument("--lidar-source", metavar="HOST[:PORT]",
+                    help="the only sensor address believed (default: the first heard, re-pinned after silence)")
+    ap.add_argument("--lidar-key", type=Path, metavar="FILE",
+                    help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): accept authenticated frames only")
     ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2), or 'mission': fly the "
                          "autopilot's mission waypoints (a new upload moves the goal)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
@@ -74,6 +80,8 @@ def _parser() -> argparse.ArgumentParser:
 _FLAG_FIELDS = {
     "connect": ("link", "connect"),
     "lidar": ("lidar", "url"),
+    "lidar_source": ("lidar", "source"),
+    "lidar_key": ("lidar", "key"),
     "goal": ("mission", "goal_ned_m"),
     "takeoff_alt": ("mission", "takeoff_altitude_m"),
     "on_goal": ("mission", "on_goal"),
@@ -122,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     from companion.control import EPISODE_OUTCOMES, Companion
     from companion.core.signing import load_signing_key
     from companion.decision_log import DecisionLog
+    from companion.lidar_guard import parse_source
     from companion.lidar_source import UdpLidarSource
     from companion.link import MavlinkLink
     from companion.policy import load_policy
@@ -142,7 +151,11 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.log.log_dir is not None:
             tlog = TlogWriter(cfg.log.log_dir / "flight.tlog")
             decisions = DecisionLog(cfg.log.log_dir / "decisions.jsonl")
-        lidar = UdpLidarSource(cfg.lidar.url)
+        lc = cfg.lidar
+        lidar = UdpLidarSource(lc.url, source=parse_source(lc.source) if lc.source else None,
+                               key=load_signing_key(lc.key, "--lidar-key") if lc.key else None,
+                               repin_silent_s=lc.repin_silent_s, replay_window_s=lc.replay_window_s,
+                               max_sequence_jump=lc.max_sequence_jump, max_frame_interval_s=lc.max_frame_interval_s)
         key = load_signing_key(cfg.link.signing_key, "--signing-key") if cfg.link.signing_key else None
         link = MavlinkLink(cfg.link.connect, cfg.link.source_system, cfg.link.source_component, tlog,
                            signing_key=key)

@@ -12,6 +12,8 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from companion.core.config_file import load_config
+from companion.core.errors import ConfigError
+from companion.lidar_guard import parse_source, parse_udp_url
 from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 
@@ -32,8 +34,43 @@ class LinkConfig(_Frozen):
 
 
 class LidarConfig(_Frozen):
-    url: str = Field("udp:0.0.0.0:14600", description="udp:HOST:PORT to bind for the LiDAR stream")
+    """The LiDAR stream and who may send it (``docs/protocol.md``, "LiDAR link security")."""
+
+    url: str = Field("udp:127.0.0.1:14600", description="udp:HOST:PORT to bind for the LiDAR stream; a "
+                     "non-loopback host (udp:0.0.0.0:14600) lets any host that reaches the port send scans: "
+                     "logged as a warning; pin the sensor (source) and set a key")
+    source: str | None = Field(None, description="the sensor's address, HOST or HOST:PORT (IPv4); None: the "
+                               "first sender of a valid frame, re-pinned only after repin_silent_s of silence")
+    key: Path | None = Field(None, description="LiDAR key file (32 raw bytes or 64 hex digits, mode 600): only "
+                             "authenticated version-2 frames are accepted")
+    repin_silent_s: float = Field(0.5, gt=0, le=60, description="the pinned sensor silent this long: another "
+                                  "address may take its place")
+    replay_window_s: float = Field(2.0, gt=0, le=3600, description="with a key: an authentication time further "
+                                   "than this from our clock is refused")
+    max_sequence_jump: int = Field(30, ge=1, le=100_000, description="a frame further ahead than this is not "
+                                   "taken as the stream's next (a restart is confirmed by the frames after it)")
+    max_frame_interval_s: float = Field(0.5, gt=0, le=60, description="a capture stamp later than this per "
+                                        "sequence step does not continue the stream")
     max_gap_frames: int = Field(3, ge=1, description="a larger sequence gap resets the frame stack")
+
+    @field_validator("source")
+    @classmethod
+    def _source(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                parse_source(v)
+            except ConfigError as exc:
+                raise ValueError(str(exc).partition(": ")[2]) from exc
+        return v
+
+    @field_validator("url")
+    @classmethod
+    def _url(cls, v: str) -> str:
+        try:
+            parse_udp_url(v)
+        except ConfigError as exc:
+            raise ValueError(str(exc).partition(": ")[2]) from exc
+        return v
 
 
 class WatchdogConfig(_Frozen):

@@ -1,0 +1,153 @@
+"""Who may feed the companion LiDAR frames, and which frames belong to the stream.
+
+Pure logic (addresses, sequence numbers, stamps and a clock in, a verdict out), used by
+:class:`companion.lidar_source.UdpLidarSource`; ``docs/protocol.md`` ("LiDAR link security")
+states the rules.
+
+* :class:`SourcePin` — one sensor at a time: a configured address (``HOST`` or
+  ``HOST:PORT``), or the first address a valid frame came from. Datagrams from any other
+  address are dropped before they are parsed. The pin moves only after the pinned address
+  has sent no valid frame for ``silent_s`` (a sensor driver restarted on another port).
+* :class:`StreamFollower` — a frame is *in line* when its sequence is 1 to ``max_jump``
+  ahead of the last accepted one and its capture stamp is later than the last one by at
+  most ``max_frame_interval_s`` per sequence step. Anything else (a duplicate, an older
+  frame, a far jump, a stamp from another time) is dropped without changing the stream, so
+  one stray datagram cannot make the real frames after it look out of order. Frames that
+  are not in line but follow each other form a *candidate* stream; it replaces the current
+  one (a re-sync: a sensor restarted with sequence 0) only after ``confirm_frames`` of them
+  while the current stream has delivered nothing for ``resync_silent_s`` by the receive
+  clock. A live stream always wins over a candidate.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+from dataclasses import dataclass
+
+from companion.core.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+Address = tuple[str, int]
+#: the gap reported with the first frame of a new stream (a re-pin or a re-sync): the loss is
+#: unknown, larger than any real gap, so the frame stack starts again
+RESTART_GAP = 1 << 32
+
+
+def parse_udp_url(url: str) -> tuple[str, int]:
+    """``udp:HOST:PORT`` (also ``udpin:``) → (host, port)."""
+    scheme, _, rest = url.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("udp", "udpin") or not host or not port.isdigit() or int(port) > 65535:
+        raise ConfigError(f"lidar.url: expected udp:HOST:PORT, got {url!r}")
+    return host, int(port)
+
+
+def parse_source(text: str, field: str = "lidar.source") -> tuple[str, int | None]:
+    """``HOST`` or ``HOST:PORT`` (an IPv4 address: datagrams carry numeric addresses)."""
+    host, sep, port = text.rpartition(":") if text.count(":") == 1 else (text, "", "")
+    try:
+        ipaddress.IPv4Address(host)
+    except ValueError:
+        raise ConfigError(f"{field}: expected an IPv4 address, optionally with :PORT, got {text!r}") from None
+    if sep and not (port.isdigit() and 0 < int(port) < 65536):
+        raise ConfigError(f"{field}: port must be 1-65535, got {text!r}")
+    return host, int(port) if sep else None
+
+
+class SourcePin:
+    """Which sender's datagrams are parsed; see the module doc."""
+
+    def __init__(self, source: tuple[str, int | None] | None = None, silent_s: float = 0.5) -> None:
+        self.host, self.port = source if source is not None else (None, None)
+        self.silent_s = float(silent_s)
+        self.pinned: Address | None = (self.host, self.port) if self.port is not None else None
+        self._heard = -float("inf")
+        self.repins = 0
+
+    def allowed(self, addr: Address) -> bool:
+        """Whether the configured source (if any) covers ``addr``."""
+        return self.host is None or (addr[0] == self.host and self.port in (None, addr[1]))
+
+    def admit(self, addr: Address, now_s: float) -> bool:
+        """Parse this datagram? The pinned sender's, or anyone allowed once the pin is silent."""
+        if not self.allowed(addr):
+            return False
+        return self.pinned is None or addr == self.pinned or now_s - self._heard >= self.silent_s
+
+    def heard(self, addr: Address, now_s: float) -> bool:
+        """A valid frame came from ``addr``: pin it if it is not pinned. True if the pin moved
+        (the frame starts a new stream)."""
+        moved = addr != self.pinned or self._heard == -float("inf")
+        if addr != self.pinned:
+            if self.pinned is not None:
+                self.repins += 1
+            log.info("event=lidar_source address=%s:%d previous=%s", addr[0], addr[1],
+                     f"{self.pinned[0]}:{self.pinned[1]}" if self.pinned else "none")
+            self.pinned = addr
+        self._heard = now_s
+        return moved
+
+
+@dataclass
+class _Line:
+    seq: int
+    stamp_us: int
+    received_s: float
+    count: int = 1
+
+
+class StreamFollower:
+    """Which frames continue the stream; see the module doc."""
+
+    def __init__(self, max_jump: int = 30, max_frame_interval_s: float = 0.5, confirm_frames: int = 3,
+                 resync_silent_s: float = 0.25) -> None:
+        self.max_jump = int(max_jump)
+        self.max_step_us = int(max_frame_interval_s * 1e6)
+        self.confirm_frames = int(confirm_frames)
+        self.resync_silent_s = float(resync_silent_s)
+        self.current: _Line | None = None
+        self.candidate: _Line | None = None
+        self.resyncs = 0
+        self._started = False
+
+    def reset(self) -> None:
+        """A new sender: its first frame starts the stream."""
+        self.current = self.candidate = None
+
+    def _follows(self, line: _Line, seq: int, stamp_us: int) -> int:
+        """The sequence gap if (seq, stamp) is in line after ``line``, else 0."""
+        gap = (seq - line.seq) & 0xFFFFFFFF
+        if not 1 <= gap <= self.max_jump:
+            return 0
+        step = stamp_us - line.stamp_us
+        return gap if 0 < step <= gap * self.max_step_us else 0
+
+    def offer(self, seq: int, stamp_us: int, now_s: float) -> int | None:
+        """The frame's gap (1 = none lost; :data:`RESTART_GAP` for a stream that replaces
+        another) if it is accepted, None if it is dropped."""
+        cur = self.current
+        if cur is None:
+            self.current = _Line(seq, stamp_us, now_s)
+            first, self._started = not self._started, True
+            return 1 if first else RESTART_GAP
+        gap = self._follows(cur, seq, stamp_us)
+        if gap:
+            cur.seq, cur.stamp_us, cur.received_s = seq, stamp_us, now_s
+            cur.count += 1
+            self.candidate = None  # the live stream wins
+            return gap
+        cand = self.candidate
+        if cand is not None and self._follows(cand, seq, stamp_us):
+            cand.seq, cand.stamp_us, cand.received_s = seq, stamp_us, now_s
+            cand.count += 1
+        else:
+            cand = self.candidate = _Line(seq, stamp_us, now_s)
+        if cand.count >= self.confirm_frames and now_s - cur.received_s >= self.resync_silent_s:
+            log.info("event=lidar_resync seq=%d stamp_us=%d previous_seq=%d previous_stamp_us=%d",
+                     seq, stamp_us, cur.seq, cur.stamp_us)
+            self.current, self.candidate = cand, None
+            self.resyncs += 1
+            return RESTART_GAP
+        return None
