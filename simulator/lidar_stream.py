@@ -1,15 +1,19 @@
-"""The LiDAR UDP stream: one :mod:`companion.core.wire` datagram per decision period."""
+"""The LiDAR UDP stream: one :mod:`companion.core.wire` datagram per decision period
+(version 1, or version 2 authenticated with a key: ``docs/protocol.md``)."""
 
 from __future__ import annotations
 
 import logging
+import os
 import socket
+import time
 
 import numpy as np
 
 from companion.core import frames, wire
 from companion.core.errors import ConfigError
 from companion.core.logcount import worth_logging
+from companion.core.signing import load_signing_key
 from simulator.lidar import AnalyticLidar
 from simulator.obstacles import ObstacleField
 from simulator.perturb import LidarPerturbation
@@ -28,9 +32,13 @@ class LidarStream:
     """Scans at the vehicle pose and sends the frame; ``sequence`` counts frames sent.
 
     ``faults`` (optional) corrupts each scan before it is encoded, from the stream
-    :meth:`reseed` starts for each episode."""
+    :meth:`reseed` starts for each episode. ``key_file`` (optional): authenticate every
+    datagram (version 2) with that key, stamped with the wall clock, strictly increasing."""
 
-    def __init__(self, target: str, lidar: AnalyticLidar, faults: LidarPerturbation | None = None) -> None:
+    def __init__(self, target: str, lidar: AnalyticLidar, faults: LidarPerturbation | None = None,
+                 key_file: str | os.PathLike[str] | None = None) -> None:
+        self.key = load_signing_key(key_file, "links.lidar_key") if key_file is not None else None
+        self._auth_us = 0
         host, port = parse_host_port(target)
         try:
             self.dest = (socket.gethostbyname(host), port)
@@ -55,7 +63,11 @@ class LidarStream:
         ranges = self.lidar.scan(position_enu_m, yaw_enu_rad, obstacles)
         if self.faults is not None:
             ranges = self.faults.apply(ranges, self._fault_rng)
-        data = wire.encode(ranges, self.sequence, stamp_us, frames.yaw_enu_to_ned(yaw_enu_rad))
+        auth_us = None
+        if self.key is not None:  # strictly increasing, so a receiver's replay check never refuses ours
+            auth_us = self._auth_us = max(time.time_ns() // 1000, self._auth_us + 1)
+        data = wire.encode(ranges, self.sequence, stamp_us, frames.yaw_enu_to_ned(yaw_enu_rad), key=self.key,
+                           auth_us=auth_us)
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF
         try:
             self.sock.sendto(data, self.dest)

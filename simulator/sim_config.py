@@ -40,6 +40,8 @@ class LinksConfig(_Frozen):
     mavlink: str = Field("udpout:127.0.0.1:14540", description="offboard/companion link (pymavlink URL)")
     gcs: str | None = Field(None, description="optional second link, e.g. udpout:127.0.0.1:14550")
     lidar_out: str = Field("127.0.0.1:14600", description="HOST:PORT the LiDAR datagrams go to")
+    lidar_key: Path | None = Field(None, description="LiDAR key file (32 raw bytes or 64 hex digits, mode 600): "
+                                   "send authenticated version-2 datagrams (docs/protocol.md)")
     max_datagrams_per_tick: int = Field(64, gt=0, le=10_000, description="input read per physics tick at most")
     signing_key: Path | None = Field(
         None, description="MAVLink 2 signing key file (32 raw bytes or 64 hex digits, mode 600): sign "

@@ -86,7 +86,7 @@ class SimRunner:
         self.links = MavlinkLinks(urls, self.rejects, clock, signing_key=key)
         f = cfg.lidar_faults
         self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m),
-                                 LidarPerturbation(f.noise_m, f.dropout, f.invalid))
+                                 LidarPerturbation(f.noise_m, f.dropout, f.invalid), key_file=cfg.links.lidar_key)
         self.lidar.reseed(e.episode_seed, e.instance)
         self.tracker = EpisodeTracker(self.episode, arena, e.max_decisions, t.decision_hz)
         self.tick = 0

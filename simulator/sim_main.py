@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
     g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams [127.0.0.1:14600]")
+    g.add_argument("--lidar-key", type=Path, metavar="FILE",
+                   help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): authenticated datagrams (version 2)")
     g = ap.add_argument_group("timing")
     g.add_argument("--lockstep", action="store_true", default=None,
                    help="advance one decision only when its LiDAR frame is answered (setpoint time_boot_ms == "
@@ -76,7 +78,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
                     "exit_after_episode": args.exit_after_episode, "goal_mission": args.goal_mission,
                     "episodes": args.episodes},
         "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
-                  "signing_key": args.signing_key},
+                  "lidar_key": args.lidar_key, "signing_key": args.signing_key},
         "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
         "lidar_faults": {"noise_m": args.lidar_noise, "dropout": args.lidar_dropout, "invalid": args.lidar_invalid},
     }
