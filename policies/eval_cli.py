@@ -43,6 +43,8 @@ class Row:
     steps: int
     shield_activations: int
     decision_ms: float
+    #: the episode's summed shield correction M_sh (m/s); NaN over MAVLink and in older CSVs
+    shield_correction_m_s: float = float("nan")
 
 
 #: guided self-scheduling: each chunk takes 1/(CHUNK_SHARE × workers) of the episodes still
@@ -88,7 +90,7 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     for seed in seeds:
         r = run_episode(env, policy, instance, seed)
         rows.append(Row(method, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
-                        r.shield_activations, r.decision_ms_mean))
+                        r.shield_activations, r.decision_ms_mean, r.shield_correction_total))
     return rows
 
 
@@ -170,6 +172,14 @@ def plan_calls(transports: list[str], methods: list[str], scenarios: list[str], 
     return calls
 
 
+def fly_episodes(method: str, scenarios: list[str], instances: int, episodes: int, workers: int,
+                 weights: str | None = None, backend: str = DEFAULT_BACKEND) -> list[Row]:
+    """In-process episodes of one method (``uav-eval``'s test episodes), sorted as uav-eval writes them."""
+    calls = plan_calls(["inprocess"], [method], scenarios, instances, episodes, workers, weights, None, backend)
+    rows = [r for part in _pool_map(calls, workers) for r in part]
+    return sorted(rows, key=lambda r: (r.scenario, r.instance, r.seed))
+
+
 def _pool_map(calls: list[tuple], workers: int):
     """Run chunk calls on a local process pool; yields each chunk's rows as it finishes."""
     with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
@@ -223,7 +233,8 @@ def read_rows(paths: list[Path]) -> list[Row]:
             for d in csv.DictReader(f):
                 rows.append(Row(d["method"], d["transport"], d["scenario"], int(d["instance"]), int(d["seed"]),
                                 d["outcome"], float(d["path_length_m"]), int(d["steps"]),
-                                int(d["shield_activations"]), float(d["decision_ms"])))
+                                int(d["shield_activations"]), float(d["decision_ms"]),
+                                float(d.get("shield_correction_m_s") or "nan")))
     return rows
 
 

@@ -209,6 +209,26 @@ def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None 
     return _save(fig, out)
 
 
+def plot_checkpoints(results: Sequence[Any], out: Path, title: str = "") -> Path:
+    """Figs. 6–8: success, shield activations and shield-correction reward per checkpoint."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    labels = [f"{r.steps / 1e3:.0f}k" for r in results]
+    x = np.arange(len(results))
+    panels = (("test success rate (%)", [100 * r.success_rate for r in results]),
+              ("shield activations per episode", [r.shield_activations_mean for r in results]),
+              ("shield-correction reward per episode", [r.shield_correction_reward_mean for r in results]))
+    for ax, (name, values) in zip(axes, panels, strict=True):
+        ax.bar(x, values, color="#4c72b0")
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_xlabel("checkpoint (env steps)")
+        ax.set_title(name, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    n = results[0].episodes if results else 0
+    fig.suptitle(title or f"saved checkpoints on {n} test episodes each", fontsize=11)
+    return _save(fig, out)
+
+
 def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> Path:
     """Success rate per (method, scenario), error bars = std over instances."""
     plt = _pyplot()
@@ -381,6 +401,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="one perturbation, or 'all' (default): a panel per perturbed axis")
     rp.add_argument("--out", type=Path, required=True)
     rp.add_argument("--table", type=Path, help="also write the success table (markdown) here; it is printed anyway")
+    cp = sub.add_parser("checkpoints", help="a run's saved actors on the test episodes (Figs. 6-8)")
+    cp.add_argument("--actors", type=Path, required=True,
+                    help="a run's actors/ directory (uav-train with evaluation.keep_actors = true)")
+    cp.add_argument("--count", type=int, default=7, help="checkpoints, evenly spread (default 7)")
+    cp.add_argument("--scenarios", default="a,b,c,d")
+    cp.add_argument("--instances", type=int, default=3)
+    cp.add_argument("--episodes", type=int, default=25, help="test episodes per instance (default 25)")
+    cp.add_argument("--workers", type=int, default=2)
+    cp.add_argument("--json", type=Path, help="also write the per-checkpoint results here")
+    cp.add_argument("--out", type=Path, required=True)
     bp = sub.add_parser("bars")
     bp.add_argument("--summary", type=Path, required=True, help="uav-eval --out's summary.json")
     bp.add_argument("--out", type=Path, required=True)
@@ -404,6 +434,21 @@ def main(argv: list[str] | None = None) -> int:
             if args.label and len(args.label) != len(args.logs):
                 raise CompanionError("uav-plot training: give one --label per --logs")
             path = plot_training(args.logs, args.out, args.label)
+        elif args.cmd == "checkpoints":
+            from policies.checkpoints import evaluate_checkpoints, saved_actors, select
+
+            if args.instances < 1 or args.episodes < 1 or args.workers < 1:
+                raise CompanionError("--instances, --episodes and --workers must be >= 1")
+            chosen = select(saved_actors(args.actors), args.count)
+            results = evaluate_checkpoints(chosen, [s.strip() for s in args.scenarios.split(",") if s.strip()],
+                                           args.instances, args.episodes, args.workers)
+            print(f"{'steps':>9} {'success':>8} {'collision':>9} {'activations':>11} {'correction':>10}")
+            for r in results:
+                print(f"{r.steps:>9} {r.success_rate:>8.3f} {r.collision_rate:>9.3f} "
+                      f"{r.shield_activations_mean:>11.1f} {r.shield_correction_reward_mean:>10.2f}")
+            if args.json:
+                args.json.write_text(json.dumps([r.as_dict() for r in results], indent=1) + "\n")
+            path = plot_checkpoints(results, args.out)
         elif args.cmd == "robustness":
             points = robustness_points([_read_summary(f) for f in args.summary])
             path = plot_robustness(points, args.out, args.axis)
