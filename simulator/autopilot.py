@@ -3,8 +3,10 @@
 Socket-free and clock-free: every call takes ``now_s`` (simulation time), so tests drive
 it with a fake clock and a fake vehicle. :meth:`Autopilot.update` runs once per physics
 tick and returns the velocity the PID should track (PX4's position controller reduced
-to P loops on position → velocity, clipped to MPC_* limits). Command methods return a
-MAV_RESULT and leave STATUSTEXTs in :attr:`Autopilot.statustexts`.
+to P loops on position → velocity, clipped to MPC_* limits). Command methods return the
+MAV_RESULT PX4's commander gives (PX4-Autopilot src/modules/commander/Commander.cpp: a
+refused arm, disarm or mode change is TEMPORARILY_REJECTED) and leave STATUSTEXTs in
+:attr:`Autopilot.statustexts`.
 """
 
 from __future__ import annotations
@@ -98,11 +100,25 @@ class Autopilot:
         self._rtl_landing = False
         self._thrust_on = False
         self._last_update_s: float | None = None
+        self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
 
     # -- small helpers ----------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
         self.statustexts.append((severity, text[:50]))
         log.info("event=statustext severity=%d text=%r", severity, text[:50])
+
+    say = _say
+
+    def change_speed(self, speed_m_s: float) -> None:
+        """MAV_CMD_DO_CHANGE_SPEED param2 (navigator_main.cpp): > 0 sets the cruise speed of the
+        auto modes, anything else restores MPC_XY_CRUISE."""
+        ok = isinstance(speed_m_s, int | float) and math.isfinite(speed_m_s) and speed_m_s > 0
+        self.cruise_speed_m_s = float(speed_m_s) if ok else None
+        log.info("event=change_speed cruise_m_s=%s", self.cruise_speed_m_s)
+
+    def cruise_speed(self) -> float:
+        """The auto modes' horizontal speed: DO_CHANGE_SPEED's, else MPC_XY_CRUISE."""
+        return self.params["MPC_XY_CRUISE"] if self.cruise_speed_m_s is None else self.cruise_speed_m_s
 
     def _enter(self, mode: int, now_s: float, why: str = "") -> None:
         if mode == self.mode:
@@ -143,18 +159,19 @@ class Autopilot:
         return self._last_update_s if self._last_update_s is not None else 0.0
 
     # -- commands ---------------------------------------------------------------------
-    def arm(self, now_s: float, force: bool = False) -> int:
+    def arm(self, now_s: float, force: bool = False, reason: str = "external command") -> int:
+        """Arm; ``force`` skips the pre-arm checks (PX4 never skips them for a MAVLink command)."""
         if self.armed:
             return ACCEPTED
         why = None if force else self.prearm_failure()
         if why is not None:
             self._say(SEV_CRITICAL, f"Arming denied: {why}")
-            return DENIED
+            return TEMPORARILY_REJECTED
         self.armed = True
         self.changed = True
         self._armed_at_s = now_s
         self._flew_since_arm = not self.on_ground
-        self._say(SEV_INFO, "Armed")
+        self._say(SEV_INFO, f"Armed by {reason}")
         return ACCEPTED
 
     def disarm(self, now_s: float, force: bool = False, why: str = "command") -> int:
@@ -162,7 +179,7 @@ class Autopilot:
             return ACCEPTED
         if not force and not self.on_ground:
             self._say(SEV_CRITICAL, "Disarming denied: not landed")
-            return DENIED
+            return TEMPORARILY_REJECTED
         self.armed = False
         self.changed = True
         log.info("event=disarmed why=%s t=%.3f", why, now_s)
@@ -176,7 +193,7 @@ class Autopilot:
         """
         if not self.armed:
             self._say(SEV_CRITICAL, "Takeoff denied: disarmed")
-            return DENIED
+            return TEMPORARILY_REJECTED
         minimum = self.sample.altitude_m + self.params["MIS_TAKEOFF_ALT"]
         target = minimum if altitude_m is None else float(altitude_m)
         if target < minimum:
@@ -202,8 +219,8 @@ class Autopilot:
 
     def set_mode(self, now_s: float, mode: int) -> int:
         if mode not in FLYABLE_MODES:
-            self._say(SEV_CRITICAL, f"Mode {mode_name(mode)} is not supported")
-            return UNSUPPORTED
+            self._say(SEV_CRITICAL, f"Switching to {mode_name(mode)} is currently not possible")
+            return TEMPORARILY_REJECTED
         if mode == self.mode:
             return ACCEPTED
         if mode == OFFBOARD and not self.stream.ready(now_s):
@@ -351,7 +368,7 @@ class Autopilot:
             alt = max(s.altitude_m, p["RTL_RETURN_ALT"])
             target_pos = (self.home_ned_m[0], self.home_ned_m[1], -alt)
             v = self._toward(target_pos, s)
-            xy_max = min(xy_max, p["MPC_XY_CRUISE"])
+            xy_max = min(xy_max, self.cruise_speed())
             if math.hypot(*(s.position_ned_m[:2] - self.home_ned_m[:2])) < RTL_ARRIVED_M:
                 self._rtl_landing = True
                 self.hold_ned_m = np.array([self.home_ned_m[0], self.home_ned_m[1], 0.0])

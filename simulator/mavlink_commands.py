@@ -1,8 +1,32 @@
-"""Incoming MAVLink: target filtering, commands with their COMMAND_ACK, the parameter
-protocol, SET_MODE, offboard setpoints and TIMESYNC.
+"""Incoming MAVLink: target filtering, commands with their COMMAND_ACK, SET_MODE, offboard
+setpoints and TIMESYNC; the parameter protocol is :mod:`simulator.mavlink_params`.
 
 Socket-free: :meth:`MessageHandler.handle` takes a decoded pymavlink message and where it
 came from, and returns the replies (each addressed to the sender, or to every link).
+
+COMMAND_LONG / COMMAND_INT are answered as PX4 answers them:
+
+* PX4-Autopilot ``src/modules/mavlink/mavlink_receiver.cpp`` (``evaluate_target_ok``,
+  ``handle_message_command_both``, ``handle_request_message_command``, ``set_message_interval``):
+  a command for another system or component (system 0 included; only
+  REQUEST_AUTOPILOT_CAPABILITIES takes system 0) gets MAV_RESULT_FAILED; SET_MESSAGE_INTERVAL
+  FAILED for HEARTBEAT (a constant-rate stream) and for a message with no stream;
+  REQUEST_MESSAGE (and the legacy REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION) ACCEPTED
+  when the message went out, DENIED otherwise; GET_MESSAGE_INTERVAL ACCEPTED;
+* ``src/modules/commander/Commander.cpp`` (``handle_command``): ARM_DISARM refused →
+  TEMPORARILY_REJECTED, a param1 other than 0/1 gets no ACK at all (a STATUSTEXT says why), a
+  MAVLink arm runs the pre-arm checks even with the force code; NAV_TAKEOFF, NAV_LAND,
+  NAV_RETURN_TO_LAUNCH and DO_SET_MODE whose mode change is refused → TEMPORARILY_REJECTED
+  (DO_SET_MODE without the custom-mode flag and without AUTO / MANUAL base flags requests
+  nothing and is ACCEPTED; AUTO with sub mode 0 is AUTO.MISSION); MISSION_START DENIED without
+  a mission, TEMPORARILY_REJECTED when mission mode or arming is refused; anything else
+  UNSUPPORTED;
+* ``src/modules/navigator/navigator_main.cpp``: DO_CHANGE_SPEED ACCEPTED (param2 > 0 sets the
+  cruise speed of the auto modes, otherwise the default comes back); DO_SET_MISSION_CURRENT
+  ACCEPTED or FAILED (index out of range); DO_LAND_START ACCEPTED, starting the mission at its
+  DO_LAND_START item when it has one.
+
+PX4's commander answers none of these IN_PROGRESS, so uav-sim never does.
 """
 
 from __future__ import annotations
@@ -12,12 +36,28 @@ import math
 from collections.abc import Callable
 
 from companion.mavlink import mavlink2
-from simulator.autopilot import ACCEPTED, DENIED, FORCE_MAGIC, SEV_WARNING, UNSUPPORTED, Autopilot
+from simulator.autopilot import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_MAGIC,
+    SEV_CRITICAL,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    Autopilot,
+)
 from simulator.input_rejects import RejectLog
+from simulator.mavlink_params import ParamProtocol
 from simulator.mavlink_types import Outgoing, Source
 from simulator.mission import MissionServer
-from simulator.params import ParamStore, decode_value, encode_value
-from simulator.px4_modes import AUTOPILOT_COMPID, AUTOPILOT_SYSID, mode_from_set_mode
+from simulator.params import ParamStore
+from simulator.px4_modes import (
+    AUTO_MISSION,
+    AUTOPILOT_COMPID,
+    AUTOPILOT_SYSID,
+    NO_MODE_REQUESTED,
+    mode_from_set_mode,
+)
 from simulator.setpoints import Rejected, decode_setpoint
 from simulator.telemetry import Telemetry
 
@@ -42,14 +82,13 @@ class MessageHandler:
         self.on_setpoint = on_setpoint  # lockstep: called with time_boot_ms of each addressed setpoint
         self.mission = mission if mission is not None else MissionServer()
         self.setpoints_accepted = 0
+        self.param_protocol = ParamProtocol(params, telemetry.statustext)
         self._handlers = {
             "COMMAND_LONG": self._command_long,
             "COMMAND_INT": self._command_int,
             "SET_MODE": self._set_mode_msg,
             "SET_POSITION_TARGET_LOCAL_NED": self._setpoint,
-            "PARAM_REQUEST_LIST": self._param_list,
-            "PARAM_REQUEST_READ": self._param_read,
-            "PARAM_SET": self._param_set,
+            **{t: self._param for t in ParamProtocol.HANDLED},
             "TIMESYNC": self._timesync,
             **{t: self._mission for t in MissionServer.HANDLED},
         }
@@ -62,6 +101,10 @@ class MessageHandler:
         fn = self._handlers.get(msg.get_type())
         if fn is None:
             return []  # heartbeats and telemetry of other systems: nothing to do
+        if msg.get_type() in ("COMMAND_LONG", "COMMAND_INT") and not self._command_for_us(msg):
+            self.rejects.note("other_target", f"{msg.get_type()} {msg.command} for {msg.target_system}/"
+                                              f"{msg.target_component}")
+            return [self._ack(int(msg.command), FAILED, src)]  # mavlink_receiver.cpp: evaluate_target_ok
         if not self._for_us(msg):
             self.rejects.note("other_target", f"{msg.get_type()} for {getattr(msg, 'target_system', '?')}/"
                                               f"{getattr(msg, 'target_component', '?')}")
@@ -73,6 +116,18 @@ class MessageHandler:
         sysid = getattr(msg, "target_system", 0)
         compid = getattr(msg, "target_component", 0)
         return sysid in (0, AUTOPILOT_SYSID) and compid in (0, AUTOPILOT_COMPID)
+
+    @staticmethod
+    def _command_for_us(msg) -> bool:
+        """PX4's evaluate_target_ok: system 1 exactly (0 too for REQUEST_AUTOPILOT_CAPABILITIES
+        and REQUEST_PROTOCOL_VERSION, which ignore the component), component 1 or 0."""
+        sysid, compid = int(msg.target_system), int(msg.target_component)
+        if int(msg.command) in (MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MSG.MAV_CMD_REQUEST_PROTOCOL_VERSION):
+            return sysid in (0, AUTOPILOT_SYSID)
+        return sysid == AUTOPILOT_SYSID and compid in (0, AUTOPILOT_COMPID)
+
+    def _param(self, msg, src: Source, now_s: float) -> list[Outgoing]:
+        return self.param_protocol.handle(msg, src)
 
     def _mission(self, msg, src: Source, now_s: float) -> list[Outgoing]:
         return self.mission.handle(msg, src, now_s)
@@ -95,26 +150,28 @@ class MessageHandler:
     def _command(self, command: int, p: tuple, frame: int | None, src: Source, now_s: float) -> list[Outgoing]:
         out: list[Outgoing] = []
         result = self._run_command(command, p, frame, src, now_s, out)
-        out.append(self._ack(command, result, src))
-        log.debug("event=command command=%d result=%d from=%d/%d", command, result, src.system, src.component)
+        if result is not None:
+            out.append(self._ack(command, result, src))
+        log.debug("event=command command=%d result=%s from=%d/%d", command, result, src.system, src.component)
         return out
 
     def _run_command(self, command: int, p: tuple, frame: int | None, src: Source, now_s: float,
-                     out: list[Outgoing]) -> int:
+                     out: list[Outgoing]) -> int | None:
+        """The MAV_RESULT for ``command`` (None: PX4 sends no ACK); replies go into ``out``."""
         ap = self.ap
         if command == MSG.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = p[0]
             if not (isinstance(seq, int | float) and math.isfinite(seq)) or not 0 <= int(seq) < len(self.mission.items):
-                return DENIED
+                return FAILED
             out.extend(self.mission.set_current(int(seq)))
             return ACCEPTED
         if command == MSG.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = p[1] == FORCE_MAGIC
-            if p[0] == 1:
-                return ap.arm(now_s, force=force)
-            if p[0] == 0:
-                return ap.disarm(now_s, force=force)
-            return DENIED
+            action = round(p[0]) if isinstance(p[0], int | float) and math.isfinite(p[0]) else None
+            if action not in (0, 1):
+                out.append(self._text(SEV_CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}"))
+                return None
+            force = isinstance(p[1], int | float) and math.isfinite(p[1]) and round(p[1]) == FORCE_MAGIC
+            return ap.arm(now_s) if action == 1 else ap.disarm(now_s, force=force)
         if command == MSG.MAV_CMD_NAV_TAKEOFF:
             z = p[6]
             if not isinstance(z, int | float) or not math.isfinite(z):
@@ -127,34 +184,66 @@ class MessageHandler:
             return ap.return_to_launch(now_s)
         if command == MSG.MAV_CMD_DO_SET_MODE:
             mode = mode_from_set_mode(p[0], p[1], p[2])
-            return DENIED if mode is None else ap.set_mode(now_s, mode)
+            if mode is None:
+                return TEMPORARILY_REJECTED
+            return ACCEPTED if mode == NO_MODE_REQUESTED else ap.set_mode(now_s, mode)
+        if command == MSG.MAV_CMD_MISSION_START:
+            return self._mission_start(p[0], now_s)
+        if command == MSG.MAV_CMD_DO_LAND_START:
+            start = self.mission.land_start_index()
+            if start is None:
+                log.warning("event=land_start_unavailable")
+            else:
+                self.mission.set_current(start)
+                ap.set_mode(now_s, AUTO_MISSION)
+            return ACCEPTED
+        if command == MSG.MAV_CMD_DO_CHANGE_SPEED:
+            ap.change_speed(p[1])
+            return ACCEPTED
         if command == MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = _whole(p[0]) and self.telemetry.set_interval(int(p[0]), p[1], now_s)
-            return ACCEPTED if ok else DENIED
+            ok = (_whole(p[0]) and int(p[0]) != MSG.MAVLINK_MSG_ID_HEARTBEAT
+                  and self.telemetry.set_interval(int(p[0]), p[1], now_s))
+            return ACCEPTED if ok else FAILED
         if command == MSG.MAV_CMD_GET_MESSAGE_INTERVAL:
-            if not _whole(p[0]):
-                return DENIED
-            out.append(Outgoing(MSG.MAVLink_message_interval_message(
-                int(p[0]), self.telemetry.interval_us(int(p[0]))), src))
+            mid = int(p[0]) if _whole(p[0]) else 0
+            out.append(Outgoing(MSG.MAVLink_message_interval_message(mid, self.telemetry.interval_us(mid)), src))
             return ACCEPTED
-        if command == MSG.MAV_CMD_REQUEST_MESSAGE:
-            reply = self.telemetry.build(int(p[0]), now_s) if _whole(p[0]) else None
+        if command in (MSG.MAV_CMD_REQUEST_MESSAGE, MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                       MSG.MAV_CMD_GET_HOME_POSITION):
+            mid = {MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                   MSG.MAV_CMD_GET_HOME_POSITION: MSG.MAVLINK_MSG_ID_HOME_POSITION}.get(command)
+            if mid is None:
+                mid = round(p[0]) if isinstance(p[0], int | float) and math.isfinite(p[0]) else -1
+            reply = self.telemetry.build(mid, now_s)
             if reply is None:
-                return UNSUPPORTED
+                return DENIED
             out.append(Outgoing(reply, src))
-            return ACCEPTED
-        if command in (MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MSG.MAV_CMD_GET_HOME_POSITION):
-            mid = (MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION if command == MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
-                   else MSG.MAVLINK_MSG_ID_HOME_POSITION)
-            out.append(Outgoing(self.telemetry.build(mid, now_s), src))
             return ACCEPTED
         self.rejects.note("unsupported_command", f"command {command}")
         return UNSUPPORTED
 
+    def _mission_start(self, first, now_s: float) -> int:
+        """MAV_CMD_MISSION_START as Commander.cpp: DENIED without a mission or with a bad first
+        item; mission mode and arming, or TEMPORARILY_REJECTED when either is refused."""
+        n = len(self.mission.items)
+        if n == 0:
+            self.ap.say(SEV_CRITICAL, "Mission start denied! No valid mission")
+            return DENIED
+        if not (isinstance(first, int | float) and math.isfinite(first) and -1 <= first < n):
+            return DENIED
+        if first >= 0:
+            self.mission.set_current(int(first))
+        if self.ap.set_mode(now_s, AUTO_MISSION) != ACCEPTED:
+            return TEMPORARILY_REJECTED
+        return ACCEPTED if self.ap.arm(now_s, reason="mission start") == ACCEPTED else TEMPORARILY_REJECTED
+
     def _set_mode_msg(self, msg, src: Source, now_s: float) -> list[Outgoing]:
         cm = int(msg.custom_mode)
         mode = mode_from_set_mode(msg.base_mode, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
-        result = DENIED if mode is None else self.ap.set_mode(now_s, mode)
+        if mode is None:
+            result = TEMPORARILY_REJECTED
+        else:
+            result = ACCEPTED if mode == NO_MODE_REQUESTED else self.ap.set_mode(now_s, mode)
         return [self._ack(MSG.MAV_CMD_DO_SET_MODE, result, src)]
 
     # -- offboard -------------------------------------------------------------------------
@@ -169,39 +258,6 @@ class MessageHandler:
             self.on_setpoint(int(msg.time_boot_ms))
         return []
 
-    # -- parameters -----------------------------------------------------------------------
-    def _param_value(self, index: int):
-        i, spec, value = self.params.items()[index]
-        return MSG.MAVLink_param_value_message(spec.name.encode(), encode_value(value, spec.kind), spec.kind,
-                                               len(self.params), i)
-
-    def _param_list(self, msg, src: Source, now_s: float) -> list[Outgoing]:
-        return [Outgoing(self._param_value(i), src) for i in range(len(self.params))]
-
-    def _param_read(self, msg, src: Source, now_s: float) -> list[Outgoing]:
-        index = int(msg.param_index)
-        if index < 0:
-            index = self.params.index(_param_name(msg.param_id))
-        if index is None or not 0 <= index < len(self.params):
-            self.rejects.note("param_unknown", f"PARAM_REQUEST_READ {_param_name(msg.param_id)!r}/{msg.param_index}")
-            return []
-        return [Outgoing(self._param_value(index), src)]
-
-    def _param_set(self, msg, src: Source, now_s: float) -> list[Outgoing]:
-        name = _param_name(msg.param_id)
-        spec = self.params.spec(name)
-        if spec is None:
-            self.rejects.note("param_unknown", f"PARAM_SET {name!r}")
-            return []
-        value = decode_value(float(msg.param_value), spec.kind)
-        error = self.params.set(name, value)
-        index = self.params.index(name)
-        if error:
-            log.warning("event=param_set_refused name=%s value=%r error=%s", name, value, error)
-            return [self._text(SEV_WARNING, f"{name}: {error}"), Outgoing(self._param_value(index), src)]
-        log.info("event=param_set name=%s value=%g", name, value)
-        return [Outgoing(self._param_value(index), None)]  # PX4 tells every link about a change
-
     def _timesync(self, msg, src: Source, now_s: float) -> list[Outgoing]:
         if msg.tc1 != 0:
             return []
@@ -210,9 +266,3 @@ class MessageHandler:
 
 def _whole(value) -> bool:
     return isinstance(value, int | float) and math.isfinite(value) and value == int(value) and value >= 0
-
-
-def _param_name(raw) -> str:
-    if isinstance(raw, bytes | bytearray):
-        raw = raw.decode("ascii", errors="replace")
-    return str(raw).rstrip("\x00")

@@ -150,6 +150,10 @@ class MissionServer:
         self.current = 0
         self.version += 1
 
+    def land_start_index(self) -> int | None:
+        """The index of the mission's first DO_LAND_START item, or None."""
+        return next((i for i, it in enumerate(self.items) if it.command == MSG.MAV_CMD_DO_LAND_START), None)
+
     def set_current(self, seq: int) -> list[Outgoing]:
         """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT; an invalid index changes nothing."""
         if not 0 <= seq < len(self.items):

@@ -1,7 +1,13 @@
 """The autopilot parameters uav-sim uses, and the MAVLink parameter protocol's value encoding.
 
-Names, types and meanings follow PX4; defaults are scaled to the 8 m arena and the
-27 g quad (PX4's MPC_XY_VEL_MAX is 12 m/s, here 1 m/s). Integers travel byte-wise in
+Names, types and meanings follow PX4; flight defaults are scaled to the 8 m arena and the
+27 g quad (PX4's MPC_XY_VEL_MAX is 12 m/s, here 1 m/s; NAV_ACC_RAD 10 m, here 0.3 m). Besides
+the ones uav-sim flies by, the set holds the parameters ground stations read at connect: the
+list PX4 keeps for QGroundControl (PX4-Autopilot src/modules/mavlink/mavlink_parameters.cpp,
+``MavlinkParametersManager::send``: BAT_*_THR, CAL_*, SENS_BOARD_*, SENS_DPRES_OFF,
+TRIG_MODE, UAVCAN_ENABLE, SYS_PARAM_VER), the MAVLink identity (MAV_SYS_ID, MAV_COMP_ID,
+MAV_TYPE, SYS_AUTOSTART) and forwarding (MAV_x_FORWARD, MAV_HB_FORW_EN:
+src/modules/mavlink/module.yaml, mavlink_params.c). Integers travel byte-wise in
 PARAM_VALUE.param_value, as PX4 does (AUTOPILOT_VERSION advertises
 MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE).
 """
@@ -10,6 +16,7 @@ from __future__ import annotations
 
 import math
 import struct
+import zlib
 from dataclasses import dataclass
 
 MAV_PARAM_TYPE_INT32 = 6
@@ -57,6 +64,36 @@ PARAMS: tuple[ParamSpec, ...] = (
     _int("CAL_ACC0_ID", 1310988, 0, 2**31 - 1, "accelerometer device id (calibrated)", read_only=True),
     _int("CAL_GYRO0_ID", 1310988, 0, 2**31 - 1, "gyro device id (calibrated)", read_only=True),
     _int("CAL_MAG0_ID", 197388, 0, 2**31 - 1, "magnetometer device id (calibrated)", read_only=True),
+    _int("CAL_MAG0_ROT", 0, -1, 40, "magnetometer 0 rotation (calibrated vehicle's value)"),
+    _int("CAL_MAG1_ID", 0, 0, 2**31 - 1, "magnetometer 1 device id (none)"),
+    _int("CAL_MAG1_ROT", -1, -1, 40, "magnetometer 1 rotation (-1: internal / none)"),
+    _int("CAL_MAG2_ID", 0, 0, 2**31 - 1, "magnetometer 2 device id (none)"),
+    _int("CAL_MAG2_ROT", -1, -1, 40, "magnetometer 2 rotation (-1: internal / none)"),
+    _int("CAL_MAG3_ID", 0, 0, 2**31 - 1, "magnetometer 3 device id (none)"),
+    _int("CAL_MAG3_ROT", -1, -1, 40, "magnetometer 3 rotation (-1: internal / none)"),
+    _int("SENS_BOARD_ROT", 0, 0, 40, "board rotation (none)"),
+    _real("SENS_BOARD_X_OFF", 0.0, -90.0, 90.0, "board roll offset, deg"),
+    _real("SENS_BOARD_Y_OFF", 0.0, -90.0, 90.0, "board pitch offset, deg"),
+    _real("SENS_BOARD_Z_OFF", 0.0, -90.0, 90.0, "board yaw offset, deg"),
+    _real("SENS_DPRES_OFF", 0.0, -1e6, 1e6, "differential pressure offset (no airspeed sensor)"),
+    _int("TRIG_MODE", 0, 0, 4, "camera trigger mode (0: disabled)"),
+    _int("UAVCAN_ENABLE", 0, 0, 3, "UAVCAN (0: disabled)"),
+    _int("SYS_PARAM_VER", 1, 0, 2**31 - 1, "parameter version"),
+    _int("SYS_AUTOSTART", 0, 0, 9_999_999, "airframe id (PX4's default, 0)"),
+    _int("MAV_SYS_ID", 1, 1, 250, "MAVLink system id (uav-sim answers as 1)", read_only=True),
+    _int("MAV_COMP_ID", 1, 1, 250, "MAVLink component id (uav-sim answers as 1)", read_only=True),
+    _int("MAV_TYPE", 2, 0, 100, "MAV_TYPE of the heartbeat (2: quadrotor)", read_only=True),
+    _real("BAT_LOW_THR", 0.15, 0.12, 0.5, "battery low threshold, fraction (PX4 default)"),
+    _real("BAT_CRIT_THR", 0.07, 0.05, 0.5, "battery critical threshold, fraction (PX4 default)"),
+    _real("BAT_EMERGEN_THR", 0.05, 0.03, 0.5, "battery emergency threshold, fraction (PX4 default)"),
+    _int("BAT1_N_CELLS", 1, 0, 14, "cells of battery 1 (the 1S pack of a 27 g quad)"),
+    _real("BAT1_V_CHARGED", 4.05, 3.0, 5.0, "full cell voltage, V (uav-sim's pack)"),
+    _real("BAT1_V_EMPTY", 3.6, 2.5, 4.0, "empty cell voltage, V (uav-sim's pack)"),
+    _real("BAT1_CAPACITY", 250.0, -1.0, 100_000.0, "battery 1 capacity, mAh (uav-sim's 1S pack)"),
+    _int("MAV_0_FORWARD", 1, 0, 1, "forward messages received on link 0 (--mavlink); on, as PX4 SITL starts its links"),
+    _int("MAV_1_FORWARD", 1, 0, 1, "forward messages received on link 1 (--gcs); on, as PX4 SITL starts its links"),
+    _int("MAV_HB_FORW_EN", 1, 0, 1, "forward heartbeats too (PX4 default 1)"),
+    _real("NAV_ACC_RAD", 0.3, 0.05, 200.0, "mission acceptance radius, m (PX4 10 m; scaled to the arena)"),
 )
 
 
@@ -100,8 +137,9 @@ class ParamStore:
         i = self._index.get(name)
         return None if i is None else self.specs[i]
 
-    def set(self, name: str, value: float, force: bool = False) -> str | None:
-        """Set a value; returns why it was refused, or None. ``force`` skips read-only."""
+    def set(self, name: str, value: float, force: bool = False, bounds: bool = True) -> str | None:
+        """Set a value; returns why it was refused, or None. ``force`` skips read-only;
+        ``bounds`` False skips the [minimum, maximum] check (PARAM_SET: PX4 stores any value)."""
         spec = self.spec(name)
         if spec is None:
             return "unknown parameter"
@@ -111,10 +149,18 @@ class ParamStore:
             return "not finite"
         if spec.kind == MAV_PARAM_TYPE_INT32 and value != int(value):
             return "not an integer"
-        if not spec.minimum <= value <= spec.maximum:
+        if bounds and not spec.minimum <= value <= spec.maximum:
             return f"outside [{spec.minimum:g}, {spec.maximum:g}]"
         self._values[self._index[name]] = float(value)
         return None
 
     def items(self) -> list[tuple[int, ParamSpec, float]]:
         return [(i, s, self._values[i]) for i, s in enumerate(self.specs)]
+
+    def hash(self) -> int:
+        """The _HASH_CHECK value: a CRC-32 of every name and value (it changes with any value)."""
+        crc = 0
+        for _i, spec, value in self.items():
+            crc = zlib.crc32(spec.name.encode(), crc)
+            crc = zlib.crc32(struct.pack("<f", encode_value(value, spec.kind)), crc)
+        return crc

@@ -30,9 +30,11 @@ __all__ = [
     "AUTOPILOT_SYSID",
     "AUTO_LAND",
     "AUTO_LOITER",
+    "AUTO_MISSION",
     "AUTO_RTL",
     "AUTO_TAKEOFF",
     "FLYABLE_MODES",
+    "NO_MODE_REQUESTED",
     "OFFBOARD",
     "POSCTL",
     "AutoSubMode",
@@ -45,10 +47,19 @@ __all__ = [
 ]
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MAV_MODE_FLAG_SAFETY_ARMED = 128
+
+AUTO_MISSION = custom_mode(MainMode.AUTO, AutoSubMode.MISSION)
+#: DO_SET_MODE that names no mode (PX4 accepts it and changes nothing)
+NO_MODE_REQUESTED = -1
 
 # The modes this stand-in flies. POSCTL is position hold with centred sticks: there is no RC.
 FLYABLE_MODES: frozenset[int] = frozenset({OFFBOARD, POSCTL, AUTO_TAKEOFF, AUTO_LOITER, AUTO_RTL, AUTO_LAND})
+_AUTO_SUB_MODES = frozenset(int(m) for m in AutoSubMode if m != AutoSubMode.READY) | {7, 8}  # + FOLLOW, PRECLAND
 
 
 class LandedState(IntEnum):
@@ -62,20 +73,29 @@ class LandedState(IntEnum):
 
 
 def mode_from_set_mode(base_mode: float, main_mode: float, sub_mode: float) -> int | None:
-    """custom_mode named by DO_SET_MODE (param1 base mode, param2 main, param3 sub) or SET_MODE.
+    """custom_mode named by DO_SET_MODE (param1 base mode, param2 main, param3 sub) or SET_MODE,
+    as PX4-Autopilot src/modules/commander/Commander.cpp (``VEHICLE_CMD_DO_SET_MODE``) decodes it.
 
-    None when the custom-mode flag is not set or a number is not a small whole number:
-    PX4 only switches modes through its custom mode. A main mode without a sub mode
-    (AUTO with sub 0) means AUTO.LOITER, as PX4 maps it.
+    With the custom-mode flag: the main mode, and for AUTO the sub mode (0 means AUTO.MISSION;
+    an unknown sub mode gives None, which PX4 answers TEMPORARILY_REJECTED). Without it: the
+    AUTO flag means AUTO.MISSION, MANUAL_INPUT with GUIDED means POSCTL (with STABILIZE
+    Stabilized, alone Manual); no flag at all requests nothing (:data:`NO_MODE_REQUESTED`).
+    None too when a number is not a small whole number.
     """
     values = (base_mode, main_mode, sub_mode)
     if not all(isinstance(v, int | float) and v == v and 0 <= v < 256 for v in values):
         return None
-    if not int(base_mode) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        return None
-    main, sub = int(main_mode), int(sub_mode)
+    base, main, sub = int(base_mode), int(main_mode), int(sub_mode)
+    if not base & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        if base & MAV_MODE_FLAG_AUTO_ENABLED:
+            return AUTO_MISSION
+        if base & MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
+            if base & MAV_MODE_FLAG_GUIDED_ENABLED:
+                return POSCTL
+            return custom_mode(MainMode.STABILIZED if base & MAV_MODE_FLAG_STABILIZE_ENABLED else MainMode.MANUAL)
+        return NO_MODE_REQUESTED
     if main != MainMode.AUTO:
-        sub = 0
-    elif sub == 0:
-        sub = AutoSubMode.LOITER
-    return custom_mode(main, sub)
+        return custom_mode(main) if main in set(MainMode) else NO_MODE_REQUESTED
+    if sub == 0:
+        return AUTO_MISSION
+    return custom_mode(main, sub) if sub in _AUTO_SUB_MODES else None

@@ -147,7 +147,6 @@ class SimRunner:
             self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
         self.sample = self._sample()
         self.ap = Autopilot(self.params, self.sample)
-        self.ap.changed = True
         self.handler.ap = self.telemetry.ap = self.ap
         self.tracker = EpisodeTracker(self.episode, self.scenario.arena, e.max_decisions, t.decision_hz)
         self._hit = self._hit_pos = None
@@ -200,9 +199,9 @@ class SimRunner:
         for severity, text in self.ap.statustexts:
             self.links.send(Outgoing(self.telemetry.statustext(severity, text), None))
         self.ap.statustexts.clear()
-        if self.ap.changed:  # show a mode or arming change at once, not at the next 1 Hz heartbeat
-            self.ap.changed = False
-            self.links.send(Outgoing(self.telemetry.heartbeat(self.now_s), None))
+        # No heartbeat here: HEARTBEAT is a constant-rate stream (PX4-Autopilot
+        # src/modules/mavlink/streams/HEARTBEAT.hpp, const_rate()), a mode or arming change shows
+        # in the next one; the telemetry schedule is its only sender.
 
     def _wait_answer(self) -> None:
         deadline = self.clock() + self.cfg.timing.lockstep_timeout_s

@@ -102,17 +102,18 @@ def test_ground_services_and_offboard_rules(client, make_client, start_sim, tmp_
         if m is None:
             break
         values[m.param_id] = m
-        if len(values) == m.param_count:
+        if len(values) == m.param_count + 1:  # PX4 sends _HASH_CHECK first
             break
+    assert values["_HASH_CHECK"].param_index == 65535
     assert {"MIS_TAKEOFF_ALT", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP"} <= set(values)
     assert values["MIS_TAKEOFF_ALT"].param_type == mav.MAV_PARAM_TYPE_REAL32
     assert values["COM_OBL_RC_ACT"].param_type == mav.MAV_PARAM_TYPE_INT32
     client.send(client.conn.mav.param_set_send, 1, 1, b"MIS_TAKEOFF_ALT", 2.25, mav.MAV_PARAM_TYPE_REAL32)
     m = client.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == "MIS_TAKEOFF_ALT")
     assert m.param_value == pytest.approx(2.25)
-    client.send(client.conn.mav.param_set_send, 1, 1, b"COM_OF_LOSS_T", -5.0, mav.MAV_PARAM_TYPE_REAL32)
+    client.send(client.conn.mav.param_set_send, 1, 1, b"COM_OF_LOSS_T", math.nan, mav.MAV_PARAM_TYPE_REAL32)
     m = client.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == "COM_OF_LOSS_T")
-    assert m.param_value == pytest.approx(1.0)  # refused: out of bounds
+    assert m.param_value == pytest.approx(1.0)  # refused: not finite
 
     # requests and unknown commands
     client.inbox.clear()
@@ -123,7 +124,7 @@ def test_ground_services_and_offboard_rules(client, make_client, start_sim, tmp_
     ack, _ = client.command(31000)
     assert ack.result == mav.MAV_RESULT_UNSUPPORTED
     ack, _ = client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=(7, 1), timeout_s=0.7)
-    assert ack is None  # another system's command: ignored, no answer
+    assert ack.result == mav.MAV_RESULT_FAILED  # another system's command: FAILED, as PX4
     ack, _ = client.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_SYS_STATUS, 50_000)
     assert ack.result == mav.MAV_RESULT_ACCEPTED
     t0, n = time.monotonic(), 0
@@ -133,7 +134,7 @@ def test_ground_services_and_offboard_rules(client, make_client, start_sim, tmp_
 
     # offboard: refused without a stream, accepted after one, Hold within COM_OF_LOSS_T + 0.2 s of its end
     ack, _ = client.set_mode(OFFBOARD)
-    assert ack.result in (mav.MAV_RESULT_TEMPORARILY_REJECTED, mav.MAV_RESULT_DENIED)
+    assert ack.result == mav.MAV_RESULT_TEMPORARILY_REJECTED
     client.start_stream()
     client.pump(0.4)
     ack, _ = client.set_mode(OFFBOARD)
@@ -144,7 +145,8 @@ def test_ground_services_and_offboard_rules(client, make_client, start_sim, tmp_
     assert client.wait_mode(OFFBOARD, 2.0) is not None
     client.pump(0.5)
     stopped = client.stop_stream()
-    hb = client.wait_mode(LOITER, 3.0)
+    # the failsafe's STATUSTEXT goes out at once; the 1 Hz heartbeat shows Hold up to a second later
+    text = client.recv("STATUSTEXT", 3.0, lambda m: "offboard signal lost" in m.text)
     took = time.monotonic() - stopped
-    assert hb is not None and took <= 1.0 + 0.2, f"failsafe after {took:.2f} s"
-    assert any("offboard signal lost" in t for t in client.statustexts)
+    assert text is not None and took <= 1.0 + 0.2, f"failsafe after {took:.2f} s"
+    assert client.wait_mode(LOITER, 1.5) is not None

@@ -10,9 +10,7 @@ import pytest
 
 from simulator.autopilot import (
     ACCEPTED,
-    DENIED,
     TEMPORARILY_REJECTED,
-    UNSUPPORTED,
     Autopilot,
     ControlOutput,
     VehicleSample,
@@ -126,7 +124,7 @@ def test_arm_is_denied_in_the_air_unless_forced() -> None:
     s.ap.disarm(s.t, force=True)
     s.run(0.2)  # falling, still in the air
     assert s.ap.landed_state != LandedState.ON_GROUND
-    assert s.ap.arm(s.t) == DENIED
+    assert s.ap.arm(s.t) == TEMPORARILY_REJECTED  # Commander.cpp: a refused arm
     assert "Arming denied: not landed" in texts(s.ap)
     assert s.ap.arm(s.t, force=True) == ACCEPTED
 
@@ -134,7 +132,7 @@ def test_arm_is_denied_in_the_air_unless_forced() -> None:
 def test_disarm_in_air_needs_the_force_magic() -> None:
     s = Sim()
     s.fly_to_altitude()
-    assert s.ap.disarm(s.t) == DENIED and s.ap.armed
+    assert s.ap.disarm(s.t) == TEMPORARILY_REJECTED and s.ap.armed
     assert s.ap.disarm(s.t, force=True) == ACCEPTED and not s.ap.armed
 
 
@@ -153,7 +151,7 @@ def test_auto_disarm_ten_seconds_after_arming_without_takeoff() -> None:
 
 def test_takeoff_denied_when_disarmed() -> None:
     s = Sim()
-    assert s.ap.takeoff(0.0, None) == DENIED
+    assert s.ap.takeoff(0.0, None) == TEMPORARILY_REJECTED
     assert s.ap.mode == AUTO_LOITER
 
 
@@ -208,16 +206,16 @@ def test_rtl_returns_home_and_lands() -> None:
 def test_land_and_rtl_are_not_armable_modes() -> None:
     s = Sim()
     s.ap.set_mode(0.0, AUTO_LAND)
-    assert s.ap.arm(0.0) == DENIED
+    assert s.ap.arm(0.0) == TEMPORARILY_REJECTED
 
 
 # ---------------------------------------------------------------- modes and offboard
 
 
-def test_unknown_modes_are_unsupported() -> None:
+def test_modes_uav_sim_cannot_fly_are_temporarily_rejected() -> None:
     s = Sim()
-    assert s.ap.set_mode(0.0, custom_mode(4, 4)) == UNSUPPORTED  # AUTO.MISSION
-    assert s.ap.set_mode(0.0, custom_mode(5)) == UNSUPPORTED  # ACRO
+    assert s.ap.set_mode(0.0, custom_mode(5)) == TEMPORARILY_REJECTED  # ACRO (no RC)
+    assert s.ap.set_mode(0.0, custom_mode(1)) == TEMPORARILY_REJECTED  # MANUAL
     assert s.ap.set_mode(0.0, POSCTL) == ACCEPTED and s.ap.mode == POSCTL
 
 

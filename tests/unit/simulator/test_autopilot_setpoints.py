@@ -18,7 +18,15 @@ from simulator.params import (
     decode_value,
     encode_value,
 )
-from simulator.px4_modes import AUTO_LOITER, AUTO_TAKEOFF, OFFBOARD, POSCTL, mode_from_set_mode
+from simulator.px4_modes import (
+    AUTO_LOITER,
+    AUTO_MISSION,
+    AUTO_TAKEOFF,
+    NO_MODE_REQUESTED,
+    OFFBOARD,
+    POSCTL,
+    mode_from_set_mode,
+)
 from simulator.setpoints import Rejected, Setpoint, SetpointStream, decode_setpoint
 
 
@@ -107,9 +115,12 @@ def test_mode_from_set_mode() -> None:
     assert mode_from_set_mode(1, 6, 0) == OFFBOARD
     assert mode_from_set_mode(129, 4, 3) == AUTO_LOITER  # armed flag alongside is fine
     assert mode_from_set_mode(1, 4, 2) == AUTO_TAKEOFF
-    assert mode_from_set_mode(1, 4, 0) == AUTO_LOITER  # AUTO without sub mode: PX4 picks Loiter
+    assert mode_from_set_mode(1, 4, 0) == AUTO_MISSION  # AUTO without sub mode: Commander.cpp picks Mission
+    assert mode_from_set_mode(1, 4, 99) is None  # unsupported auto mode: TEMPORARILY_REJECTED
     assert mode_from_set_mode(1, 3, 7) == POSCTL  # sub mode only matters for AUTO
-    assert mode_from_set_mode(0, 6, 0) is None  # no custom-mode flag
+    assert mode_from_set_mode(0, 6, 0) == NO_MODE_REQUESTED  # no flag at all: nothing requested
+    assert mode_from_set_mode(4, 0, 0) == AUTO_MISSION  # base-mode AUTO flag
+    assert mode_from_set_mode(64 | 8, 0, 0) == POSCTL  # MANUAL_INPUT + GUIDED
     assert mode_from_set_mode(math.nan, 6, 0) is None
     assert mode_from_set_mode(1, 300, 0) is None
 

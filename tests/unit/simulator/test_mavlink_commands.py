@@ -12,7 +12,7 @@ from simulator.autopilot import Autopilot, VehicleSample
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_commands import MessageHandler, Source
 from simulator.params import MAV_PARAM_TYPE_INT32, ParamStore, decode_value, encode_value
-from simulator.px4_modes import AUTO_TAKEOFF, OFFBOARD
+from simulator.px4_modes import AUTO_LOITER, AUTO_TAKEOFF, OFFBOARD
 from simulator.telemetry import Telemetry
 
 GCS = Source(0, ("127.0.0.1", 5000), 255, 190)
@@ -60,12 +60,25 @@ def test_reply_goes_back_on_the_link_it_came_from(h) -> None:
     assert ack.to == OTHER and ack.msg.target_system == 245
 
 
-def test_messages_for_another_system_or_component_are_ignored(h) -> None:
-    assert h.handle(cmd(400, 1, target=(2, 1)), GCS, 0.0) == []
-    assert h.handle(cmd(400, 1, target=(1, 191)), GCS, 0.0) == []
+def test_commands_for_another_system_or_component_fail(h) -> None:
+    # mavlink_receiver.cpp evaluate_target_ok: FAILED, and the command does nothing
+    for target in ((2, 1), (1, 191), (0, 0)):
+        (ack,) = acks(h.handle(cmd(400, 1, target=target), GCS, 0.0))
+        assert ack.msg.result == mav.MAV_RESULT_FAILED and ack.to == GCS
     assert not h.ap.armed
-    assert h.rejects.counts["other_target"] == 2
-    assert acks(h.handle(cmd(400, 1, target=(0, 0)), GCS, 0.0))  # broadcast is for us
+    assert h.rejects.counts["other_target"] == 3
+    (ack,) = acks(h.handle(cmd(520, 1, target=(0, 0)), GCS, 0.0))  # capabilities: system 0 is fine
+    assert ack.msg.result == mav.MAV_RESULT_ACCEPTED
+    (ack,) = acks(h.handle(cmd(400, 1, target=(1, 0)), GCS, 0.0))  # component 0: for us
+    assert ack.msg.result == mav.MAV_RESULT_ACCEPTED and h.ap.armed
+
+
+def test_arm_disarm_answers_as_commander(h) -> None:
+    out = h.handle(cmd(400, 2), GCS, 0.0)
+    assert acks(out) == [] and "Unsupported ARM_DISARM param" in out[0].msg.text  # no ACK at all
+    h.ap.landed_state = 2  # in the air
+    (ack,) = acks(h.handle(cmd(400, 1, 21196), GCS, 0.0))
+    assert ack.msg.result == mav.MAV_RESULT_TEMPORARILY_REJECTED  # the force code does not skip pre-arm checks
 
 
 def test_messages_claiming_our_own_ids_are_ignored(h) -> None:
@@ -100,7 +113,11 @@ def test_do_set_mode_and_set_mode_message(h) -> None:
     (ack,) = acks(h.handle(cmd(176, 1, 6, 0), GCS, 0.0))
     assert ack.msg.result == mav.MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint stream yet
     (ack,) = acks(h.handle(cmd(176, 0, 4, 3), GCS, 0.0))
-    assert ack.msg.result == mav.MAV_RESULT_DENIED  # no custom-mode flag
+    assert ack.msg.result == mav.MAV_RESULT_ACCEPTED and h.ap.mode == AUTO_LOITER  # no flag: nothing requested
+    (ack,) = acks(h.handle(cmd(176, 1, 4, 99), GCS, 0.0))
+    assert ack.msg.result == mav.MAV_RESULT_TEMPORARILY_REJECTED  # unsupported auto mode
+    (ack,) = acks(h.handle(cmd(176, 1, 5, 0), GCS, 0.0))
+    assert ack.msg.result == mav.MAV_RESULT_TEMPORARILY_REJECTED  # ACRO: not flyable here
     out = h.handle(mav.MAVLink_set_mode_message(1, 1, 0x00030000), GCS, 0.0)
     (ack,) = acks(out)
     assert (ack.msg.command, ack.msg.result) == (176, 0)
@@ -117,7 +134,7 @@ def test_request_message_sends_it_before_the_ack(h) -> None:
     out = h.handle(cmd(520, 1), GCS, 0.0)
     assert [o.msg.get_type() for o in out] == ["AUTOPILOT_VERSION", "COMMAND_ACK"]
     (ack,) = acks(h.handle(cmd(512, 9999), GCS, 0.0))
-    assert ack.msg.result == mav.MAV_RESULT_UNSUPPORTED
+    assert ack.msg.result == mav.MAV_RESULT_DENIED  # handle_request_message_command: not sent
 
 
 def count_due(telemetry: Telemetry, msg_type: str, seconds: float = 2.0) -> int:
@@ -136,12 +153,17 @@ def test_set_message_interval_changes_the_rate(h) -> None:
     h.handle(cmd(511, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1), GCS, 0.0)
     assert count_due(h.telemetry, "LOCAL_POSITION_NED") == 0
     (ack,) = acks(h.handle(cmd(511, 9999, 1000), GCS, 0.0))
-    assert ack.msg.result == mav.MAV_RESULT_DENIED
+    assert ack.msg.result == mav.MAV_RESULT_FAILED
+    (ack,) = acks(h.handle(cmd(511, mav.MAVLINK_MSG_ID_HEARTBEAT, 100_000), GCS, 0.0))
+    assert ack.msg.result == mav.MAV_RESULT_FAILED  # HEARTBEAT is constant-rate
 
 
 def test_param_list_read_and_set(h) -> None:
     out = h.handle(mav.MAVLink_param_request_list_message(1, 1), GCS, 0.0)
-    assert len(out) == len(h.params) and all(o.to == GCS for o in out)
+    assert len(out) == len(h.params) + 1 and all(o.to == GCS for o in out)
+    hash_check, out = out[0], out[1:]
+    assert (hash_check.msg.param_id, hash_check.msg.param_index) == ("_HASH_CHECK", 65535)
+    assert hash_check.msg.param_type == mav.MAV_PARAM_TYPE_UINT32
     names = {o.msg.param_id: o.msg for o in out}
     assert names["MIS_TAKEOFF_ALT"].param_value == pytest.approx(2.0)
     assert {o.msg.param_index for o in out} == set(range(len(h.params)))
@@ -150,18 +172,28 @@ def test_param_list_read_and_set(h) -> None:
     assert v.msg.param_value == pytest.approx(1.0) and v.msg.param_type == 9
     (v,) = h.handle(mav.MAVLink_param_request_read_message(1, 1, b"", 0), GCS, 0.0)
     assert v.msg.param_index == 0
-    assert h.handle(mav.MAVLink_param_request_read_message(1, 1, b"NOPE", -1), GCS, 0.0) == []
+    (e,) = h.handle(mav.MAVLink_param_request_read_message(1, 1, b"NOPE", -1), GCS, 0.0)
+    assert e.msg.get_type() == "PARAM_ERROR" and e.msg.param_id == "NOPE" and e.to == GCS
+    assert e.msg.error == mav.MAV_PARAM_ERROR_DOES_NOT_EXIST and e.msg.target_system == 255
+    (e,) = h.handle(mav.MAVLink_param_request_read_message(1, 1, b"", 9999), GCS, 0.0)
+    assert e.msg.get_type() == "PARAM_ERROR" and e.msg.param_index == 9999
+    (e,) = h.handle(mav.MAVLink_param_set_message(1, 1, b"NOPE", 1.0, 9), GCS, 0.0)
+    assert e.msg.get_type() == "PARAM_ERROR"
+    assert h.handle(mav.MAVLink_param_request_read_message(0, 0, b"COM_OF_LOSS_T", -1), GCS, 0.0) == []
+    assert h.handle(mav.MAVLink_param_set_message(1, 1, b"COM_OF_LOSS_T", 1.0, 6), GCS, 0.0) == []  # wrong type
     # an INT32 set byte-wise; the change goes to every link
     (v,) = h.handle(mav.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", encode_value(4, 6), 6), GCS, 0.0)
     assert v.to is None and decode_value(v.msg.param_value, MAV_PARAM_TYPE_INT32) == 4
     assert h.params["COM_OBL_RC_ACT"] == 4
 
 
-def test_param_set_out_of_bounds_keeps_the_value_and_says_why(h) -> None:
-    out = h.handle(mav.MAVLink_param_set_message(1, 1, b"MPC_XY_VEL_MAX", 99.0, 9), GCS, 0.0)
+def test_param_set_stores_out_of_bounds_values_as_px4_but_refuses_nan(h) -> None:
+    (v,) = h.handle(mav.MAVLink_param_set_message(1, 1, b"MPC_XY_VEL_MAX", 2.5, 9), GCS, 0.0)
+    assert v.msg.param_value == pytest.approx(2.5) and h.params["MPC_XY_VEL_MAX"] == 2.5  # above its max
+    out = h.handle(mav.MAVLink_param_set_message(1, 1, b"MPC_XY_VEL_MAX", math.nan, 9), GCS, 0.0)
     kinds = [o.msg.get_type() for o in out]
     assert kinds == ["STATUSTEXT", "PARAM_VALUE"]
-    assert out[1].msg.param_value == pytest.approx(1.0) and h.params["MPC_XY_VEL_MAX"] == 1.0
+    assert out[1].msg.param_value == pytest.approx(2.5)
 
 
 def test_setpoints_are_validated_and_reported_for_lockstep(h) -> None:
