@@ -7,6 +7,7 @@ on bad bytes, counts what it drops, and hands frames over in sequence order.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import time
@@ -92,10 +93,8 @@ class UdpLidarSource:
         self.follower = StreamFollower(max_sequence_jump, max_frame_interval_s)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
+        with contextlib.suppress(OSError):  # a smaller buffer still works
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
-        except OSError:
-            pass
         try:
             self.sock.bind((host, port))
         except OSError as exc:

@@ -13,11 +13,11 @@ import pytest
 
 os.environ["MAVLINK20"] = "1"
 
-from pymavlink.dialects.v20 import common as mav  # noqa: E402
+from pymavlink.dialects.v20 import common as mav
 
-from companion.core import px4  # noqa: E402
-from companion.errors import LinkError  # noqa: E402
-from companion.link import MavlinkLink  # noqa: E402
+from companion.core import px4
+from companion.errors import LinkError
+from companion.link import MavlinkLink
 
 
 def test_pyserial_is_importable_as_pymavlink_needs_it() -> None:

@@ -51,7 +51,7 @@ def test_version_2_round_trip_carries_the_same_scan() -> None:
 
 def test_every_altered_byte_of_a_version_2_frame_is_refused() -> None:
     data = wire.encode(_ranges(), 1, 2, 0.0, key=KEY, auth_us=NOW_US)
-    for i in list(range(8, 28)) + [100, 1500, 2197, 2198, 2200, 2202, 2209, 2210, 2225]:
+    for i in [*range(8, 28), 100, 1500, 2197, 2198, 2200, 2202, 2209, 2210, 2225]:
         bad = bytearray(data)
         bad[i] ^= 0x01
         with pytest.raises(wire.LidarDecodeError) as e:
@@ -66,7 +66,7 @@ def test_every_altered_byte_of_a_version_2_frame_is_refused() -> None:
 def test_another_key_is_refused_as_bad_mac() -> None:
     data = wire.encode(_ranges(), 1, 2, 0.0, key=KEY, auth_us=NOW_US)
     other = bytes(reversed(KEY))
-    with pytest.raises(wire.LidarDecodeError, match="key id|tag") as e:
+    with pytest.raises(wire.LidarDecodeError, match=r"key id|tag") as e:
         wire.decode(data, key=other)
     assert e.value.reason == "bad_mac"
     # a forger who copies our key id still needs the tag
