@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simulator.battery import Battery
 from simulator.params import ParamStore
 from simulator.px4_modes import (
     AUTO_LAND,
@@ -101,6 +102,7 @@ class Autopilot:
         self._thrust_on = False
         self._last_update_s: float | None = None
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
+        self.battery = Battery(params)
 
     # -- small helpers ----------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -255,6 +257,7 @@ class Autopilot:
         out = self._control(dt, sample)
         reset = out.thrust_enabled and not self._thrust_on
         self._thrust_on = out.thrust_enabled
+        self.battery.update(now_s, out.thrust_enabled)
         if reset:
             out = ControlOutput(out.velocity_ned_m_s, out.yaw_ned_rad, True, True)
         return out

@@ -4,8 +4,10 @@ URLs follow pymavlink: ``udpout:HOST:PORT`` sends to HOST:PORT from an ephemeral
 (PX4 SITL's offboard-link convention, the peer answers to where we send from);
 ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` binds and talks to whoever sends to it.
 Every reply goes to the address and link the request came from; telemetry goes to
-each link's peers. Each datagram is parsed on its own (a truncated frame is dropped,
-not glued onto the next datagram), and no parser error escapes :meth:`MavlinkLinks.poll`.
+each link's peers; a received message another link should see is passed on byte for byte
+(:mod:`simulator.mavlink_forward`, PX4's MAV_x_FORWARD). Each datagram is parsed on its own
+(a truncated frame is dropped, not glued onto the next datagram), and no parser error escapes
+:meth:`MavlinkLinks.poll`.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from companion.core.logcount import worth_logging
 from companion.core.signing import enable_signing, is_signature_reject
 from companion.mavlink import mavlink2
 from simulator.input_rejects import RejectLog
-from simulator.mavlink_commands import Outgoing, Source
+from simulator.mavlink_forward import Forwarder
+from simulator.mavlink_types import Outgoing, Source
+from simulator.params import ParamStore
 
 log = logging.getLogger(__name__)
 
@@ -145,7 +149,7 @@ class MavlinkLinks:
     """All links of the autopilot; ``poll`` reads and decodes, ``send`` packs per link."""
 
     def __init__(self, urls: list[tuple[str, str]], rejects: RejectLog, clock,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None, params: ParamStore | None = None) -> None:
         self.endpoints: list[MavlinkEndpoint] = []
         try:
             for field, url in urls:
@@ -162,6 +166,7 @@ class MavlinkLinks:
         self.clock = clock  # wall clock, for peer expiry
         self.datagrams = 0
         self.messages = 0
+        self.forwarder = Forwarder(params, len(self.endpoints))
 
     def poll(self, timeout_s: float, max_datagrams: int) -> list[tuple[object, Source]]:
         """Wait up to ``timeout_s`` for input, then read at most ``max_datagrams`` datagrams."""
@@ -190,7 +195,18 @@ class MavlinkLinks:
                 for m in msgs:
                     self.messages += 1
                     out.append((m, Source(ep.index, addr, m.get_srcSystem(), m.get_srcComponent())))
+                    for i in self.forwarder.targets(m, ep.index):
+                        self._pass_on(m, self.endpoints[i])
         return out
+
+    def _pass_on(self, msg, ep: MavlinkEndpoint) -> None:
+        frame = bytes(msg.get_msgbuf())
+        for addr in ep.targets(self.clock()):
+            ep.sendto(frame, addr)
+
+    @property
+    def forwarded(self) -> int:
+        return self.forwarder.forwarded
 
     def send(self, item: Outgoing) -> None:
         if item.to is not None:

@@ -83,7 +83,7 @@ class SimRunner:
                                       on_setpoint=self._on_setpoint, mission=self.mission)
         urls = [("links.mavlink", cfg.links.mavlink)] + ([("links.gcs", cfg.links.gcs)] if cfg.links.gcs else [])
         key = load_signing_key(cfg.links.signing_key, "links.signing_key") if cfg.links.signing_key else None
-        self.links = MavlinkLinks(urls, self.rejects, clock, signing_key=key)
+        self.links = MavlinkLinks(urls, self.rejects, clock, signing_key=key, params=self.params)
         f = cfg.lidar_faults
         self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m),
                                  LidarPerturbation(f.noise_m, f.dropout, f.invalid), key_file=cfg.links.lidar_key)
@@ -346,6 +346,7 @@ class SimRunner:
                                       "p50": float(np.percentile(lat, 50)),
                                       "p99": float(np.percentile(lat, 99)), "max": float(lat.max())}
         s["mavlink_datagrams_in"] = self.links.datagrams
+        s["mavlink_forwarded"] = self.links.forwarded
         if self.cfg.episode.episodes != 1:
             counts: dict[str, int] = {}
             for o in self.outcomes:

@@ -45,6 +45,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     MSG.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.0,
     MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0.0,
     MSG.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    MSG.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,  # mavlink_main.cpp, Onboard and Normal modes
 }
 
 
@@ -94,6 +95,7 @@ class Telemetry:
             MSG.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self.gps_global_origin,
             MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             MSG.MAVLINK_MSG_ID_MISSION_CURRENT: self.mission_current,
+            MSG.MAVLINK_MSG_ID_BATTERY_STATUS: self.battery_status,
         }
         self._rates = dict(DEFAULT_RATES_HZ)
         ids = stream_ids()
@@ -160,8 +162,13 @@ class Telemetry:
     def sys_status(self, now_s: float = 0.0):
         present = SENSORS | PREARM
         healthy = SENSORS | (PREARM if self.ap.prearm_failure() is None else 0)
-        return MSG.MAVLink_sys_status_message(present, healthy, healthy, 200, 4150, -1, 100,
+        b = self.ap.battery
+        return MSG.MAVLink_sys_status_message(present, healthy, healthy, 200, round(b.voltage_v * 1000.0),
+                                              round(b.current_a * 100.0), round(b.remaining * 100.0),
                                               0, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def battery_status(self, now_s: float = 0.0):
+        return self.ap.battery.message()
 
     def extended_sys_state(self, now_s: float = 0.0):
         return MSG.MAVLink_extended_sys_state_message(MSG.MAV_VTOL_STATE_UNDEFINED, int(self.ap.landed_state))

@@ -53,10 +53,11 @@ class SimProcess:
 
 
 class Client:
-    """pymavlink GCS-side client bound to a free loopback port (the sim's ``udpout`` target)."""
+    """pymavlink GCS-side client bound to a free loopback port (the sim's ``udpout`` target), or
+    on ``url`` (any pymavlink URL, e.g. ``udpin:0.0.0.0:14540`` where PX4 SITL sends)."""
 
-    def __init__(self, sysid: int = 255, compid: int = 190) -> None:
-        self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=sysid, source_component=compid,
+    def __init__(self, sysid: int = 255, compid: int = 190, url: str = "udpin:127.0.0.1:0") -> None:
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=compid,
                                                dialect="common")
         self.port = self.conn.port.getsockname()[1]
         # ~200 messages a second arrive; a test that looks away for a second must not lose an ack
