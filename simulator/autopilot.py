@@ -22,6 +22,7 @@ from simulator.params import ParamStore
 from simulator.px4_modes import (
     AUTO_LAND,
     AUTO_LOITER,
+    AUTO_MISSION,
     AUTO_RTL,
     AUTO_TAKEOFF,
     FLYABLE_MODES,
@@ -103,6 +104,7 @@ class Autopilot:
         self._last_update_s: float | None = None
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
         self.battery = Battery(params)
+        self.mission_runner = None  # simulator.mission_runner.MissionRunner when a mission server exists
 
     # -- small helpers ----------------------------------------------------------------
     def _say(self, severity: int, text: str) -> None:
@@ -140,6 +142,8 @@ class Autopilot:
         if mode == AUTO_RTL:
             self._rtl_landing = False
         self._say(SEV_INFO, f"Flight mode: {mode_name(mode)}")
+        if mode == AUTO_MISSION and self.mission_runner is not None:
+            self.mission_runner.begin(self)
 
     @property
     def on_ground(self) -> bool:
@@ -225,6 +229,9 @@ class Autopilot:
             return TEMPORARILY_REJECTED
         if mode == self.mode:
             return ACCEPTED
+        if mode == AUTO_MISSION and (self.mission_runner is None or not self.mission_runner.has_mission()):
+            self._say(SEV_CRITICAL, "Switching to Mission is currently not possible: no mission")
+            return TEMPORARILY_REJECTED
         if mode == OFFBOARD and not self.stream.ready(now_s):
             self._say(SEV_CRITICAL, "Switching to Offboard is currently not available")
             log.info("event=offboard_refused stream_age_s=%.3f count=%d", self.stream.age_s(now_s), self.stream.count)
@@ -286,7 +293,8 @@ class Autopilot:
         if not self.on_ground:
             if self.mode == AUTO_TAKEOFF:
                 self.landed_state = LandedState.TAKEOFF
-            elif self.mode == AUTO_LAND or (self.mode == AUTO_RTL and self._rtl_landing):
+            elif (self.mode == AUTO_LAND or (self.mode == AUTO_RTL and self._rtl_landing)
+                  or (self.mode == AUTO_MISSION and self.mission_runner is not None and self.mission_runner.landing)):
                 self.landed_state = LandedState.LANDING
             else:
                 self.landed_state = LandedState.IN_AIR
@@ -358,6 +366,13 @@ class Autopilot:
                 self.yaw_ref_ned_rad = sp.yaw_ned_rad
             elif sp.yaw_rate_rad_s is not None:
                 self.yaw_ref_ned_rad = math.remainder(self.yaw_ref_ned_rad + sp.yaw_rate_rad_s * dt, 2 * math.pi)
+        elif mode == AUTO_MISSION and self.mission_runner is not None:
+            target_pos = self.mission_runner.target(self._now(), self)
+            v = self._toward(target_pos, s)
+            xy_max = min(xy_max, self.cruise_speed())
+            if target_pos[2] != target_pos[2]:  # a NAV_LAND item: descend as AUTO.LAND does
+                v[2] = p["MPC_LAND_SPEED"] if s.altitude_m > LAND_CRAWL_BELOW_M else p["MPC_LAND_CRWL"]
+                down = max(down, v[2])
         elif mode == AUTO_TAKEOFF:
             target_pos = self.hold_ned_m
             v = self._toward(target_pos, s)

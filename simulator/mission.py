@@ -6,7 +6,8 @@ the client's MISSION_ACK), MISSION_CLEAR_ALL, MISSION_SET_CURRENT (and
 MAV_CMD_DO_SET_MISSION_CURRENT), and MISSION_CURRENT: streamed at 1 Hz and sent at once on
 every change, so a companion sees an upload, a clear or a new current item within a
 message. Items are stored as received (MISSION_ITEM_INT, or legacy MISSION_ITEM converted
-to it); uav-sim does not fly AUTO.MISSION itself — the companion flies the waypoints.
+to it); in AUTO.MISSION uav-sim flies them (:mod:`simulator.mission_runner`), otherwise the
+companion does (``--goal mission``).
 
 One upload at a time: a MISSION_COUNT from someone else while an upload runs is refused
 with MAV_MISSION_DENIED; an upload that stalls (no item for ``timeout_s`` after
@@ -89,6 +90,7 @@ class MissionServer:
         self.items: list[Item] = []
         self.current = 0
         self.version = 0  # bumped on every accepted upload or clear
+        self.state: int | None = None  # MISSION_STATE while flown (None: not started)
         self.timeout_s = timeout_s
         self.retries = retries
         self._upload: _Upload | None = None
@@ -102,7 +104,10 @@ class MissionServer:
 
     def mission_current(self):
         n = len(self.items)
-        state = MSG.MISSION_STATE_NO_MISSION if n == 0 else MSG.MISSION_STATE_NOT_STARTED
+        if n == 0:
+            state = MSG.MISSION_STATE_NO_MISSION
+        else:
+            state = MSG.MISSION_STATE_NOT_STARTED if self.state is None else self.state
         return MSG.MAVLink_mission_current_message(min(self.current, max(n - 1, 0)), n, state, 0)
 
     def _changed(self) -> Outgoing:
@@ -136,6 +141,7 @@ class MissionServer:
                 return [self._ack(src, MSG.MAV_MISSION_ACCEPTED, mission_type)]
             self.items, self.current, self._upload = [], 0, None
             self.version += 1
+            self.state = None
             log.info("event=mission_cleared")
             return [self._ack(src, MSG.MAV_MISSION_ACCEPTED), self._changed()]
         if t == "MISSION_SET_CURRENT":
@@ -149,6 +155,7 @@ class MissionServer:
                       for i, (n, e, d) in enumerate(points_ned_m)]
         self.current = 0
         self.version += 1
+        self.state = None
 
     def land_start_index(self) -> int | None:
         """The index of the mission's first DO_LAND_START item, or None."""
@@ -175,6 +182,7 @@ class MissionServer:
         if count == 0:
             self.items, self.current, self._upload = [], 0, None
             self.version += 1
+            self.state = None
             return [self._ack(src, MSG.MAV_MISSION_ACCEPTED), self._changed()]
         self._upload = _Upload(src, count, [], now_s)
         return [self._request(src, 0)]
@@ -200,6 +208,7 @@ class MissionServer:
         self.items = [replace(it, current=int(i == 0)) for i, it in enumerate(up.items)]
         self.current = 0
         self.version += 1
+        self.state = None
         self._upload = None
         log.info("event=mission_uploaded items=%d version=%d", len(self.items), self.version)
         return [self._ack(src, MSG.MAV_MISSION_ACCEPTED), self._changed()]

@@ -58,7 +58,8 @@ AUTO_MISSION = custom_mode(MainMode.AUTO, AutoSubMode.MISSION)
 NO_MODE_REQUESTED = -1
 
 # The modes this stand-in flies. POSCTL is position hold with centred sticks: there is no RC.
-FLYABLE_MODES: frozenset[int] = frozenset({OFFBOARD, POSCTL, AUTO_TAKEOFF, AUTO_LOITER, AUTO_RTL, AUTO_LAND})
+FLYABLE_MODES: frozenset[int] = frozenset({OFFBOARD, POSCTL, AUTO_TAKEOFF, AUTO_LOITER, AUTO_RTL, AUTO_LAND,
+                                           AUTO_MISSION})
 _AUTO_SUB_MODES = frozenset(int(m) for m in AutoSubMode if m != AutoSubMode.READY) | {7, 8}  # + FOLLOW, PRECLAND
 
 

@@ -31,6 +31,7 @@ from simulator.lidar_stream import LidarStream
 from simulator.mavlink_commands import MessageHandler, Outgoing
 from simulator.mavlink_io import MavlinkLinks
 from simulator.mission import MissionServer
+from simulator.mission_runner import MissionRunner
 from simulator.obstacles import ObstacleField
 from simulator.params import ParamStore
 from simulator.perturb import LidarPerturbation
@@ -77,6 +78,8 @@ class SimRunner:
             if self.episode is None:
                 raise ConfigError("episode.goal_mission: scenario 'empty' has no goal")
             self._preload_goal()
+        self.mission_runner = MissionRunner(self.mission, self.origin)
+        self.ap.mission_runner = self.mission_runner
         self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz, mission=self.mission)
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
@@ -147,6 +150,8 @@ class SimRunner:
             self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
         self.sample = self._sample()
         self.ap = Autopilot(self.params, self.sample)
+        self.ap.mission_runner = self.mission_runner
+        self.mission.state = None
         self.handler.ap = self.telemetry.ap = self.ap
         self.tracker = EpisodeTracker(self.episode, self.scenario.arena, e.max_decisions, t.decision_hz)
         self._hit = self._hit_pos = None
@@ -199,6 +204,9 @@ class SimRunner:
         for severity, text in self.ap.statustexts:
             self.links.send(Outgoing(self.telemetry.statustext(severity, text), None))
         self.ap.statustexts.clear()
+        for item in self.mission_runner.outbox:
+            self.links.send(item)
+        self.mission_runner.outbox.clear()
         # No heartbeat here: HEARTBEAT is a constant-rate stream (PX4-Autopilot
         # src/modules/mavlink/streams/HEARTBEAT.hpp, const_rate()), a mode or arming change shows
         # in the next one; the telemetry schedule is its only sender.
