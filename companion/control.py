@@ -1,18 +1,22 @@
 """The control loop: LiDAR frames in, shielded velocity setpoints out, watchdogs around it.
 
 One thread, driven by LiDAR frames (every frame is answered, in every phase, so a
-lockstep simulator never waits on us), with commands issued without blocking. Phases:
+lockstep simulator never waits on us), with commands issued without blocking. Phases
+(run by :class:`companion.setup.SetupSequencer`, which judges the vehicle's state as a PX4
+client must: from 1 Hz heartbeats received after the command, ACKs, EXTENDED_SYS_STATE and
+position):
 
     connect → [wait_disarmed →] [arm → takeoff → climb] | wait_airborne → prestream → offboard → done
 
 (``wait_disarmed`` starts the second and later of back-to-back flights, ``mission.flights``:
 the vehicle must be disarmed — landed, or reset by ``uav-sim --episodes`` — before arming again.)
 
-Graded watchdogs while in offboard (thresholds in :class:`~companion.config.WatchdogConfig`):
-LiDAR or state older than 100 ms → zero-velocity setpoints and a warning; older than 1 s
-→ ask for Hold and stop commanding; no autopilot HEARTBEAT for 3 s → stop streaming and
-exit; someone else switches the vehicle out of OFFBOARD → stop commanding at once and
-never switch back (the pilot wins).
+Graded watchdogs while in offboard (thresholds in :class:`~companion.config.WatchdogConfig`,
+verdicts in :mod:`companion.judge`): LiDAR or state older than 100 ms → zero-velocity
+setpoints and a warning; older than 1 s → ask for Hold and stop commanding; no autopilot
+HEARTBEAT for 3 s (with the autopilot silent for 1 s, or for 6 s whatever else arrives) → stop
+streaming and exit; a heartbeat showing that someone else switched the vehicle out of
+OFFBOARD → stop commanding on that tick and never switch back (the pilot wins).
 """
 
 from __future__ import annotations
@@ -21,7 +25,6 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 import numpy as np
 
@@ -33,28 +36,19 @@ from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
 from companion.core.types import VehicleState
 from companion.decision_log import DecisionLog
+from companion.judge import TakeoverJudge, link_lost, staleness
 from companion.lidar_source import LidarSource, ReceivedFrame
-from companion.link import MavlinkLink
+from companion.link import AutopilotState, MavlinkLink
 from companion.mavlink import mavlink2
 from companion.mission import MissionClient
+from companion.pacing import RateSchedule
 from companion.policy import Policy
+from companion.setup import Finish, Observation, Phase, ReadParam, SendCommand, SetupSequencer, StartOffboard
 
 log = logging.getLogger(__name__)
 
 #: how an episode ends in uav-sim's "Episode <outcome>" STATUSTEXT (and the flights that go on)
 EPISODE_OUTCOMES = ("goal", "collision", "timeout")
-
-
-class Phase(StrEnum):
-    CONNECT = "connect"
-    WAIT_DISARMED = "wait_disarmed"
-    ARM = "arm"
-    TAKEOFF = "takeoff"
-    CLIMB = "climb"
-    WAIT_AIRBORNE = "wait_airborne"
-    PRESTREAM = "prestream"
-    OFFBOARD = "offboard"
-    DONE = "done"
 
 
 #: exit codes by outcome; 0 only for the goal
@@ -78,26 +72,20 @@ class FlightResult:
 
 
 class _Pending:
-    """A command in flight: sent, not yet acknowledged."""
+    """A final command (Hold, Land) in flight: sent, re-sent each ``timeout_s``, until acknowledged."""
 
     def __init__(self, link: MavlinkLink, command: int, params: tuple, what: str, timeout_s: float) -> None:
         self.link, self.command, self.params, self.what, self.timeout_s = link, command, params, what, timeout_s
         self.sent = 0.0
-        self.first_sent = 0.0
         self.tries = 0
 
     def send(self) -> None:
-        st = self.link.snapshot()
-        p = (list(self.params) + [0.0] * 7)[:7]
         self.sent = time.monotonic()
-        if not self.tries:
-            self.first_sent = self.sent
-        self.link._send(self.link.conn.mav.command_long_send, st.sysid or 1, st.compid or 1,
-                        self.command, self.tries, *p)
+        self.link.send_command(self.command, self.params, self.tries)
         self.tries += 1
 
     def result(self) -> int | None:
-        ack = self.link._acks.get(self.command)
+        ack = self.link.acks().get(self.command)
         if ack is not None and ack[1] >= self.sent and ack[0] != mavlink2.MAV_RESULT_IN_PROGRESS:
             return ack[0]
         return None
@@ -123,22 +111,20 @@ class Companion:
         self.core = DecisionCore(frame_stack=getattr(policy, "frames", 2) == 2, shield=config.policy.shield)
         goal = config.mission.goal_ned_m
         self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)
-        self.phase = Phase.CONNECT
         self.t0 = time.monotonic() if t0 is None else t0
-        self._after_flight = after_flight
-        self._phase_t = time.monotonic()
+        self.setup = SetupSequencer(config.mission, pace_s=config.link.command_timeout_s,
+                                    max_tries=config.link.command_retries, after_flight=after_flight)
         self._pending: _Pending | None = None
-        self._stream_since: float | None = None
         self._offboard_t: float | None = None
+        self._takeover: TakeoverJudge | None = None
         self._hold_yaw = 0.0
         self._last_frame: ReceivedFrame | None = None
         self._prev_ranges: np.ndarray | None = None
         self._warned: dict[str, float] = {}
         self._n_decisions = 0
-        self._we_set_mode: int | None = None
         self._seen_status = link.snapshot().statustext_count  # earlier flights' texts are not ours
         self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
-                         "stack_resets": 0, "obstacle_distance_sent": 0}
+                         "stack_resets": 0, "obstacle_distance_sent": 0, "commands_sent": 0}
         self.mission: MissionClient | None = None
         if config.mission.goal_source == "mission":
             self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s)
@@ -147,8 +133,11 @@ class Companion:
         self._ap_seq: int | None = None
         self._set_seq_t = -math.inf
         od = config.obstacle_distance
-        self._od_period = 1.0 / od.rate_hz if od.rate_hz > 0 else None
-        self._od_next = 0.0
+        self._od_schedule = RateSchedule(1.0 / od.rate_hz) if od.rate_hz > 0 else None
+
+    @property
+    def phase(self) -> Phase:
+        return self.setup.phase
 
     # -- helpers --------------------------------------------------------------------
     def _boot_ms(self) -> int:
@@ -159,12 +148,6 @@ class Companion:
         if now - self._warned.get(key, -math.inf) >= 1.0:
             self._warned[key] = now
             log.warning(msg, *args)
-
-    def _enter(self, phase: Phase) -> None:
-        log.info("event=phase from=%s to=%s t=%.2f", self.phase.value, phase.value, time.monotonic() - self.t0)
-        self.phase = phase
-        self._phase_t = time.monotonic()
-        self._pending = None
 
     def _issue(self, command: int, params: tuple, what: str) -> None:
         self._pending = _Pending(self.link, command, params, what, self.cfg.link.command_timeout_s)
@@ -188,7 +171,6 @@ class Companion:
 
     def _set_mode(self, mode: int) -> None:
         main, sub = px4.split_custom_mode(mode)
-        self._we_set_mode = mode
         self._issue(mavlink2.MAV_CMD_DO_SET_MODE, (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub),
                     f"set mode {px4.mode_name(mode)}")
 
@@ -201,10 +183,6 @@ class Companion:
         log.info("event=connected sysid=%d compid=%d mode=%s armed=%s", st.sysid, st.compid, st.mode, st.armed)
         if self.mission is not None:
             self.mission.start()
-        if self._after_flight:
-            self._enter(Phase.WAIT_DISARMED)
-        else:
-            self._enter(Phase.ARM if self.cfg.mission.takeoff else Phase.WAIT_AIRBORNE)
         while True:
             rf = self.lidar.poll(0.02)
             try:
@@ -219,9 +197,9 @@ class Companion:
     def _tick(self, rf: ReceivedFrame | None) -> FlightResult | None:
         now = time.monotonic()
         st = self.link.snapshot()
-        wd = self.cfg.watchdog
-        if now - st.heartbeat_time > wd.heartbeat_lost_s:
-            return self._finish("link_lost", f"autopilot heartbeat lost for {now - st.heartbeat_time:.1f} s")
+        lost = link_lost(now, st.heartbeat_time, st.last_rx_time, self.cfg.watchdog)
+        if lost is not None:
+            return self._finish("link_lost", lost)
         outcome = self._episode_outcome(st)
         if outcome is not None:
             if outcome[0] == "goal" and self.phase == Phase.OFFBOARD:
@@ -229,9 +207,8 @@ class Companion:
             return self._finish(*outcome)
         if rf is not None:
             self._last_frame = rf
-            if self._od_period is not None and now >= self._od_next:
+            if self._od_schedule is not None and self._od_schedule.due(now):
                 self._publish_obstacles(rf)
-                self._od_next = now + self._od_period
         if self.phase == Phase.OFFBOARD:
             return self._tick_offboard(rf, st, now)
         if rf is not None:  # answer every frame, in every phase (lockstep), zero velocity
@@ -255,110 +232,59 @@ class Companion:
         return None
 
     # -- setup phases ---------------------------------------------------------------
-    def _tick_setup(self, st, now: float) -> FlightResult | None:
-        m = self.cfg.mission
-        in_phase = now - self._phase_t
-        if self.phase == Phase.WAIT_DISARMED:
-            if not st.armed:
-                self._enter(Phase.ARM if m.takeoff else Phase.WAIT_AIRBORNE)
-            elif in_phase > m.wait_disarmed_s:
-                return self._finish("rejected", f"vehicle still armed {m.wait_disarmed_s:.0f} s after the "
-                                                "last flight")
-        elif self.phase == Phase.ARM:
-            if st.armed:
-                self._enter(Phase.TAKEOFF)
-            elif self._pending is None:
-                self._issue(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "arm")
-            else:
-                r = self._poll_pending()
-                if r is not None and r != mavlink2.MAV_RESULT_ACCEPTED:
-                    if in_phase > 15.0:
-                        return self._finish("rejected", f"arming refused ({r})")
-                    self._pending = None  # pre-arm checks may still be settling: retry
-        elif self.phase == Phase.TAKEOFF:
-            if self._pending is None:
-                alt = math.nan if m.takeoff_altitude_m is None else m.takeoff_altitude_m
-                self._issue(mavlink2.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, alt), "takeoff")
-            else:
-                r = self._poll_pending()
-                if r == mavlink2.MAV_RESULT_ACCEPTED or self._mode_shows(px4.AUTO_TAKEOFF, st):
-                    self._enter(Phase.CLIMB)  # the ack, or (its ack lost) the vehicle already taking off
-                elif r is not None:
-                    return self._finish("rejected", f"takeoff refused ({r})")
-        elif self.phase == Phase.CLIMB:
-            # PX4 switches AUTO.TAKEOFF → AUTO.LOITER when it reaches the takeoff altitude
-            if st.custom_mode == px4.AUTO_LOITER and in_phase > 0.5:
-                self._enter(Phase.PRESTREAM)
-            elif in_phase > 60.0:
-                return self._finish("rejected", "takeoff did not complete within 60 s")
-        elif self.phase == Phase.WAIT_AIRBORNE:
-            airborne = st.armed and st.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR
-            if airborne or (st.armed and st.custom_mode in (px4.AUTO_LOITER, px4.POSCTL, px4.OFFBOARD)):
-                self._enter(Phase.PRESTREAM)
-            elif in_phase > m.wait_offboard_s:
-                return self._finish("rejected", "vehicle not armed and airborne; use --takeoff")
-        elif self.phase == Phase.PRESTREAM:
-            if self._stream_since is None:
-                self._stream_since = now
-            if now - self._stream_since < m.prestream_s:
-                return None
-            if self.mission is not None and not self.mission.snapshot().waypoints:
-                if in_phase > m.wait_mission_s:
-                    snap = self.mission.snapshot()
-                    why = snap.error or ("; ".join(snap.notes) if snap.notes else "the mission is empty")
-                    return self._finish("rejected", f"no mission waypoints after {m.wait_mission_s:.0f} s: {why}")
-                return None
-            if self._pending is None:
-                self._hold_yaw = st.yaw_ned_rad
-                self._set_mode(px4.OFFBOARD)
-            else:
-                r = self._poll_pending()
-                if r == mavlink2.MAV_RESULT_ACCEPTED or self._mode_shows(px4.OFFBOARD, st):
-                    self._start_offboard(st, now)
-                elif r is not None:
-                    if in_phase > 10.0:
-                        return self._finish("rejected", f"OFFBOARD refused ({r})")
-                    self._pending = None
+    def _observe(self, st: AutopilotState, now: float) -> Observation:
+        alt = self.link.params.get("MIS_TAKEOFF_ALT")
+        wait = None
+        if self.mission is not None:
+            snap = self.mission.snapshot()
+            if not snap.waypoints:
+                wait = snap.error or ("; ".join(snap.notes) if snap.notes else "the mission is empty")
+        return Observation(now=now, heartbeat_time=st.heartbeat_time, custom_mode=st.custom_mode, armed=st.armed,
+                           landed_state=st.landed_state, landed_state_time=st.landed_state_time,
+                           altitude_m=-float(st.position_ned_m[2]), position_time=st.position_time,
+                           acks=self.link.acks(), takeoff_alt_param_m=None if alt is None else float(alt[0]),
+                           home_amsl_m=None if st.home is None else float(st.home[2]), mission_wait=wait)
+
+    def _tick_setup(self, st: AutopilotState, now: float) -> FlightResult | None:
+        """Carry out what the setup sequencer asks for (companion/setup.py)."""
+        for action in self.setup.step(self._observe(st, now)):
+            if isinstance(action, SendCommand):
+                self.counters["commands_sent"] += 1
+                log.info("event=command what=%r confirmation=%d", action.what, action.confirmation)
+                self.link.send_command(action.command, action.params, action.confirmation)
+            elif isinstance(action, ReadParam):
+                self.link.request_param(action.name)
+            elif isinstance(action, StartOffboard):
+                self._start_offboard(st, now)
+            elif isinstance(action, Finish):
+                return self._finish(action.outcome, action.reason)
         return None
 
-    def _mode_shows(self, mode: int, st) -> bool:
-        """The pending command's effect seen in a HEARTBEAT received after it was first sent:
-        acceptance even when every COMMAND_ACK was lost on the way back."""
-        p = self._pending
-        return p is not None and st.custom_mode == mode and st.heartbeat_time > p.first_sent
-
-    def _start_offboard(self, st, now: float) -> None:
+    def _start_offboard(self, st: AutopilotState, now: float) -> None:
         self._offboard_t = now
+        self._takeover = TakeoverJudge(now)
         self._hold_yaw = st.yaw_ned_rad
         self.core.reset()
         self.policy.reset()
         self._prev_ranges = None
         log.info("event=offboard_started yaw_ned_rad=%.3f goal_ned=%s", self._hold_yaw,
                  None if self.goal_ned is None else self.goal_ned.tolist())
-        self._enter(Phase.OFFBOARD)
 
     # -- offboard ---------------------------------------------------------------------
-    def _tick_offboard(self, rf: ReceivedFrame | None, st, now: float) -> FlightResult | None:
-        wd = self.cfg.watchdog
+    def _tick_offboard(self, rf: ReceivedFrame | None, st: AutopilotState, now: float) -> FlightResult | None:
         m = self.cfg.mission
         if self._pending is not None:
             self._poll_pending()
-        # judged on a HEARTBEAT received well after the switch: PX4 sends them at 1 Hz, so the
-        # latest one can still show the old mode for up to a second (two if one is lost)
-        if st.custom_mode != px4.OFFBOARD and st.heartbeat_time - self._offboard_t > 0.25:
+        # judged on heartbeats that cannot predate the switch (companion/judge.py): the first
+        # one showing another mode ends the commanding on this tick
+        if self._takeover.left_offboard(st.heartbeat_time, st.custom_mode):
             return self._finish("yielded", f"vehicle left OFFBOARD (now {st.mode}); not commanding")
         lidar_age = now - (self._last_frame.received_s if self._last_frame else -math.inf)
         state_age = now - min(st.attitude_time, st.position_time)
-        if lidar_age > wd.lidar_hold_s:
-            hb_age = now - st.heartbeat_time
+        verdict = staleness(lidar_age, state_age, now - st.heartbeat_time, self.cfg.watchdog)
+        if verdict.action == "hold":
             self._request_hold()
-            if hb_age > wd.lidar_hold_s:  # everything went quiet at once: the link, not the sensor
-                return self._finish("link_lost", f"autopilot silent for {hb_age:.2f} s and no LiDAR for "
-                                                 f"{lidar_age:.2f} s; asked for Hold")
-            return self._finish("lidar_lost", f"no LiDAR frame for {lidar_age:.2f} s; asked for Hold")
-        if state_age > wd.state_hold_s:
-            self._request_hold()
-            return self._finish("state_lost", f"vehicle state {state_age:.2f} s old; asked for Hold")
+            return self._finish(verdict.outcome, verdict.reason)
         if self.mission is not None:
             done = self._mission_step(st, now)
             if done is not None:
@@ -369,7 +295,7 @@ class Companion:
         if m.max_flight_s is not None and now - self._offboard_t > m.max_flight_s:
             self._request_hold()
             return self._finish("timeout", f"no goal after {m.max_flight_s:.1f} s; asked for Hold")
-        stale = lidar_age > wd.lidar_zero_s or state_age > wd.state_zero_s
+        stale = verdict.action == "zero"
         if rf is None:
             if stale:
                 self._warn("stale", "event=watchdog_zero lidar_age_s=%.3f state_age_s=%.3f", lidar_age, state_age)
@@ -510,11 +436,13 @@ class Companion:
         flight = 0.0 if self._offboard_t is None else time.monotonic() - self._offboard_t
         log.info("event=finished outcome=%s reason=%r decisions=%d flight_s=%.1f counters=%s lidar=%s",
                  outcome, reason, self._n_decisions, flight, self.counters, self.lidar.stats)
-        self.phase = Phase.DONE
+        self.setup.phase = Phase.DONE
         link_stats = {"signature_rejects": int(getattr(self.link, "signature_rejects", 0)),
                       "unsigned_heartbeats": int(getattr(self.link, "unsigned_heartbeats", 0)),
                       "foreign_datagrams": int(getattr(getattr(self.link, "udp_peer", None),
                                                        "foreign_datagrams", 0)),
                       "signing": bool(getattr(self.link, "signing", False))}
+        setup = {"offboard_request_alt_m": self.setup.offboard_request_alt_m,
+                 "takeoff_target_alt_m": self.setup.target_alt_m}
         return FlightResult(outcome, reason, self._n_decisions, flight,
-                            {**self.counters, **vars(self.lidar.stats), **link_stats})
+                            {**self.counters, **vars(self.lidar.stats), **link_stats, **setup})

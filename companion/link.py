@@ -24,6 +24,7 @@ from companion.core.obstacle_distance import ObstacleDistance
 from companion.core.signing import enable_signing, is_signature_reject
 from companion.errors import LinkError
 from companion.mavlink import mavlink2, mavutil
+from companion.params import decode_param_value
 from companion.setpoint_wire import SetpointPacker
 from companion.tlog import TlogWriter
 from companion.udp_peer import UdpPeer
@@ -60,6 +61,10 @@ class AutopilotState:
     mission_current: tuple[int, int] | None = None
     #: STATUSTEXTs received in all (the deque keeps the last 64): what is new since a count
     statustext_count: int = 0
+    #: when EXTENDED_SYS_STATE (``landed_state``) last arrived
+    landed_state_time: float = -math.inf
+    #: when anything from the autopilot last arrived (HEARTBEAT or any other message)
+    last_rx_time: float = -math.inf
 
     @property
     def mode(self) -> str:
@@ -87,6 +92,8 @@ class MavlinkLink:
         self._lock = threading.Lock()
         self._state_lock = threading.Lock()
         self._acks: dict[int, tuple[int, float]] = {}
+        #: PARAM_VALUEs received: name -> (value decoded by its type, received)
+        self.params: dict[str, tuple[float | int, float]] = {}
         self._ack_cv = threading.Condition()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -194,12 +201,15 @@ class MavlinkLink:
                     self.udp_peer.pin()
                 st.autopilot = msg.autopilot
                 st.heartbeat_time = now
+                st.last_rx_time = now
                 st.custom_mode = int(msg.custom_mode)
                 st.base_mode = int(msg.base_mode)
                 st.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
             return
         if st.sysid and (src_sys, src_comp) != (st.sysid, st.compid):
             return
+        if st.sysid:
+            st.last_rx_time = now
         if t == "ATTITUDE":
             if math.isfinite(msg.yaw):
                 with self._state_lock:
@@ -213,7 +223,12 @@ class MavlinkLink:
                     st.velocity_ned_m_s = np.array(vals[3:], dtype=np.float64)
                     st.position_time = now
         elif t == "EXTENDED_SYS_STATE":
-            st.landed_state = int(msg.landed_state)
+            with self._state_lock:
+                st.landed_state = int(msg.landed_state)
+                st.landed_state_time = now
+        elif t == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode(errors="replace")
+            self.params[name.rstrip("\x00")] = (decode_param_value(msg.param_value, msg.param_type), now)
         elif t == "HOME_POSITION":
             vals = (msg.latitude, msg.longitude, msg.altitude, msg.x, msg.y, msg.z)
             if all(math.isfinite(v) for v in vals):
@@ -229,6 +244,10 @@ class MavlinkLink:
                     getattr(msg, "target_component", 0) in (0, self.conn.mav.srcComponent):
                 self._to_mission(msg)
         elif t == "COMMAND_ACK":
+            # PX4 addresses an ack to the command's sender; another component's ack is not ours
+            if getattr(msg, "target_system", 0) not in (0, self.conn.mav.srcSystem) or \
+                    getattr(msg, "target_component", 0) not in (0, self.conn.mav.srcComponent):
+                return
             with self._ack_cv:
                 self._acks[int(msg.command)] = (int(msg.result), now)
                 self._ack_cv.notify_all()
@@ -256,7 +275,13 @@ class MavlinkLink:
                                   st.base_mode, st.armed, st.yaw_ned_rad, st.attitude_time,
                                   st.position_ned_m.copy(), st.velocity_ned_m_s.copy(), st.position_time,
                                   st.landed_state, deque(st.statustext, maxlen=64), st.home,
-                                  st.mission_current, st.statustext_count)
+                                  st.mission_current, st.statustext_count, st.landed_state_time,
+                                  st.last_rx_time)
+
+    def acks(self) -> dict[int, tuple[int, float]]:
+        """The latest COMMAND_ACK per command: (MAV_RESULT, received)."""
+        with self._ack_cv:
+            return dict(self._acks)
 
     def wait_heartbeat(self, timeout_s: float) -> AutopilotState:
         deadline = time.monotonic() + timeout_s
@@ -272,6 +297,17 @@ class MavlinkLink:
         raise LinkError(f"no autopilot HEARTBEAT on {self.url} within {timeout_s:.1f} s{why}")
 
     # -- commands -------------------------------------------------------------------
+    def send_command(self, command: int, params: tuple[float, ...], confirmation: int = 0) -> None:
+        """One COMMAND_LONG to the autopilot, not waited on (the caller paces its tries)."""
+        st = self.snapshot()
+        p = (list(params) + [0.0] * 7)[:7]
+        self._send(self.conn.mav.command_long_send, st.sysid or 1, st.compid or 1, command, confirmation, *p)
+
+    def request_param(self, name: str) -> None:
+        """PARAM_REQUEST_READ by name; the answer lands in :attr:`params`."""
+        st = self.state
+        self._send(self.conn.mav.param_request_read_send, st.sysid or 1, st.compid or 1, name.encode(), -1)
+
     def command(self, command: int, params: tuple[float, ...] = (), timeout_s: float = 1.0,
                 retries: int = 3) -> int:
         """COMMAND_LONG with retries; returns the MAV_RESULT; raises LinkError on no answer."""

@@ -1,0 +1,286 @@
+"""The setup phases before offboard, as a sequencer: observations in, the next actions out.
+
+    [wait_disarmed →] [arm → takeoff → climb] | wait_airborne → prestream → offboard
+
+No I/O and no clock of its own: :meth:`SetupSequencer.step` takes an :class:`Observation`
+(what the link knows, each fact with the time it was received) and returns actions for the
+control loop to carry out (:class:`SendCommand`, :class:`ReadParam`, :class:`StartOffboard`,
+:class:`Finish`). The rules are PX4's (PX4-Autopilot ``src/modules/commander/Commander.cpp``,
+``handle_command``):
+
+* ARM is ACKed ACCEPTED only once armed (``arm()`` ran; TEMPORARILY_REJECTED when denied), so
+  the ACK, or a HEARTBEAT received after the command with the armed bit, means armed.
+* NAV_TAKEOFF is ACKed when the mode changes to AUTO.TAKEOFF; the takeoff completes later.
+  It has completed when the vehicle reports it at altitude: LOCAL_POSITION_NED at or above
+  :data:`TAKEOFF_DONE_FRACTION` of the takeoff altitude, and after that a HEARTBEAT showing
+  AUTO.LOITER or an EXTENDED_SYS_STATE showing IN_AIR (``streams/EXTENDED_SYS_STATE.hpp``
+  reports TAKEOFF while the takeoff setpoint is current). A heartbeat from before the climb
+  never counts: PX4 sends them at 1 Hz, and the last one before the takeoff shows the
+  pre-takeoff mode.
+* DO_SET_MODE is ACKed ACCEPTED when the transition happened, TEMPORARILY_REJECTED when denied
+  (OFFBOARD without a setpoint stream).
+
+Every command is re-sent at ``pace_s`` (the link's ``command_timeout_s``), ``max_tries`` times
+without an answer, never every tick (:class:`~companion.pacing.CommandTries`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from companion.config import MissionConfig
+from companion.core import px4
+from companion.pacing import CommandTries, Verdict
+
+log = logging.getLogger(__name__)
+
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_LANDED_STATE_IN_AIR = 2
+MAV_LANDED_STATE_TAKEOFF = 3
+
+#: the takeoff has completed at this fraction of its altitude (and PX4 says so after it)
+TAKEOFF_DONE_FRACTION = 0.9
+#: MIS_TAKEOFF_ALT read this many times (1 s apart) before the takeoff gives up on it
+PARAM_TRIES = 5
+ARM_REFUSALS = 15      # pre-arm checks may take a while to pass: ~15 s at a 1 s pace
+OFFBOARD_REFUSALS = 10  # the setpoint stream may not be seen yet
+CLIMB_LIMIT_S = 60.0
+
+
+class Phase(StrEnum):
+    CONNECT = "connect"
+    WAIT_DISARMED = "wait_disarmed"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    CLIMB = "climb"
+    WAIT_AIRBORNE = "wait_airborne"
+    PRESTREAM = "prestream"
+    OFFBOARD = "offboard"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the companion knows, each item with the ``time.monotonic()`` it was received."""
+
+    now: float
+    heartbeat_time: float = -math.inf
+    custom_mode: int = 0
+    armed: bool = False
+    landed_state: int = 0
+    landed_state_time: float = -math.inf
+    altitude_m: float = 0.0  # -z of LOCAL_POSITION_NED
+    position_time: float = -math.inf
+    #: the latest COMMAND_ACK per command: (MAV_RESULT, received)
+    acks: Mapping[int, tuple[int, float]] = field(default_factory=dict)
+    #: MIS_TAKEOFF_ALT as read from the autopilot, None until answered
+    takeoff_alt_param_m: float | None = None
+    #: HOME_POSITION altitude AMSL, None until received
+    home_amsl_m: float | None = None
+    #: --goal mission: None when waypoints are there (or no mission is flown), else why not
+    mission_wait: str | None = None
+
+
+@dataclass(frozen=True)
+class SendCommand:
+    command: int
+    params: tuple[float, ...]
+    what: str
+    confirmation: int = 0
+
+
+@dataclass(frozen=True)
+class ReadParam:
+    name: str
+
+
+@dataclass(frozen=True)
+class StartOffboard:
+    pass
+
+
+@dataclass(frozen=True)
+class Finish:
+    outcome: str
+    reason: str
+
+
+Action = SendCommand | ReadParam | StartOffboard | Finish
+
+
+def set_mode_params(mode: int) -> tuple[float, float, float]:
+    main, sub = px4.split_custom_mode(mode)
+    return float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub)
+
+
+class SetupSequencer:
+    """Drives one flight from connection to OFFBOARD (see the module docstring)."""
+
+    def __init__(self, mission: MissionConfig, pace_s: float = 1.0, max_tries: int = 3,
+                 after_flight: bool = False) -> None:
+        self.m = mission
+        self.pace_s, self.max_tries = pace_s, max_tries
+        self.phase = Phase.CONNECT
+        self.phase_t = -math.inf
+        self._first_phase = Phase.WAIT_DISARMED if after_flight else (
+            Phase.ARM if mission.takeoff else Phase.WAIT_AIRBORNE)
+        self._cmd: CommandTries | None = None
+        self._param_tries = 0
+        self._param_sent = -math.inf
+        self.ground_alt_m = 0.0
+        self.target_alt_m: float | None = None
+        self._reached_t: float | None = None
+        self._takeoff_hb_t: float | None = None  # a heartbeat after the command showed AUTO.TAKEOFF
+        #: altitude above the takeoff point when OFFBOARD was first asked for (None: not yet)
+        self.offboard_request_alt_m: float | None = None
+
+    # -- bookkeeping ------------------------------------------------------------------
+    def _enter(self, phase: Phase, now: float) -> None:
+        log.info("event=phase from=%s to=%s", self.phase.value, phase.value)
+        self.phase, self.phase_t, self._cmd = phase, now, None
+
+    def _command(self, o: Observation, command: int, params: tuple[float, ...], what: str, effect: bool,
+                 refusals: int) -> tuple[Verdict, list[Action]]:
+        if self._cmd is None:
+            self._cmd = CommandTries(what, self.pace_s, self.max_tries, refusals)
+        c = self._cmd
+        v = c.step(o.now, o.acks.get(command), effect)
+        if v == Verdict.SEND:
+            if c.tries > 1:
+                log.info("event=command_resend what=%r try=%d", what, c.tries)
+            return v, [SendCommand(command, params, what, c.confirmation)]
+        return v, []
+
+    def _after_first_send(self, t: float) -> bool:
+        return self._cmd is not None and self._cmd.first_sent is not None and t > self._cmd.first_sent
+
+    def _refused(self, what: str, v: Verdict) -> Finish:
+        c = self._cmd
+        if v == Verdict.REFUSED:
+            return Finish("rejected", f"{what} refused (MAV_RESULT {c.last_result}, {c.refusals} times)")
+        return Finish("rejected", f"no answer to {what} after {c.tries} tries {c.pace_s:g} s apart")
+
+    def _param_read(self, o: Observation) -> list[Action]:
+        if o.takeoff_alt_param_m is not None or self._param_tries >= PARAM_TRIES:
+            return []
+        if o.now - self._param_sent < self.pace_s:
+            return []
+        self._param_tries += 1
+        self._param_sent = o.now
+        return [ReadParam("MIS_TAKEOFF_ALT")]
+
+    def _target_alt(self, o: Observation) -> float | None:
+        """PX4 climbs to max(the requested altitude, MIS_TAKEOFF_ALT) above the takeoff point."""
+        known = [a for a in (self.m.takeoff_altitude_m, o.takeoff_alt_param_m) if a is not None]
+        return max(known) if known else None
+
+    # -- the step -----------------------------------------------------------------------
+    def step(self, o: Observation) -> list[Action]:
+        if self.phase == Phase.CONNECT:
+            self._enter(self._first_phase, o.now)
+        in_phase = o.now - self.phase_t
+        out: list[Action] = []
+        if self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.CLIMB):
+            out += self._param_read(o)
+        if self.phase == Phase.WAIT_DISARMED:
+            if o.heartbeat_time > self.phase_t and not o.armed:
+                self._enter(Phase.ARM if self.m.takeoff else Phase.WAIT_AIRBORNE, o.now)
+            elif in_phase > self.m.wait_disarmed_s:
+                out.append(Finish("rejected", f"vehicle still armed {self.m.wait_disarmed_s:.0f} s after the "
+                                              "last flight"))
+        elif self.phase == Phase.ARM:
+            armed_seen = o.armed and self._after_first_send(o.heartbeat_time)
+            v, sends = self._command(o, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", armed_seen, ARM_REFUSALS)
+            out += sends
+            if v == Verdict.ACCEPTED:
+                self.ground_alt_m = o.altitude_m if math.isfinite(o.position_time) else 0.0
+                self._enter(Phase.TAKEOFF, o.now)
+            elif v in (Verdict.REFUSED, Verdict.NO_ANSWER):
+                out.append(self._refused("arm", v))
+        elif self.phase == Phase.TAKEOFF:
+            out += self._step_takeoff(o)
+        elif self.phase == Phase.CLIMB:
+            out += self._step_climb(o, in_phase)
+        elif self.phase == Phase.WAIT_AIRBORNE:
+            airborne = o.armed and o.landed_state == MAV_LANDED_STATE_IN_AIR
+            if airborne or (o.armed and o.custom_mode in (px4.AUTO_LOITER, px4.POSCTL, px4.OFFBOARD)):
+                self._enter(Phase.PRESTREAM, o.now)
+            elif in_phase > self.m.wait_offboard_s:
+                out.append(Finish("rejected", "vehicle not armed and airborne; use --takeoff"))
+        elif self.phase == Phase.PRESTREAM:
+            out += self._step_prestream(o, in_phase)
+        return out
+
+    def _step_takeoff(self, o: Observation) -> list[Action]:
+        alt = self.m.takeoff_altitude_m
+        # PX4's param 7 is AMSL; NaN: MIS_TAKEOFF_ALT above home
+        p7 = alt + o.home_amsl_m if alt is not None and o.home_amsl_m is not None else math.nan
+        effect = (o.custom_mode == px4.AUTO_TAKEOFF and self._after_first_send(o.heartbeat_time)) or (
+            o.landed_state == MAV_LANDED_STATE_TAKEOFF and self._after_first_send(o.landed_state_time))
+        v, out = self._command(o, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7),
+                               "takeoff", effect, 0)
+        if v == Verdict.ACCEPTED:
+            self._enter(Phase.CLIMB, o.now)
+        elif v in (Verdict.REFUSED, Verdict.NO_ANSWER):
+            out.append(self._refused("takeoff", v))
+        return out
+
+    def _step_climb(self, o: Observation, in_phase: float) -> list[Action]:
+        if o.custom_mode == px4.AUTO_TAKEOFF and o.heartbeat_time > self.phase_t and self._takeoff_hb_t is None:
+            self._takeoff_hb_t = o.heartbeat_time
+        if self._takeoff_hb_t is not None and o.heartbeat_time > self._takeoff_hb_t and \
+                o.custom_mode not in (px4.AUTO_TAKEOFF, px4.AUTO_LOITER):
+            return [Finish("yielded", f"vehicle left the takeoff (now {px4.mode_name(o.custom_mode)}); "
+                                      "not commanding")]
+        target = self._target_alt(o)
+        if target is None:
+            if self._param_tries >= PARAM_TRIES and o.now - self._param_sent >= self.pace_s:
+                return [Finish("rejected", f"takeoff altitude unknown: MIS_TAKEOFF_ALT not answered after "
+                                           f"{PARAM_TRIES} reads; pass --takeoff-alt")]
+            return []
+        self.target_alt_m = target
+        above = o.altitude_m - self.ground_alt_m
+        if self._reached_t is None and above >= TAKEOFF_DONE_FRACTION * target:
+            self._reached_t = o.position_time
+            log.info("event=takeoff_altitude_reached alt_m=%.2f target_m=%.2f", above, target)
+        if self._reached_t is not None:
+            loiter = o.custom_mode == px4.AUTO_LOITER and o.heartbeat_time > self._reached_t
+            in_air = o.landed_state == MAV_LANDED_STATE_IN_AIR and o.landed_state_time > self._reached_t
+            if loiter or in_air:
+                log.info("event=takeoff_complete alt_m=%.2f target_m=%.2f by=%s", above, target,
+                         "heartbeat" if loiter else "extended_sys_state")
+                self._enter(Phase.PRESTREAM, o.now)
+                return []
+        if in_phase > CLIMB_LIMIT_S:
+            return [Finish("rejected", f"takeoff did not complete within {CLIMB_LIMIT_S:.0f} s "
+                                       f"(at {above:.2f} m of {target:.2f} m)")]
+        return []
+
+    def _step_prestream(self, o: Observation, in_phase: float) -> list[Action]:
+        if in_phase < self.m.prestream_s:
+            return []
+        if o.mission_wait is not None:
+            if in_phase > self.m.prestream_s + self.m.wait_mission_s:
+                return [Finish("rejected", f"no mission waypoints after {self.m.wait_mission_s:.0f} s: "
+                                           f"{o.mission_wait}")]
+            return []
+        if self.offboard_request_alt_m is None:
+            self.offboard_request_alt_m = o.altitude_m - self.ground_alt_m
+            log.info("event=offboard_request alt_m=%.2f target_m=%s", self.offboard_request_alt_m,
+                     "none" if self.target_alt_m is None else f"{self.target_alt_m:.2f}")
+        effect = o.custom_mode == px4.OFFBOARD and self._after_first_send(o.heartbeat_time)
+        v, out = self._command(o, MAV_CMD_DO_SET_MODE, set_mode_params(px4.OFFBOARD), "set mode OFFBOARD",
+                               effect, OFFBOARD_REFUSALS)
+        if v == Verdict.ACCEPTED:
+            self._enter(Phase.OFFBOARD, o.now)
+            out.append(StartOffboard())
+        elif v in (Verdict.REFUSED, Verdict.NO_ANSWER):
+            out.append(self._refused("OFFBOARD", v))
+        return out
