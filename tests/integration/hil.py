@@ -128,28 +128,64 @@ class LidarRelay(_UdpRelay):
         self.sock.sendto(data, self.target)
 
 
+#: message ids the link relay decodes to record what passed (HEARTBEAT, LOCAL_POSITION_NED,
+#: COMMAND_LONG, SET_POSITION_TARGET_LOCAL_NED)
+_WATCHED = {0, 32, 76, 84}
+
+
 class LossyLink(_UdpRelay):
     """A UDP relay for the MAVLink link: sim (udpout) → relay → companion (udpin), replies back.
 
     Each datagram is dropped with probability ``drop``; with probability ``reorder`` it is
     held back and sent after the next one (so pairs swap order). Seeded: a run is repeatable
     up to thread timing. ``block``: MAVLink message ids never passed on to the companion
-    (set it mid-flight to starve it of, say, its vehicle state)."""
+    (set it mid-flight to starve it of, say, its vehicle state).
 
-    def __init__(self, companion_port: int, drop: float = 0.1, reorder: float = 0.1, seed: int = 0) -> None:
+    ``px4_heartbeats``: pass the autopilot's HEARTBEAT to the companion only on PX4's timing,
+    a constant 1 Hz stream (PX4-Autopilot ``src/modules/mavlink/streams/HEARTBEAT.hpp``,
+    ``const_rate()``): a heartbeat arriving less than 0.9 s after the previous one passed
+    (an extra one sent on a mode or arming change) is dropped.
+
+    What passed is recorded with its ``time.monotonic()``: :attr:`heartbeats` (time, custom
+    mode, armed) as forwarded to the companion, :attr:`setpoints` (times of the companion's
+    SET_POSITION_TARGET_LOCAL_NED), :attr:`commands` (time, command, param1-3, the vehicle's
+    altitude from its last LOCAL_POSITION_NED)."""
+
+    def __init__(self, companion_port: int, drop: float = 0.1, reorder: float = 0.1, seed: int = 0,
+                 px4_heartbeats: bool = False) -> None:
         import random
+
+        from pymavlink.dialects.v20 import common as mavlink2
 
         super().__init__()
         self.companion = ("127.0.0.1", companion_port)
         self.sim: tuple[str, int] | None = None
         self.drop, self.reorder = drop, reorder
         self.rng = random.Random(seed)
-        self.counts = {"in": 0, "dropped": 0, "reordered": 0, "blocked": 0}
+        self.counts = {"in": 0, "dropped": 0, "reordered": 0, "blocked": 0, "extra_heartbeats": 0}
         self.block: set[int] = set()
+        self.px4_heartbeats = px4_heartbeats
+        self._last_hb = -1e9
         self._held: dict[tuple[str, int], bytes] = {}
+        self._parsers = {d: mavlink2.MAVLink(None) for d in ("up", "down")}
+        for p in self._parsers.values():
+            p.robust_parsing = True
+        self.altitude_m = 0.0
+        self.heartbeats: list[tuple[float, int, bool]] = []
+        self.setpoints: list[float] = []
+        self.commands: list[tuple[float, int, float, float, float, float]] = []
         self._t.start()
 
+    def _decode(self, data: bytes, way: str) -> list:
+        try:
+            return [m for m in self._parsers[way].parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        except Exception:  # a cut or hostile frame is the test's business, not the relay's
+            return []
+
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
+        import time as _time
+
+        now = _time.monotonic()
         if addr != self.companion:
             self.sim = addr
             dest = self.companion
@@ -158,12 +194,31 @@ class LossyLink(_UdpRelay):
         else:
             return
         self.counts["in"] += 1
-        if dest == self.companion and self.block and mavlink_msgid(data) in self.block:
+        msgid = mavlink_msgid(data)
+        if dest == self.companion and self.block and msgid in self.block:
             self.counts["blocked"] += 1
             return
+        msgs = self._decode(data, "down" if dest == self.companion else "up") if msgid in _WATCHED else []
+        if dest == self.companion and msgid == 0 and self.px4_heartbeats and msgs \
+                and msgs[0].get_srcComponent() == 1:
+            if now - self._last_hb < 0.9:
+                self.counts["extra_heartbeats"] += 1
+                return
+            self._last_hb = now
         if self.rng.random() < self.drop:
             self.counts["dropped"] += 1
             return
+        for m in msgs:
+            t = m.get_type()
+            if t == "HEARTBEAT" and m.get_srcComponent() == 1:
+                self.heartbeats.append((now, int(m.custom_mode), bool(m.base_mode & 128)))
+            elif t == "LOCAL_POSITION_NED":
+                self.altitude_m = -float(m.z)
+            elif t == "SET_POSITION_TARGET_LOCAL_NED":
+                self.setpoints.append(now)
+            elif t == "COMMAND_LONG":
+                self.commands.append((now, int(m.command), float(m.param1), float(m.param2), float(m.param3),
+                                      self.altitude_m))
         held = self._held.pop(dest, None)
         if held is None and self.rng.random() < self.reorder:
             self._held[dest] = data
@@ -172,6 +227,10 @@ class LossyLink(_UdpRelay):
         self.sock.sendto(data, dest)
         if held is not None:
             self.sock.sendto(held, dest)
+
+    def offboard_requests(self) -> list[tuple[float, float]]:
+        """(time, the vehicle's altitude) of each DO_SET_MODE OFFBOARD the companion sent."""
+        return [(t, alt) for t, cmd, _p1, main, _sub, alt in self.commands if cmd == 176 and int(main) == 6]
 
 
 class Gcs:

@@ -1,4 +1,4 @@
-"""The companion publishes OBSTACLE_DISTANCE at ~10 Hz; decoded by pymavlink it matches the
+"""The companion publishes OBSTACLE_DISTANCE at 10 Hz on schedule; decoded by pymavlink it matches the
 pooled scan of the LiDAR frame it came from."""
 
 from __future__ import annotations
@@ -44,6 +44,12 @@ def test_obstacle_distance_matches_the_pooled_scan(tmp_path: Path) -> None:
     # one per >= 0.1 s of wall time; the sim runs in real time, so ~10 Hz in its clock too
     gap_ms = np.median(np.diff(stamps)) / 1e3
     assert 95.0 <= gap_ms <= 140.0, gap_ms
+    # on schedule: 10 Hz on average over the flight by the .tlog's clock (when each went out),
+    # though the frames come at 30 Hz and each message waits for one (a next time taken from
+    # "now" instead of from the schedule gave 8.3 Hz)
+    sent = np.array([m._timestamp for m in msgs])
+    rate_hz = (len(sent) - 1) / (sent[-1] - sent[0])
+    assert 9.8 <= rate_hz <= 10.2, rate_hz
     near = 0
     for m in matched:
         want = obstacle_distance(pool_sectors(wire.decode(frames[m.time_usec]).ranges_or_max()))

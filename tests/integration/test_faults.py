@@ -46,12 +46,16 @@ def test_companion_sigkill_mid_flight_puts_the_sim_in_hold(tmp_path: Path) -> No
 
 
 def test_flight_over_a_link_that_drops_10_percent_and_reorders(tmp_path: Path) -> None:
+    """PX4's timing too: the autopilot's heartbeats pass at 1 Hz only (no extra one on a mode
+    change), so 10 % of them are lost as well; the takeoff must still complete at altitude."""
     with hil(tmp_path, goal="4.5,0,-2", companion_args=("--policy", "goal-shield"),
-             lossy_link={"drop": 0.1, "reorder": 0.1, "seed": 3}) as h:
+             lossy_link={"drop": 0.1, "reorder": 0.1, "seed": 3, "px4_heartbeats": True}) as h:
         rc = h["companion"].wait(timeout=120)
         result = json.loads((h["tmp"] / "result.json").read_text())
         counts = dict(h["lossy"].counts)
+        requests = h["lossy"].offboard_requests()
     assert counts["dropped"] > 50 and counts["reordered"] > 50, counts
+    assert requests and all(alt >= 0.9 * result["stats"]["takeoff_target_alt_m"] for _t, alt in requests), requests
     # a safe, documented end: the goal, or a watchdog's Hold with its exit code
     assert (rc, result["outcome"]) in {(0, "goal"), (6, "lidar_lost"), (6, "state_lost"), (7, "link_lost"),
                                        (8, "rejected")}, (rc, result)
