@@ -9,12 +9,16 @@ parameter or setting that fixes it:
 
 * heartbeat: an autopilot answers; its ids and type (PX4 expected: the companion uses PX4
   custom modes);
-* ATTITUDE and LOCAL_POSITION_NED rates (the watchdogs zero the velocity when either is
-  older than 100 ms, so each needs >= 20 Hz) and whether the local position is valid;
+* ATTITUDE and LOCAL_POSITION_NED rates: the watchdogs zero the velocity when either is
+  older than ``watchdog.state_zero_s`` (100 ms), so each must arrive at twice that rate
+  (>= 20 Hz) or the companion hovers on its own watchdog — a failure, with the PX4 setting
+  that raises the rate; and whether the local position is valid;
 * offboard readiness: COM_OF_LOSS_T (offboard-loss timeout) and COM_OBL_RC_ACT (what the
-  vehicle does then), read with PARAM_REQUEST_READ;
+  vehicle does then), read with PARAM_REQUEST_READ and decoded by their type (PX4 sends
+  integers bytewise in the float field);
 * signing: whether the autopilot signs, and whether its frames verify with ``--signing-key``;
-* the LiDAR stream on ``--lidar``: frames per second, decode errors, gaps.
+* the LiDAR stream on ``--lidar``: frames per second, decode errors, gaps (checked whether
+  or not an autopilot answered).
 
 Exit code 0 when nothing failed (warnings allowed), 1 otherwise, 2 on bad arguments.
 """
@@ -31,11 +35,14 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from companion.config import WatchdogConfig
 from companion.core.errors import ConfigError
 from companion.mavlink import mavlink2, mavutil
+from companion.params import decode_param_value
 
 OK, WARN, FAIL = "ok", "warn", "fail"
-MIN_STATE_HZ = 20.0
+#: two samples per state watchdog window: one late sample must not zero the velocity
+MIN_STATE_HZ = 2.0 / WatchdogConfig().state_zero_s
 MIN_LIDAR_HZ = 25.0
 PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT")
 OBL_ACTIONS = {0: "Hold (RC off) / Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land",
@@ -57,7 +64,7 @@ class _Seen:
     first: dict[str, float] | None = None
     last: dict[str, float] | None = None
     local_position: Any = None
-    params: dict[str, float] | None = None
+    params: dict[str, float | int] | None = None
     signed: int = 0
     unsigned: int = 0
     sig_rejects: int = 0
@@ -127,7 +134,7 @@ def _listen(conn, seen: _Seen, duration_s: float, heartbeat_timeout_s: float) ->
             seen.local_position = m
         elif t == "PARAM_VALUE":
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
-            seen.params[name.rstrip("\x00")] = float(m.param_value)
+            seen.params[name.rstrip("\x00")] = decode_param_value(m.param_value, m.param_type)
         if not asked:
             asked = True
             for name in PARAMS:
@@ -166,14 +173,18 @@ def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: thread
 def diagnose(seen: _Seen, lidar: dict[str, Any] | None, url: str, lidar_url: str | None,
              signing: bool, duration_s: float) -> list[Check]:
     """Turn what was seen into checks (pure: unit-testable without a link)."""
-    checks: list[Check] = []
     hb = seen.heartbeat
     if hb is None:
-        checks.append(Check("heartbeat", FAIL, f"no autopilot HEARTBEAT on {url}",
-                            "check the URL: PX4 SITL sends its offboard link to UDP 14540 (udp:0.0.0.0:14540); "
-                            "on hardware enable MAVLink on the TELEM port the companion uses "
-                            "(MAV_1_CONFIG = TELEM 2, SER_TEL2_BAUD = 921600) or use the USB port"))
-        return checks
+        return [Check("heartbeat", FAIL, f"no autopilot HEARTBEAT on {url}",
+                      "check the URL: PX4 SITL sends its offboard link to UDP 14540 (udp:0.0.0.0:14540); "
+                      "on hardware enable MAVLink on the TELEM port the companion uses "
+                      "(MAV_1_CONFIG = TELEM 2, SER_TEL2_BAUD = 921600) or use the USB port"),
+                *_lidar_checks(lidar, lidar_url, duration_s)]
+    return [*_autopilot_checks(seen, hb, signing, duration_s), *_lidar_checks(lidar, lidar_url, duration_s)]
+
+
+def _autopilot_checks(seen: _Seen, hb: Any, signing: bool, duration_s: float) -> list[Check]:
+    checks: list[Check] = []
     ids = f"sysid {hb.get_srcSystem()} compid {hb.get_srcComponent()}, MAV_TYPE {hb.type}"
     if hb.autopilot == mavlink2.MAV_AUTOPILOT_PX4:
         checks.append(Check("heartbeat", OK, f"PX4 autopilot, {ids}"))
@@ -183,16 +194,18 @@ def diagnose(seen: _Seen, lidar: dict[str, Any] | None, url: str, lidar_url: str
                             "autopilots need a mode mapping"))
     for t in ("ATTITUDE", "LOCAL_POSITION_NED"):
         hz = seen.rate_hz(t)
-        fix = (f"stream {t} at >= {MIN_STATE_HZ:g} Hz: set MAV_1_MODE = Onboard (ATTITUDE 100 Hz, "
-               f"LOCAL_POSITION_NED 30 Hz), or in the PX4 shell `mavlink stream -d /dev/ttyS2 -s {t} -r 50`, "
+        fix = (f"stream {t} at >= {MIN_STATE_HZ:g} Hz: set MAV_n_MODE = Onboard on the companion's link "
+               f"(e.g. MAV_1_MODE = Onboard: ATTITUDE 100 Hz, LOCAL_POSITION_NED 30 Hz), or in the PX4 shell "
+               f"`mavlink stream -d /dev/ttyS2 -s {t} -r 50` (in etc/extras.txt to keep it), "
                "or send MAV_CMD_SET_MESSAGE_INTERVAL")
         if hz >= MIN_STATE_HZ:
             checks.append(Check(f"rate {t}", OK, f"{hz:.1f} Hz"))
         elif seen.counts.get(t, 0) == 0:
             checks.append(Check(f"rate {t}", FAIL, f"{t} never arrived in {duration_s:g} s", fix))
         else:
-            checks.append(Check(f"rate {t}", WARN, f"{hz:.1f} Hz (the 100 ms watchdog needs >= {MIN_STATE_HZ:g})",
-                                fix))
+            checks.append(Check(f"rate {t}", FAIL, f"{hz:.1f} Hz: slower than the companion's "
+                                f"{1e3 * WatchdogConfig().state_zero_s:.0f} ms state watchdog needs "
+                                f"(>= {MIN_STATE_HZ:g} Hz); it would hover on zero velocity", fix))
     lp = seen.local_position
     if lp is None:
         checks.append(Check("local position", FAIL, "no LOCAL_POSITION_NED: no local position estimate",
@@ -238,6 +251,11 @@ def diagnose(seen: _Seen, lidar: dict[str, Any] | None, url: str, lidar_url: str
     else:
         checks.append(Check("signing", OK, "off (enable with --signing-key on both ends where others can "
                             "reach the link)"))
+    return checks
+
+
+def _lidar_checks(lidar: dict[str, Any] | None, lidar_url: str | None, duration_s: float) -> list[Check]:
+    checks: list[Check] = []
     if lidar_url is not None:
         lidar = lidar or {}
         if "error" in lidar:

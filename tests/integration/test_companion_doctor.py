@@ -16,9 +16,11 @@ from .hil import BIN, spawn, stop
 pytestmark = pytest.mark.slow
 
 
-def _doctor(tmp_path: Path, *sim_args: str, doctor_args: tuple[str, ...] = ()) -> tuple[int, str]:
+def _doctor(tmp_path: Path, *sim_args: str, doctor_args: tuple[str, ...] = (),
+            no_autopilot: bool = False) -> tuple[int, str]:
     mav, lidar = free_udp_port(), free_udp_port()
-    sim = spawn("uav-sim", "--scenario", "a", "--mavlink", f"udpout:127.0.0.1:{mav}",
+    sim_mav = free_udp_port() if no_autopilot else mav  # the sim's MAVLink elsewhere: nobody answers
+    sim = spawn("uav-sim", "--scenario", "a", "--mavlink", f"udpout:127.0.0.1:{sim_mav}",
                 "--lidar-out", f"127.0.0.1:{lidar}", "--log-level", "WARNING", *sim_args, log=tmp_path / "sim.log")
     try:  # its own process, as on a vehicle: the rates it measures are not the test runner's
         r = subprocess.run([str(BIN / "companion"), "doctor", "--connect", f"udpin:127.0.0.1:{mav}", "--lidar",
@@ -65,6 +67,33 @@ def test_crc_check_warns_on_the_pure_python_crc(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(mavlink2, "x25crc", mavlink2._x25crc_slow)
     c = crc_check()
     assert c.status == "warn" and "fastcrc" in c.fix
+
+
+def test_a_state_stream_slower_than_the_watchdogs_need_fails_with_the_px4_setting(tmp_path: Path) -> None:
+    rc, text = _doctor(tmp_path, "--stream-rate", "ATTITUDE=12")
+    assert rc == 1, text
+    line = next(ln for ln in text.splitlines() if "rate ATTITUDE" in ln)
+    assert line.startswith("FAIL") and "100 ms state watchdog" in line, text
+    assert "MAV_n_MODE = Onboard" in text and "mavlink stream" in text
+    assert "OK    rate LOCAL_POSITION_NED" in text
+
+
+def test_integer_parameters_are_read_as_px4_encodes_them(tmp_path: Path) -> None:
+    """COM_OBL_RC_ACT is INT32: PX4 (and uav-sim) send its bytes in the float field; read as a
+    float it was always 0."""
+    cfg = tmp_path / "sim.toml"
+    cfg.write_text("[autopilot.params]\nCOM_OBL_RC_ACT = 5\nCOM_OF_LOSS_T = 0.8\n")
+    rc, text = _doctor(tmp_path, "--config", str(cfg))
+    assert rc == 0, text
+    assert "COM_OBL_RC_ACT = 5 (Hold)" in text and "COM_OF_LOSS_T = 0.8 s" in text, text
+
+
+def test_no_autopilot_still_reports_the_lidar(tmp_path: Path) -> None:
+    # the LiDAR is listened to for --duration from the start (the sim takes seconds to come up)
+    rc, text = _doctor(tmp_path, no_autopilot=True, doctor_args=("--heartbeat-timeout", "11", "--duration", "10"))
+    assert rc == 1, text
+    assert "FAIL  heartbeat" in text
+    assert "OK    lidar" in text and "frames/s" in text, text
 
 
 def test_no_autopilot_is_one_failure_with_the_ports_to_check() -> None:
