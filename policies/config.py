@@ -110,6 +110,11 @@ class TrainConfig(_Frozen):
     warm_start_log_std: float | None = Field(
         None, description="set the policy log-std to this when training starts from a step-0 "
                           "warm start (a uav-pretrain resume directory); unset: keep its own")
+    lstm_chunk_steps: int | None = Field(
+        None, ge=1, description="cut each env's trajectory into LSTM sequences of at most this many steps "
+                                "in the update, each started from the state the rollout recorded "
+                                "(policies/recurrent_buffer.py); unset: sb3-contrib's sequences (episode "
+                                "starts and minibatch edges only)")
     torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
     rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
     max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")

@@ -66,6 +66,7 @@ from policies.config import TrainConfig, config_to_toml, load_config, ppo_kwargs
 from policies.curriculum import CurriculumCallback
 from policies.model import algorithm_class, build_model, describe, variant_spec
 from policies.network import VARIANTS
+from policies.recurrent_buffer import use_chunked_buffer
 from policies.train_state import (
     META_FILE,
     TrainState,
@@ -274,6 +275,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     else:
         model = build_model(spec, venv, seed=cfg.seed, **ppo_kwargs(cfg))
         state = TrainState()
+    use_chunked_buffer(model, cfg.lstm_chunk_steps)
     sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])
     sb3_logger.output_formats.append(ResumableCSV(
         str(run_dir / "logs" / "progress.csv"), model.num_timesteps if resume is not None else None))
