@@ -104,3 +104,19 @@ def own_sim():
     """Skip tests that need uav-sim itself when the suite points at an external autopilot."""
     if os.environ.get(URL_ENV):
         pytest.skip(f"needs uav-sim itself ({URL_ENV} is set)")
+
+
+@pytest.fixture
+def mavsdk_target(tmp_path):
+    """A MAVSDK connection URL: the external autopilot's, or a uav-sim started for MAVSDK alone
+    (MAVSDK listens itself, so it cannot share this suite's pymavlink client port)."""
+    url = os.environ.get(URL_ENV)
+    if url:
+        yield mavsdk_url(url)
+        return
+    port = free_udp_port()
+    sim = SimProcess(["--scenario", "empty", "--mavlink", f"udpout:127.0.0.1:{port}", "--lidar-out",
+                      f"127.0.0.1:{free_udp_port()}"], tmp_path / "uav-sim-mavsdk.log")
+    yield f"udpin://127.0.0.1:{port}"
+    sim.stop()
+    print("--- uav-sim log (tail) ---\n" + "\n".join(sim.log().splitlines()[-30:]))

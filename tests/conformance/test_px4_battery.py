@@ -59,21 +59,7 @@ async def _mavsdk_session(url: str) -> dict:
     return seen
 
 
-def test_mavsdk_battery_rate_params_and_speed(start_target, vehicle) -> None:
-    from simulator.fly import free_udp_port
-
-    if vehicle.external:
-        url = vehicle.mavsdk_url
-        seen = asyncio.run(asyncio.wait_for(_mavsdk_session(url), 60.0))
-    else:
-        port = free_udp_port()
-        from ..integration.uav_sim.conftest import SimProcess
-
-        sim = SimProcess(["--scenario", "empty", "--mavlink", f"udpout:127.0.0.1:{port}", "--lidar-out",
-                          f"127.0.0.1:{free_udp_port()}"], vehicle.sim.log_path.with_name("uav-sim-mavsdk.log"))
-        try:
-            seen = asyncio.run(asyncio.wait_for(_mavsdk_session(f"udpin://127.0.0.1:{port}"), 60.0))
-        finally:
-            sim.stop()
+def test_mavsdk_battery_rate_params_and_speed(mavsdk_target) -> None:
+    seen = asyncio.run(asyncio.wait_for(_mavsdk_session(mavsdk_target), 60.0))
     assert seen["sys_id"] == 1
     assert 0.0 < seen["battery"].remaining_percent <= 100.0 and seen["battery"].voltage_v > 3.0
