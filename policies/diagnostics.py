@@ -98,3 +98,38 @@ def gradient_report(cfg: TrainConfig, minibatches: int = 8, model: Any = None) -
         "median": med, "encoder_critic_over_actor_median": statistics.median(ratios),
         "rollout_return_mean": float(model.rollout_buffer.returns.mean()),
     }
+
+
+def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> list[dict[str, Any]]:
+    """What goal guidance alone achieves in stage 1: episodes of the stage-1 scenario flown with
+    the actions of an untrained policy (Gaussian, σ = 1, mean 0, clipped, as SB3 starts) at each
+    β, shield on. Returns per β the outcomes and the episode lengths."""
+    import gymnasium as gym
+    import numpy as np
+
+    import simulator  # noqa: F401  (registers UAVNav-v0)
+
+    out = []
+    env = gym.make("UAVNav-v0", scenario=cfg.curriculum.stage1_scenario, instance=0, split="train",
+                   shield=cfg.shield, frame_stack=cfg.frame_stack, max_steps=cfg.max_episode_steps)
+    try:
+        for beta in betas:
+            env.unwrapped.set_guidance_beta(beta)
+            outcomes, steps = [], []
+            for seed in range(episodes):
+                env.reset(seed=seed)
+                rng = np.random.default_rng(seed)
+                n = 0
+                while True:
+                    n += 1
+                    _, _, term, trunc, info = env.step(np.clip(rng.normal(0.0, 1.0, 3), -1.0, 1.0))
+                    if term or trunc:
+                        break
+                outcomes.append(str(info["outcome"]))
+                steps.append(n)
+            out.append({"beta": beta, "scenario": cfg.curriculum.stage1_scenario, "episodes": episodes,
+                        "success_rate": outcomes.count("goal") / episodes, "outcomes": outcomes,
+                        "steps": steps})
+    finally:
+        env.close()
+    return out

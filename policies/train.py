@@ -198,6 +198,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="collect one rollout with the config's fresh model and print, as JSON, the "
                         "actor's and the critic's gradient norms over the shared encoder for N "
                         "minibatches (policies/diagnostics.py); no training")
+    p.add_argument("--diagnose-guidance", metavar="BETA[,BETA...]", default=None,
+                   help="fly 8 stage-1 episodes per beta with an untrained policy's actions and print, "
+                        "as JSON, what goal guidance alone reaches; no training")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     return p.parse_args(argv)
@@ -316,6 +319,17 @@ def main(argv: list[str] | None = None) -> int:
             from policies.diagnostics import gradient_report
 
             print(json.dumps(gradient_report(cfg, args.diagnose_gradients), indent=1))
+            return 0
+        if args.diagnose_guidance is not None:
+            from policies.diagnostics import guided_flight
+
+            try:
+                betas = [float(b) for b in args.diagnose_guidance.split(",")]
+            except ValueError as exc:
+                raise ConfigError(f"train: --diagnose-guidance: {exc}") from exc
+            if not all(0.0 <= b <= 1.0 for b in betas):
+                raise ConfigError("train: --diagnose-guidance: each beta must lie in [0, 1]")
+            print(json.dumps(guided_flight(cfg, betas), indent=1))
             return 0
         if args.convert_checkpoint is not None:
             out = convert_checkpoint(args.convert_checkpoint, run_dir, cfg)

@@ -24,3 +24,25 @@ def test_critic_share_scales_with_the_reward_scale() -> None:
     ratio = raw["median"]["encoder_critic_grad"] / scaled["median"]["encoder_critic_grad"]
     assert 20 < ratio < 500
     assert raw["median"]["clip_factor"] <= scaled["median"]["clip_factor"]
+
+
+@pytest.mark.slow
+def test_guidance_alone_carries_stage_one_only_at_low_beta() -> None:
+    from policies.diagnostics import guided_flight
+
+    cfg = load_config(overrides=["max_episode_steps=1000"])
+    (zero, high) = guided_flight(cfg, [0.0, 0.3], episodes=2)
+    # k_g * v_max = 0.27 m/s toward the goal: ~7.4 m in 800-960 steps at beta 0, never at 0.3
+    assert zero["success_rate"] == 1.0 and max(zero["steps"]) < 1000
+    assert high["success_rate"] == 0.0 and high["outcomes"] == ["timeout", "timeout"]
+
+
+def test_diagnose_flags_refuse_bad_values(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.train import main
+
+    assert main(["--diagnose-guidance", "0.1,x"]) == 2
+    assert "--diagnose-guidance" in capsys.readouterr().err
+    assert main(["--diagnose-guidance", "1.5"]) == 2
+    assert "--diagnose-guidance" in capsys.readouterr().err
+    assert main(["--diagnose-gradients", "0"]) == 2
+    assert "--diagnose-gradients" in capsys.readouterr().err
