@@ -91,7 +91,7 @@ class Client:
                 continue
             t = m.get_type()
             self.inbox.append(m)
-            if t == "HEARTBEAT" and m.get_srcSystem() == 1:
+            if t == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1):
                 self.last_heartbeat = m
             if t == "STATUSTEXT":
                 self.statustexts.append(m.text)
@@ -106,13 +106,14 @@ class Client:
     def drain(self) -> None:
         """Read what is queued, so the next ``recv`` sees fresh data."""
         while (m := self.conn.recv_match(blocking=False)) is not None:
-            if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1:
+            if m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == (1, 1):
                 self.last_heartbeat = m
             if m.get_type() == "STATUSTEXT":
                 self.statustexts.append(m.text)
 
     def wait_heartbeat(self, timeout_s: float = START_TIMEOUT_S, cond=lambda m: True):
-        m = self.recv("HEARTBEAT", timeout_s, lambda m: m.get_srcSystem() == 1 and cond(m))
+        # the autopilot's own (1/1): a companion's (1/191) can arrive here too, forwarded
+        m = self.recv("HEARTBEAT", timeout_s, lambda m: (m.get_srcSystem(), m.get_srcComponent()) == (1, 1) and cond(m))
         if m is not None and self.conn.target_system == 0:
             self.conn.target_system, self.conn.target_component = 1, 1
         return m
