@@ -180,7 +180,10 @@ class Autopilot:
         self._say(SEV_INFO, f"Armed by {reason}")
         return ACCEPTED
 
-    def disarm(self, now_s: float, force: bool = False, why: str = "command") -> int:
+    def disarm(self, now_s: float, force: bool = False, why: str = "external command") -> int:
+        """Disarm; ``why`` is PX4's disarm reason as its STATUSTEXT names it (Commander.cpp
+        arm_disarm_reason_str: "external command", "landing", "auto preflight disarming",
+        "failsafe")."""
         if not self.armed:
             return ACCEPTED
         if not force and not self.on_ground:
@@ -189,7 +192,7 @@ class Autopilot:
         self.armed = False
         self.changed = True
         log.info("event=disarmed why=%s t=%.3f", why, now_s)
-        self._say(SEV_INFO, f"Disarmed ({why})")
+        self._say(SEV_INFO, f"Disarmed by {why}")
         return ACCEPTED
 
     def takeoff(self, now_s: float, altitude_m: float | None) -> int:
@@ -216,10 +219,14 @@ class Autopilot:
         self.yaw_ref_ned_rad = self.sample.yaw_ned_rad
 
     def land(self, now_s: float) -> int:
+        if self.mode != AUTO_LAND:
+            self._say(SEV_INFO, "Landing at current position")  # Commander.cpp, VEHICLE_CMD_NAV_LAND
         self._enter(AUTO_LAND, now_s)
         return ACCEPTED
 
     def return_to_launch(self, now_s: float) -> int:
+        if self.mode != AUTO_RTL:
+            self._say(SEV_INFO, "Returning to launch")  # Commander.cpp, VEHICLE_CMD_NAV_RETURN_TO_LAUNCH
         self._enter(AUTO_RTL, now_s)
         return ACCEPTED
 
@@ -318,7 +325,7 @@ class Autopilot:
         elif action in (6, 7):
             self._say(SEV_CRITICAL, "Failsafe: offboard signal lost, disarming")
             self._enter(AUTO_LOITER, now_s, why="offboard_lost")
-            self.disarm(now_s, force=True, why="offboard_lost")
+            self.disarm(now_s, force=True, why="failsafe")
         else:  # 0-2 need RC, which this vehicle has none of: PX4 falls back to Hold
             self._say(SEV_CRITICAL, "Failsafe: offboard signal lost, Hold")
             self._enter(AUTO_LOITER, now_s, why="offboard_lost")
@@ -327,9 +334,9 @@ class Autopilot:
         if not self.armed or not self.on_ground:
             return
         if self._flew_since_arm:
-            limit, since, why = self.params["COM_DISARM_LAND"], self._landed_at_s, "auto disarm after landing"
+            limit, since, why = self.params["COM_DISARM_LAND"], self._landed_at_s, "landing"
         else:
-            limit, since, why = self.params["COM_DISARM_PRFLT"], self._armed_at_s, "auto disarm, no takeoff"
+            limit, since, why = self.params["COM_DISARM_PRFLT"], self._armed_at_s, "auto preflight disarming"
         if limit > 0 and now_s - since >= limit:
             self.disarm(now_s, why=why)
 
@@ -389,6 +396,7 @@ class Autopilot:
             xy_max = min(xy_max, self.cruise_speed())
             if math.hypot(*(s.position_ned_m[:2] - self.home_ned_m[:2])) < RTL_ARRIVED_M:
                 self._rtl_landing = True
+                self._say(SEV_INFO, "RTL: land at destination")  # navigator rtl_direct.cpp, LAND state
                 self.hold_ned_m = np.array([self.home_ned_m[0], self.home_ned_m[1], 0.0])
         else:  # AUTO.LOITER, POSCTL, and OFFBOARD before any setpoint
             target_pos = self.hold_ned_m

@@ -143,7 +143,7 @@ def test_auto_disarm_ten_seconds_after_arming_without_takeoff() -> None:
     assert s.ap.armed
     s.run(0.2)
     assert not s.ap.armed
-    assert any("auto disarm" in t for t in texts(s.ap))
+    assert "Disarmed by auto preflight disarming" in texts(s.ap)  # PX4's reason text
 
 
 # ---------------------------------------------------------------- takeoff and land
@@ -191,6 +191,7 @@ def test_land_touches_down_then_disarms_two_seconds_later() -> None:
     assert s.ap.armed
     s.run(0.4)
     assert not s.ap.armed and s.t - t_down == pytest.approx(2.0, abs=0.25)
+    assert "Landing at current position" in texts(s.ap) and "Disarmed by landing" in texts(s.ap)
 
 
 def test_rtl_returns_home_and_lands() -> None:
@@ -201,6 +202,8 @@ def test_rtl_returns_home_and_lands() -> None:
     s.run(30.0, until=lambda: not s.ap.armed)
     np.testing.assert_allclose(s.veh.p[:2], [1.0, -2.0], atol=0.25)
     assert s.ap.on_ground and not s.ap.armed
+    said = texts(s.ap)
+    assert said.index("Returning to launch") < said.index("RTL: land at destination") < said.index("Disarmed by landing")
 
 
 def test_land_and_rtl_are_not_armable_modes() -> None:
