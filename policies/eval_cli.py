@@ -26,6 +26,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from companion.core.cli_help import HelpFormatter
 from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 log = logging.getLogger(__name__)
@@ -309,48 +310,68 @@ def _figures(folder: Path, summary: list[dict], methods: list[str], scenarios: l
         print(f"figure {path}", file=out)
 
 
+def _pm(rate: float, std: float, instances: int) -> str:
+    """``rate ± std`` in %, the ± only where there is a spread to show (two or more instances)."""
+    return f"{100 * rate:.2f} ± {100 * std:.2f}" if instances > 1 else f"{100 * rate:.2f}"
+
+
+def _mean(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
 def markdown_table(summary: list[dict]) -> str:
-    """The summary as a markdown table (mean ± std over instances), the shape of docs/results.md."""
-    lines = ["| config | method | success % | collision % | timeout % | path m | ms p50 |",
-             "|---|---|---|---|---|---|---|"]
-    for s in sorted(summary, key=lambda r: (r["scenario"], -r["success_rate"])):
-        lines.append(f"| {s['scenario']} | {s['method']} | {100 * s['success_rate']:.2f} ± {100 * s['success_std']:.2f} "
-                     f"| {100 * s['collision_rate']:.2f} ± {100 * s['collision_std']:.2f} "
-                     f"| {100 * s['timeout_rate']:.2f} ± {100 * s['timeout_std']:.2f} "
+    """The summary as a markdown table (mean ± std over instances, the ± shown from two
+    instances on), one average per method and transport; the shape of docs/results.md."""
+    lines = ["| scenario | method | transport | episodes | success % | collision % | timeout % | path m | ms p50 |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for s in sorted(summary, key=lambda r: (r["scenario"], r["transport"], -r["success_rate"])):
+        n = s["instances"]
+        lines.append(f"| {s['scenario']} | {s['method']} | {s['transport']} | {s['episodes']} "
+                     f"| {_pm(s['success_rate'], s['success_std'], n)} "
+                     f"| {_pm(s['collision_rate'], s['collision_std'], n)} "
+                     f"| {_pm(s['timeout_rate'], s['timeout_std'], n)} "
                      f"| {s['path_length_m']:.2f} | {s['decision_ms_p50']:.3f} |")
-    methods = sorted({s["method"] for s in summary})
-    for m in methods:
-        rows = [s for s in summary if s["method"] == m]
-        lines.append(f"| **average** | {m} | **{100 * np.mean([r['success_rate'] for r in rows]):.2f}** "
-                     f"| {100 * np.mean([r['collision_rate'] for r in rows]):.2f} "
-                     f"| {100 * np.mean([r['timeout_rate'] for r in rows]):.2f} "
-                     f"| {np.nanmean([r['path_length_m'] for r in rows]):.2f} | |")
+    for m, t in sorted({(s["method"], s["transport"]) for s in summary}):
+        rows = [s for s in summary if s["method"] == m and s["transport"] == t]
+        lines.append(f"| **average** | {m} | {t} | {sum(r['episodes'] for r in rows)} "
+                     f"| **{100 * _mean([r['success_rate'] for r in rows]):.2f}** "
+                     f"| {100 * _mean([r['collision_rate'] for r in rows]):.2f} "
+                     f"| {100 * _mean([r['timeout_rate'] for r in rows]):.2f} "
+                     f"| {_mean([r['path_length_m'] for r in rows]):.2f} | |")
     return "\n".join(lines) + "\n"
+
+
+def mcnemar_line(t: dict) -> str:
+    """One McNemar comparison in words: who alone reached the goal in how many matched episodes."""
+    return (f"mcnemar {t['first']} vs {t['second']} ({t['transport']}, {t['scope']}): of {t['matched']} "
+            f"matched episodes only {t['first']} reached the goal in {t['only_first']}, only {t['second']} "
+            f"in {t['only_second']}; exact two-sided p = {t['p_value']:.4g}")
 
 
 def _table(summary: list[dict], out: TextIO) -> None:
     print(f"{'method':12s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
           f"{'timeout %':>12s} {'path m':>7s} {'ms p50':>7s}", file=out)
     for s in summary:
+        n = s["instances"]
         print(f"{s['method']:12s} {s['transport']:9s} {s['scenario']:5s} {s['episodes']:5d} "
-              f"{100 * s['success_rate']:6.2f}±{100 * s['success_std']:5.2f} "
-              f"{100 * s['collision_rate']:6.2f}±{100 * s['collision_std']:5.2f} "
-              f"{100 * s['timeout_rate']:5.2f}±{100 * s['timeout_std']:5.2f} "
+              f"{_pm(s['success_rate'], s['success_std'], n):>13s} "
+              f"{_pm(s['collision_rate'], s['collision_std'], n):>13s} "
+              f"{_pm(s['timeout_rate'], s['timeout_std'], n):>12s} "
               f"{s['path_length_m']:7.2f} {s['decision_ms_p50']:7.3f}", file=out)
 
 
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout  # looked up per call, not bound at import
-    ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__, formatter_class=HelpFormatter)
     ap.add_argument("--methods", default="proposed",
                     help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
                          "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, ego-planner, "
                          "goal-shield, cost-to-go (privileged: sees the true obstacle field; the DAgger teacher)")
-    ap.add_argument("--scenarios", default="a,b,c,d")
-    ap.add_argument("--instances", type=int, default=3)
+    ap.add_argument("--scenarios", default="a,b,c,d", help="comma list of scenarios (uav-fly --help lists them)")
+    ap.add_argument("--instances", type=int, default=3, help="static layouts per scenario (instances 0..N-1)")
     ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
     ap.add_argument("--transport", default="inprocess", help="inprocess, mavlink, or both comma-separated")
     ap.add_argument("--weights", default=None, help="weights for the learned method (default: its shipped file)")
     ap.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND,
@@ -380,7 +401,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                     help="summarise (and McNemar-compare) episodes.csv files of earlier runs instead of flying; "
                          "repeatable; --out then gets summary.json (naming the inputs) and summary.md, not a "
                          "copy of the episodes")
-    ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
@@ -451,16 +472,15 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                  "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms}
     for srow in summary:
         srow.update(condition)
-    _table(summary, out)
-    agree = agreement(rows) if len(transports) > 1 else []
+    report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone
+    _table(summary, report)
+    agree = agreement(rows) if len({r.transport for r in rows}) > 1 else []
     for a in agree:
-        print(f"agreement {a['method']} {a['scenario']}: {100 * a['agreement']:.1f}% of {a['episodes']} episodes",
-              file=out)
+        print(f"agreement {a['method']} {a['scenario']}: the same outcome in both transports in "
+              f"{100 * a['agreement']:.1f}% of {a['episodes']} episodes", file=report)
     tests = mcnemar_rows(rows)
     for t in tests:
-        print(f"mcnemar {t['first']} vs {t['second']} ({t['transport']}, {t['scope']}): "
-              f"{t['only_first']}/{t['only_second']} discordant of {t['matched']}, p = {t['p_value']:.4g}",
-              file=out)
+        print(mcnemar_line(t), file=report)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         if not args.from_csv:  # a merge's episodes are its input files: summarise, do not copy them
@@ -475,7 +495,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                                                                 "mcnemar": tests, "condition": condition,
                                                                 **sources}, indent=2))
     if args.figures:
-        _figures(args.figures, summary, methods, scenarios, args.weights, out)
+        _figures(args.figures, summary, methods, scenarios, args.weights, report)
     if args.json:
         # the bare summary rows (the documented --json shape); agreement / McNemar go to --out
         payload = json.dumps(summary if not agree else {"summary": summary, "agreement": agree}, indent=2)

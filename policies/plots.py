@@ -44,7 +44,7 @@ def _pyplot():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise CompanionError('uav-plot needs matplotlib: pip install -e ".[plot]"') from exc
+        raise CompanionError('needs matplotlib: pip install -e ".[plot]" (or tools/install.sh test)') from exc
     return plt
 
 
@@ -122,7 +122,7 @@ def plot_lidar(obs: dict[str, np.ndarray], out: Path, title: str = "") -> Path:
 def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "") -> Path:
     """Paper Fig. 11: top view, one line per method, collisions marked."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    fig, ax = plt.subplots(figsize=(8.6, 6.4))
     t0 = traces[0]
     for i, r in enumerate(t0.radii_m):
         if t0.dynamic[i]:
@@ -139,13 +139,22 @@ def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "") -> Pa
             ax.plot(end[0], end[1], marker="x", ms=11, mew=2.5, color=line.get_color())
     ax.plot(*t0.start_enu_m[:2], marker="o", color="k", ms=7, label="start")
     ax.plot(*t0.goal_enu_m[:2], marker="*", color="gold", mec="k", ms=14, label="goal")
+    # what the obstacle marks mean (proxies: the patches themselves carry no legend entry)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Patch(color="0.55", label="static obstacle"),
+                Patch(fill=False, ec="0.4", ls="--", label="moving obstacle, at the start"),
+                Line2D([], [], color="0.6", lw=0.8, ls=":", label="moving obstacle's path"),
+                Line2D([], [], color="0.3", marker="x", ms=9, mew=2, ls="none", label="collision")]
     ax.set_xlim(-5, 5)
     ax.set_ylim(-5, 5)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     if title:
         ax.set_title(title, fontsize=10)
     return _save(fig, out)
@@ -230,28 +239,38 @@ def plot_checkpoints(results: Sequence[Any], out: Path, title: str = "") -> Path
 
 
 def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> Path:
-    """Success rate per (method, scenario), error bars = std over instances."""
+    """Success rate per (method, scenario) of the in-process rows; error bars: the std over
+    instances (drawn where there are two or more); each group's episode count under its label."""
     plt = _pyplot()
     rows = [s for s in summary if s.get("transport", "inprocess") == "inprocess"] or list(summary)
     methods = list(dict.fromkeys(s["method"] for s in rows))
     scenarios = sorted({s["scenario"] for s in rows})
     width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(figsize=(3.2 + 1.6 * len(scenarios), 4))
+    fig, ax = plt.subplots(figsize=(3.2 + 1.6 * len(scenarios), 4.4))
     # one distinct colour per method: the default cycle repeats after 10
     cmap = plt.get_cmap("tab10" if len(methods) <= 10 else "tab20")
     for k, m in enumerate(methods):
         by = {s["scenario"]: s for s in rows if s["method"] == m}
         xs = np.arange(len(scenarios)) + (k - (len(methods) - 1) / 2) * width
         ys = [100 * by[s]["success_rate"] if s in by else np.nan for s in scenarios]
-        es = [100 * by[s].get("success_std", 0.0) if s in by else 0.0 for s in scenarios]
-        ax.bar(xs, ys, width, yerr=es, capsize=2, label=m, color=cmap(k % cmap.N))
-    ax.set_xticks(range(len(scenarios)), scenarios)
+        es = [100 * by[s].get("success_std", 0.0) if s in by and by[s].get("instances", 1) > 1 else 0.0
+              for s in scenarios]
+        ax.bar(xs, ys, width, label=m, color=cmap(k % cmap.N))
+        if any(es):
+            ax.errorbar(xs, ys, yerr=es, fmt="none", ecolor="black", elinewidth=1.0, capsize=3)
+    counts = []
+    for sc in scenarios:
+        ns = {s["episodes"] for s in rows if s["scenario"] == sc and "episodes" in s}
+        counts.append(f"{sc}\n({'/'.join(str(n) for n in sorted(ns))} episodes)" if ns else sc)
+    ax.set_xticks(range(len(scenarios)), counts, fontsize=9)
+    ax.set_xlabel("scenario (test episodes per method)")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, not over them
-    if title:
-        ax.set_title(title, fontsize=10)
+    inst = sorted({s.get("instances", 1) for s in rows})
+    spread = "error bars: std over instances" if max(inst) > 1 else "one instance: no spread to show"
+    ax.set_title(title or f"success rate per scenario ({spread})", fontsize=10)
     return _save(fig, out)
 
 

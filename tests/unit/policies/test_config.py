@@ -84,5 +84,5 @@ def test_curriculum_beta_held_through_stage_one() -> None:
     assert stage_at(c, 99_999, total).beta == pytest.approx(0.1)
     assert stage_at(c, 275_000, total).beta == pytest.approx(0.1 + 0.9 * 0.5)
     assert stage_at(c, 450_000, total).beta == pytest.approx(1.0)
-    with pytest.raises(ConfigError, match="train.curriculum: .*beta_ramp_begin must come before"):
+    with pytest.raises(ConfigError, match=r"train\.curriculum: .*beta_ramp_begin must come before"):
         load_config(overrides=["curriculum.beta_ramp_begin=0.5", "curriculum.beta_ramp_fraction=0.4"])
