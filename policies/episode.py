@@ -12,6 +12,7 @@ import logging
 import sys
 from typing import TextIO
 
+from companion.core.cli_help import HelpFormatter
 from companion.core.errors import CompanionError
 from companion.errors import PolicyLoadError
 from policies.backends import DEFAULT_BACKEND
@@ -64,8 +65,7 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="uav-episode", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="uav-episode", description=__doc__, formatter_class=HelpFormatter)
     ap.add_argument("--scenario", default="a", help=f"one of: {', '.join(scenario_names())}")
     ap.add_argument("--policy", default="goal-shield", help="goal-shield | apf | rrt-dwa | proposed")
     ap.add_argument("--weights", default=None, help="weights file for --policy proposed")
@@ -73,18 +73,20 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--instances", type=int, default=1, help="instances 0..N-1 when --instance is not given")
     ap.add_argument("--episode-seed", type=int, default=None, help="one episode seed")
     ap.add_argument("--episodes", type=int, default=1, help="episodes per instance (seeds 0..N-1)")
-    ap.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    ap.add_argument("--split", default="test", choices=["train", "validation", "test"],
+                    help="which seeds' episodes")
     ap.add_argument("--no-shield", action="store_true", help="disable the shield (ablation)")
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     ap.add_argument("--json", metavar="PATH", help="write per-episode results and the summary as JSON ('-' = stdout)")
-    ap.add_argument("--log-level", default="WARNING")
+    ap.add_argument("--log-level", default="WARNING", type=str.upper,
+                    choices=["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"], help="logging level")
     return ap
 
 
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout  # looked up per call, not bound at import
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s %(message)s")
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s %(message)s")
     try:
         policy = make_policy(args.policy, args.weights)
         frame_stack = getattr(policy, "frames", 2) == 2
@@ -99,6 +101,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         seeds = [(args.instance, e) for e in range(args.episodes)]
     else:
         seeds = episode_seeds(args.instances, args.episodes)
+    report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone
     results = []
     try:
         for inst, seed in seeds:
@@ -106,17 +109,17 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             results.append(r)
             if len(seeds) == 1:
                 print(f"outcome={r.outcome} scenario={r.scenario} instance={inst} seed={seed} "
-                      f"path_m={r.path_length_m:.2f} steps={r.steps} time_s={r.steps / 30:.1f} "
-                      f"shield_activations={r.shield_activations}", file=out)
+                      f"path_m={r.path_length_m:.2f} steps={r.steps} sim_time_s={r.steps / 30:.1f} "
+                      f"shield_activations={r.shield_activations}", file=report)
     finally:
         env.close()
     summary = summarize(results)
     if len(seeds) > 1:
         print(f"{'method':12s} {'scenario':9s} {'n':>5s} {'success':>8s} {'collision':>9s} "
-              f"{'timeout':>8s} {'path_m':>7s}", file=out)
+              f"{'timeout':>8s} {'path_m':>7s}", file=report)
         print(f"{policy.name:12s} {args.scenario:9s} {summary['episodes']:5d} "
               f"{100 * summary['success_rate']:7.1f}% {100 * summary['collision_rate']:8.1f}% "
-              f"{100 * summary['timeout_rate']:7.1f}% {summary['path_length_m']:7.2f}", file=out)
+              f"{100 * summary['timeout_rate']:7.1f}% {summary['path_length_m']:7.2f}", file=report)
     if args.json:
         payload = json.dumps({"summary": summary, "episodes": [r.as_dict() for r in results]}, indent=2)
         if args.json == "-":

@@ -85,3 +85,16 @@ def test_help_shows_real_defaults() -> None:
     flat = " ".join(text.split())
     assert "(default: a,b,c,d)" in flat and "(default: 100)" in flat and "(default: 3)" in flat
     assert "(default: None)" not in flat
+
+
+def test_uav_episode_json_to_stdout_is_one_document(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.episode import main as episode_main
+
+    out = io.StringIO()
+    assert episode_main(["--scenario", "empty", "--episode-seed", "0", "--json", "-"], out=out) == 0
+    doc = json.loads(out.getvalue())
+    assert doc["episodes"][0]["outcome"] == "goal"
+    assert "outcome=goal" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        episode_main(["--log-level", "LOUD"])
+    assert exc.value.code == 2 and "--log-level" in capsys.readouterr().err
