@@ -4,10 +4,13 @@ Pure logic (addresses, sequence numbers, stamps and a clock in, a verdict out), 
 :class:`companion.lidar_source.UdpLidarSource`; ``docs/protocol.md`` ("LiDAR link security")
 states the rules.
 
-* :class:`SourcePin` — one sensor at a time: a configured address (``HOST`` or
-  ``HOST:PORT``), or the first address a valid frame came from. Datagrams from any other
-  address are dropped before they are parsed. The pin moves only after the pinned address
-  has sent no valid frame for ``silent_s`` (a sensor driver restarted on another port).
+* :class:`SourcePin` — one sensor at a time: a configured address (``HOST:PORT``), or the
+  first address (of ``HOST``, if configured) that sends ``confirm_frames`` valid frames
+  while no other address sends any. Datagrams from any other address are dropped before
+  they are parsed. The pin moves only after the pinned address has sent no valid frame for
+  ``silent_s`` (a sensor driver restarted on another port), by the same rule. Two senders
+  of valid frames with no live pin are both held back (counted, logged as an error): the
+  companion then has no LiDAR, so it holds, rather than fly whichever was heard first.
 * :class:`StreamFollower` — a frame is *in line* when its sequence is 1 to ``max_jump``
   ahead of the last accepted one and its capture stamp is later than the last one by at
   most ``max_frame_interval_s`` per sequence step. Anything else (a duplicate, an older
@@ -33,6 +36,8 @@ Address = tuple[str, int]
 #: the gap reported with the first frame of a new stream (a re-pin or a re-sync): the loss is
 #: unknown, larger than any real gap, so the frame stack starts again
 RESTART_GAP = 1 << 32
+#: senders remembered while no pin is live
+MAX_CANDIDATES = 16
 
 
 def parse_udp_url(url: str) -> tuple[str, int]:
@@ -57,37 +62,67 @@ def parse_source(text: str, field: str = "lidar.source") -> tuple[str, int | Non
 
 
 class SourcePin:
-    """Which sender's datagrams are parsed; see the module doc."""
+    """Which sender's datagrams are parsed and whose frames are delivered; see the module doc."""
 
-    def __init__(self, source: tuple[str, int | None] | None = None, silent_s: float = 0.5) -> None:
+    def __init__(self, source: tuple[str, int | None] | None = None, silent_s: float = 0.5,
+                 confirm_frames: int = 3) -> None:
         self.host, self.port = source if source is not None else (None, None)
         self.silent_s = float(silent_s)
+        self.confirm_frames = int(confirm_frames)
         self.pinned: Address | None = (self.host, self.port) if self.port is not None else None
         self._heard = -float("inf")
+        #: senders of valid frames while no pin is live: address -> (last heard, frames)
+        self._candidates: dict[Address, tuple[float, int]] = {}
         self.repins = 0
+        #: frames held back because more than one sender was heard with no live pin
+        self.contended = 0
+        self._contention_logged = -float("inf")
 
     def allowed(self, addr: Address) -> bool:
         """Whether the configured source (if any) covers ``addr``."""
         return self.host is None or (addr[0] == self.host and self.port in (None, addr[1]))
 
     def admit(self, addr: Address, now_s: float) -> bool:
-        """Parse this datagram? The pinned sender's, or anyone allowed once the pin is silent."""
+        """Parse this datagram? The pinned sender's, or any allowed one while no pin is live."""
         if not self.allowed(addr):
             return False
         return self.pinned is None or addr == self.pinned or now_s - self._heard >= self.silent_s
 
-    def heard(self, addr: Address, now_s: float) -> bool:
-        """A valid frame came from ``addr``: pin it if it is not pinned. True if the pin moved
-        (the frame starts a new stream)."""
-        moved = addr != self.pinned or self._heard == -float("inf")
-        if addr != self.pinned:
-            if self.pinned is not None:
-                self.repins += 1
-            log.info("event=lidar_source address=%s:%d previous=%s", addr[0], addr[1],
-                     f"{self.pinned[0]}:{self.pinned[1]}" if self.pinned else "none")
-            self.pinned = addr
-        self._heard = now_s
-        return moved
+    def heard(self, addr: Address, now_s: float) -> str:
+        """A valid frame came from ``addr``: ``"deliver"`` it, ``"restart"`` (deliver it as the
+        first frame of a newly pinned sender) or ``"hold"`` it back (no pin decided yet)."""
+        if addr == self.pinned and (self.port is not None or self._heard > -float("inf")):
+            self._candidates.clear()
+            first = self._heard == -float("inf")
+            self._heard = now_s
+            return "restart" if first else "deliver"
+        # a candidate keeps its count however slowly it sends (uav-sim in lockstep sends one frame
+        # per 0.5 s until answered); it is a competitor while heard within silent_s
+        cands = self._candidates
+        cands[addr] = (now_s, cands.get(addr, (0.0, 0))[1] + 1)
+        if len(cands) > MAX_CANDIDATES:  # bounded: forget the longest silent
+            del cands[min(cands, key=lambda a: cands[a][0])]
+        live = {a: c for a, c in cands.items() if now_s - c[0] < self.silent_s}
+        if len(live) > 1:  # two senders and none pinned: believe neither (pin one, or use a key)
+            for a in live:  # and each needs confirm_frames of its own after the other stops
+                cands[a] = (cands[a][0], 0)
+            self.contended += 1
+            if now_s - self._contention_logged >= 5.0:
+                self._contention_logged = now_s
+                log.error("event=lidar_sources_contended senders=%s held_frames=%d note=%s",
+                          ",".join(f"{a[0]}:{a[1]}" for a in live), self.contended,
+                          "more than one sender of valid LiDAR frames and none pinned; set --lidar-source or "
+                          "--lidar-key")
+            return "hold"
+        if cands[addr][1] < self.confirm_frames:
+            return "hold"
+        if self.pinned is not None:
+            self.repins += 1
+        log.info("event=lidar_source address=%s:%d previous=%s", addr[0], addr[1],
+                 f"{self.pinned[0]}:{self.pinned[1]}" if self.pinned else "none")
+        self.pinned, self._heard = addr, now_s
+        self._candidates.clear()
+        return "restart"
 
 
 @dataclass

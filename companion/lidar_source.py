@@ -45,6 +45,8 @@ class LidarStats:
     lidar_resyncs: int = 0
     #: the sensor moved to another address after its old one fell silent
     lidar_repins: int = 0
+    #: valid frames held back because two senders were heard and none was pinned
+    lidar_contended: int = 0
 
 
 @dataclass(frozen=True)
@@ -84,12 +86,12 @@ class UdpLidarSource:
 
     def __init__(self, url: str, geometry: LidarGeometry = LIDAR, *, source: tuple[str, int | None] | None = None,
                  key: bytes | None = None, repin_silent_s: float = 0.5, replay_window_s: float = wire.REPLAY_WINDOW_S,
-                 max_sequence_jump: int = 30, max_frame_interval_s: float = 0.5) -> None:
+                 max_sequence_jump: int = 30, max_frame_interval_s: float = 0.5, confirm_frames: int = 3) -> None:
         host, port = parse_udp_url(url)
         self.geometry = geometry
         self.key = key
         self.replay = wire.ReplayWindow(replay_window_s) if key is not None else None
-        self.pin = SourcePin(source, repin_silent_s)
+        self.pin = SourcePin(source, repin_silent_s, confirm_frames)
         self.follower = StreamFollower(max_sequence_jump, max_frame_interval_s)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -147,9 +149,12 @@ class UdpLidarSource:
             setattr(self.stats, stat, getattr(self.stats, stat) + 1)
             self._warn(exc.reason, error=str(exc), address=f"{addr[0]}:{addr[1]}")
             return None
-        if self.pin.heard(addr, received):
+        verdict = self.pin.heard(addr, received)
+        self.stats.lidar_repins, self.stats.lidar_contended = self.pin.repins, self.pin.contended
+        if verdict == "hold":
+            return None
+        if verdict == "restart":
             self.follower.reset()
-            self.stats.lidar_repins = self.pin.repins
         gap = self.follower.offer(frame.sequence, frame.stamp_us, received)
         self.stats.lidar_resyncs = self.follower.resyncs
         if gap is None:

@@ -37,7 +37,8 @@ class Sender:
 
 @pytest.fixture()
 def source() -> Iterator[UdpLidarSource]:
-    src = UdpLidarSource("udp:127.0.0.1:0")
+    """A source that pins the first sender of a valid frame at once (the default waits for 3)."""
+    src = UdpLidarSource("udp:127.0.0.1:0", confirm_frames=1)
     yield src
     src.close()
 
@@ -129,14 +130,17 @@ def test_the_pin_moves_only_after_the_sensor_fell_silent() -> None:
     src = UdpLidarSource("udp:127.0.0.1:0", repin_silent_s=0.2)
     old, new = Sender(src.sock.getsockname()), Sender(src.sock.getsockname())
     try:
-        old.send(_frame(50))
-        assert src.poll(1.0).frame.sequence == 50
+        for seq in (48, 49, 50):  # three valid frames and no one else: pinned
+            old.send(_frame(seq))
+        rf = src.poll(1.0)
+        assert rf.frame.sequence == 50 and rf.gap == 1 and src.pin.pinned == ("127.0.0.1", old.port)
         new.send(_frame(0))  # a second sender while the first is live: dropped
         assert src.poll(0.1) is None and src.stats.lidar_foreign == 1
         time.sleep(0.25)  # the sensor's driver restarted on another port, sequence back to 0
-        new.send(_frame(0))
+        for seq in (0, 1, 2):
+            new.send(_frame(seq))
         rf = src.poll(1.0)
-        assert rf.frame.sequence == 0 and rf.gap == RESTART_GAP and src.stats.lidar_repins == 1
+        assert rf.frame.sequence == 2 and rf.gap == RESTART_GAP and src.stats.lidar_repins == 1
         old.send(_frame(51))  # the old address is now the stranger
         assert src.poll(0.1) is None and src.stats.lidar_foreign == 2
     finally:
@@ -157,6 +161,43 @@ def test_a_configured_source_is_the_only_one_believed() -> None:
         assert src.poll(0.2) is None and src.stats.lidar_foreign == 2
     finally:
         other.close()
+        sensor.close()
+        src.close()
+
+
+def test_two_senders_and_no_pin_means_no_frames_rather_than_the_first_heard() -> None:
+    """A spoofer already sending when the sensor starts: neither is believed (the companion
+    then holds for want of LiDAR) until one of them has been silent for repin_silent_s."""
+    src = UdpLidarSource("udp:127.0.0.1:0", repin_silent_s=0.2)
+    spoofer, sensor = Sender(src.sock.getsockname()), Sender(src.sock.getsockname())
+    try:
+        for seq in range(10):
+            spoofer.send(_frame(seq + 1000, value=5.0))
+            sensor.send(_frame(seq))
+        assert _drain(src, 0.1) == [] and src.pin.pinned is None
+        assert src.stats.lidar_contended >= 18 and src.stats.frames == 0
+        time.sleep(0.25)  # the spoofer gives up
+        for seq in range(10, 14):
+            sensor.send(_frame(seq))
+        assert [g.frame.sequence for g in _drain(src, 0.2)] == [12, 13]
+        assert src.pin.pinned == ("127.0.0.1", sensor.port)
+    finally:
+        spoofer.close()
+        sensor.close()
+        src.close()
+
+
+def test_a_slow_sender_is_still_pinned() -> None:
+    """uav-sim in lockstep sends one frame per lockstep timeout until one is answered: frames
+    further apart than repin_silent_s still count toward the pin."""
+    src = UdpLidarSource("udp:127.0.0.1:0", repin_silent_s=0.1)
+    sensor = Sender(src.sock.getsockname())
+    try:
+        for seq in range(3):
+            time.sleep(0.15)
+            sensor.send(_frame(seq))
+        assert [g.frame.sequence for g in _drain(src, 0.3)] == [2]
+    finally:
         sensor.close()
         src.close()
 
@@ -213,7 +254,7 @@ def test_a_burst_of_a_fake_stream_beside_the_live_one_is_never_adopted(source: U
 # -- authentication ---------------------------------------------------------------------------
 @pytest.fixture()
 def keyed() -> Iterator[tuple[UdpLidarSource, Sender]]:
-    src = UdpLidarSource("udp:127.0.0.1:0", key=KEY)
+    src = UdpLidarSource("udp:127.0.0.1:0", key=KEY, confirm_frames=1)
     s = Sender(src.sock.getsockname())
     yield src, s
     s.close()
