@@ -23,6 +23,7 @@ from typing import TextIO
 
 import numpy as np
 
+from companion.core import cli_args
 from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 
@@ -329,9 +330,6 @@ def _train(args: argparse.Namespace, out: TextIO) -> int:
     from companion.core.errors import ConfigError
     from policies.bench_train import bench_train, train_table
 
-    if args.updates < 1:
-        print("uav-bench train: --updates must be >= 1", file=sys.stderr)
-        return 2
     if args.config is not None and not args.config.is_file():
         print(f"uav-bench train: --config: no such file: {args.config}", file=sys.stderr)
         return 2
@@ -346,13 +344,12 @@ def _train(args: argparse.Namespace, out: TextIO) -> int:
 
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout  # looked up per call, not bound at import
-    ap = argparse.ArgumentParser(prog="uav-bench", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = cli_args.ArgumentParser(prog="uav-bench", description=__doc__)
     sub = ap.add_subparsers(dest="what", required=True)
     e = sub.add_parser("env", help="env steps per second, random policy, one core")
-    e.add_argument("--scenario", default="c")
-    e.add_argument("--steps", type=int, default=5000)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--scenario", default="c", help="scenario to step")
+    e.add_argument("--steps", type=cli_args.positive_int, default=5000, help="timed steps")
+    e.add_argument("--seed", type=cli_args.non_negative_int, default=0, help="episode seed")
     e.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
     e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
     lat = sub.add_parser("latency", help="per-decision companion pipeline latency, one thread")
@@ -363,17 +360,17 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                           "activations), sparse-int16 (the same with int16 dense layers; the companion's "
                           "default), sparse-int8 (int8 dense layers, a wider error budget), or auto "
                           "(the first that agrees)")
-    lat.add_argument("--decisions", type=int, default=2000)
-    lat.add_argument("--seed", type=int, default=0)
+    lat.add_argument("--decisions", type=cli_args.positive_int, default=2000, help="timed decisions")
+    lat.add_argument("--seed", type=cli_args.non_negative_int, default=0, help="episode seed of the recording")
     lat.add_argument("--no-pin", action="store_true")
     lat.add_argument("--json", metavar="PATH")
     sc = sub.add_parser("scaling", help="uav-eval throughput with 1 worker against N, alternated rounds")
     sc.add_argument("--methods", default="proposed")
     sc.add_argument("--scenarios", default="a")
-    sc.add_argument("--instances", type=int, default=1)
-    sc.add_argument("--episodes", type=int, default=150, help="episodes per instance")
-    sc.add_argument("--workers", type=int, default=2)
-    sc.add_argument("--rounds", type=int, default=4, help="1-worker / N-worker pairs, order alternated")
+    sc.add_argument("--instances", type=cli_args.positive_int, default=1, help="instances per scenario")
+    sc.add_argument("--episodes", type=cli_args.positive_int, default=150, help="episodes per instance")
+    sc.add_argument("--workers", type=cli_args.positive_int, default=2, help="workers of the N-worker runs (>= 2)")
+    sc.add_argument("--rounds", type=cli_args.positive_int, default=4, help="1-worker / N-worker pairs, order alternated")
     sc.add_argument("--weights", default=None)
     sc.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
     sc.add_argument("--json", metavar="PATH")
@@ -381,18 +378,34 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     st.add_argument("--method", default="proposed")
     st.add_argument("--weights", default=None)
     st.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
-    st.add_argument("--rounds", type=int, default=5)
+    st.add_argument("--rounds", type=cli_args.positive_int, default=5, help="fresh processes timed")
     st.add_argument("--json", metavar="PATH")
     tr = sub.add_parser("train", help="uav-train's env steps/s and update FLOP/s beside stock sb3-contrib")
     tr.add_argument("--config", type=Path, help="uav-train TOML (default: uav-train's defaults)")
     tr.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a uav-train config field, as uav-train --set")
-    tr.add_argument("--updates", type=int, default=4,
+    tr.add_argument("--updates", type=cli_args.positive_int, default=4,
                     help="PPO updates per run (default 4: one validation at the default "
                          "evaluation.every_updates)")
     tr.add_argument("--no-stock", action="store_true", help="skip the stock RecurrentPPO run")
     tr.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
+    from companion.core.errors import CompanionError
+
+    try:  # inputs and outputs checked before any timing starts
+        if getattr(args, "json", None) not in (None, "-"):
+            cli_args.output_file(args.json, "--json")
+        if args.what == "env":
+            from simulator.scenarios import scenario_names
+
+            if args.scenario not in scenario_names():
+                raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; known: "
+                                     f"{', '.join(scenario_names())}")
+        if args.what in ("latency", "startup", "scaling") and args.weights not in (None, "untrained"):
+            cli_args.input_file(args.weights, "--weights")
+    except CompanionError as exc:
+        print(f"uav-bench: {exc}", file=sys.stderr)
+        return 2
     if args.what == "train":
         return _train(args, out)
     if args.what == "startup":

@@ -190,7 +190,7 @@ def load_config(path: Path | None = None, overrides: list[str] | None = None,
     if path is not None:
         try:
             data.update(tomllib.loads(Path(path).read_text()))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise ConfigError(f"train: cannot read config {path}: {exc}") from exc
     data = apply_overrides(data, overrides or [])
     try:

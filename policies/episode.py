@@ -12,7 +12,7 @@ import logging
 import sys
 from typing import TextIO
 
-from companion.core.cli_help import HelpFormatter
+from companion.core import cli_args
 from companion.core.errors import CompanionError
 from companion.errors import PolicyLoadError
 from policies.backends import DEFAULT_BACKEND
@@ -65,21 +65,20 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="uav-episode", description=__doc__, formatter_class=HelpFormatter)
+    ap = cli_args.ArgumentParser(prog="uav-episode", description=__doc__)
     ap.add_argument("--scenario", default="a", help=f"one of: {', '.join(scenario_names())}")
     ap.add_argument("--policy", default="goal-shield", help="goal-shield | apf | rrt-dwa | proposed")
     ap.add_argument("--weights", default=None, help="weights file for --policy proposed")
-    ap.add_argument("--instance", type=int, default=None, help="one instance (default: 0..instances-1)")
-    ap.add_argument("--instances", type=int, default=1, help="instances 0..N-1 when --instance is not given")
-    ap.add_argument("--episode-seed", type=int, default=None, help="one episode seed")
-    ap.add_argument("--episodes", type=int, default=1, help="episodes per instance (seeds 0..N-1)")
+    ap.add_argument("--instance", type=cli_args.non_negative_int, default=None, help="one instance (default: 0..instances-1)")
+    ap.add_argument("--instances", type=cli_args.positive_int, default=1, help="instances 0..N-1 when --instance is not given")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=None, help="one episode seed")
+    ap.add_argument("--episodes", type=cli_args.positive_int, default=1, help="episodes per instance (seeds 0..N-1)")
     ap.add_argument("--split", default="test", choices=["train", "validation", "test"],
                     help="which seeds' episodes")
     ap.add_argument("--no-shield", action="store_true", help="disable the shield (ablation)")
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     ap.add_argument("--json", metavar="PATH", help="write per-episode results and the summary as JSON ('-' = stdout)")
-    ap.add_argument("--log-level", default="WARNING", type=str.upper,
-                    choices=["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"], help="logging level")
+    ap.add_argument("--log-level", default="WARNING", type=cli_args.log_level, help="logging level")
     return ap
 
 
@@ -88,6 +87,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s %(message)s")
     try:
+        if args.json not in (None, "-"):
+            cli_args.output_file(args.json, "--json")
         policy = make_policy(args.policy, args.weights)
         frame_stack = getattr(policy, "frames", 2) == 2
         env = UAVNavEnv(scenario=args.scenario, split=args.split, shield=not args.no_shield,

@@ -26,7 +26,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from companion.core.cli_help import HelpFormatter
+from companion.core import cli_args
 from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 log = logging.getLogger(__name__)
@@ -226,16 +226,48 @@ def _call(fn, *args):
     return fn(*args)
 
 
+def check_scenarios(scenarios: list[str]) -> None:
+    """Every name a known scenario, or a CompanionError naming ``--scenarios``."""
+    from companion.core.errors import CompanionError
+    from simulator.scenarios import scenario_names
+
+    known = scenario_names()
+    bad = [s for s in scenarios if s not in known]
+    if bad or not scenarios:
+        raise CompanionError(f"--scenarios: unknown scenario {', '.join(map(repr, bad)) or '(none given)'}; "
+                             f"known: {', '.join(known)}")
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """--out, --json and --figures writable, --from-csv readable, before anything is flown."""
+    if args.out is not None:
+        cli_args.output_dir(args.out, "--out")
+    if args.json not in (None, "-"):
+        cli_args.output_file(args.json, "--json")
+    if args.figures is not None:
+        cli_args.output_dir(args.figures, "--figures")
+    for path in args.from_csv or []:
+        cli_args.input_file(path, "--from-csv")
+
+
 def read_rows(paths: list[Path]) -> list[Row]:
-    """Rows of earlier runs' episodes.csv files (the columns ``Row`` writes)."""
+    """Rows of earlier runs' episodes.csv files (the columns ``Row`` writes); a file with no
+    episodes or without those columns is a ValueError naming it."""
     rows: list[Row] = []
     for path in paths:
+        before = len(rows)
         with open(path, newline="") as f:
-            for d in csv.DictReader(f):
+            reader = csv.DictReader(f)
+            missing = {"method", "transport", "scenario", "instance", "seed", "outcome"} - set(reader.fieldnames or [])
+            if missing:
+                raise ValueError(f"{path} is not a uav-eval episodes.csv (missing columns {', '.join(sorted(missing))})")
+            for d in reader:
                 rows.append(Row(d["method"], d["transport"], d["scenario"], int(d["instance"]), int(d["seed"]),
                                 d["outcome"], float(d["path_length_m"]), int(d["steps"]),
                                 int(d["shield_activations"]), float(d["decision_ms"]),
                                 float(d.get("shield_correction_m_s") or "nan")))
+        if len(rows) == before:
+            raise ValueError(f"{path} holds no episodes")
     return rows
 
 
@@ -363,15 +395,15 @@ def _table(summary: list[dict], out: TextIO) -> None:
 
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout  # looked up per call, not bound at import
-    ap = argparse.ArgumentParser(prog="uav-eval", description=__doc__, formatter_class=HelpFormatter)
+    ap = cli_args.ArgumentParser(prog="uav-eval", description=__doc__)
     ap.add_argument("--methods", default="proposed",
                     help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
                          "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, ego-planner, "
                          "goal-shield, cost-to-go (privileged: sees the true obstacle field; the DAgger teacher)")
     ap.add_argument("--scenarios", default="a,b,c,d", help="comma list of scenarios (uav-fly --help lists them)")
-    ap.add_argument("--instances", type=int, default=3, help="static layouts per scenario (instances 0..N-1)")
-    ap.add_argument("--episodes", type=int, default=100, help="episodes per instance (seeds 0..N-1)")
-    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="worker processes")
+    ap.add_argument("--instances", type=cli_args.positive_int, default=3, help="static layouts per scenario (instances 0..N-1)")
+    ap.add_argument("--episodes", type=cli_args.positive_int, default=100, help="episodes per instance (seeds 0..N-1)")
+    ap.add_argument("--workers", type=cli_args.positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")
     ap.add_argument("--transport", default="inprocess", help="inprocess, mavlink, or both comma-separated")
     ap.add_argument("--weights", default=None, help="weights for the learned method (default: its shipped file)")
     ap.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND,
@@ -381,15 +413,15 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
     ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md")
     g = ap.add_argument_group("robustness (the LiDAR faults also over MAVLink: uav-sim applies them)")
-    g.add_argument("--lidar-noise", type=float, default=0.0, metavar="SIGMA_M",
+    g.add_argument("--lidar-noise", type=cli_args.non_negative_float, default=0.0, metavar="SIGMA_M",
                    help="Gaussian range noise on every return, sigma in metres")
-    g.add_argument("--lidar-dropout", type=float, default=0.0, metavar="FRACTION",
+    g.add_argument("--lidar-dropout", type=cli_args.fraction, default=0.0, metavar="FRACTION",
                    help="fraction of rays whose return is lost (reads as no return)")
-    g.add_argument("--lidar-invalid", type=float, default=0.0, metavar="FRACTION",
+    g.add_argument("--lidar-invalid", type=cli_args.fraction, default=0.0, metavar="FRACTION",
                    help="fraction of rays the sensor flags invalid (NaN); conditioned as the companion does "
                         "(held from the last scan; a scan over 20%% invalid is hovered through, not flown by "
                         "the policy)")
-    g.add_argument("--control-delay-ms", type=float, default=0.0, metavar="MS",
+    g.add_argument("--control-delay-ms", type=cli_args.non_negative_float, default=0.0, metavar="MS",
                    help="setpoint transport delay (physics-tick resolution, 4.2 ms; in-process only)")
     ap.add_argument("--ray", metavar="ADDRESS", default=None,
                     help="fan out over a Ray cluster: its address, 'auto' (the running cluster) or "
@@ -410,14 +442,16 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         if t not in ("inprocess", "mavlink"):
             print(f"uav-eval: --transport: unknown transport {t!r}", file=sys.stderr)
             return 2
-    if not args.from_csv:  # every method loads here first: a bad name or file fails before any worker starts
-        from companion.core.errors import CompanionError
+    from companion.core.errors import CompanionError
 
-        try:
-            load_methods(methods, args.weights, args.backend)
-        except CompanionError as exc:
-            print(f"uav-eval: {exc}", file=sys.stderr)
-            return 2
+    try:  # every input and output is checked here, before any worker starts
+        check_outputs(args)
+        if not args.from_csv:
+            check_scenarios(scenarios)
+            load_methods(methods, args.weights, args.backend)  # a bad name or weights file fails here
+    except CompanionError as exc:
+        print(f"uav-eval: {exc}", file=sys.stderr)
+        return 2
     if "mavlink" in transports and not args.from_csv:
         from policies.netspec import VARIANTS
 
@@ -449,7 +483,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     else:
         try:
             rows = read_rows(args.from_csv)
-        except (OSError, KeyError, ValueError) as exc:
+        except (OSError, KeyError, ValueError, UnicodeDecodeError, csv.Error) as exc:
             print(f"uav-eval: --from-csv: {exc}", file=sys.stderr)
             return 2
         methods = sorted({r.method for r in rows})

@@ -59,7 +59,6 @@ config is the PPO fine-tuning config: continue with ``uav-train --resume <out>/r
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import math
@@ -79,6 +78,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core import action as action_mod
+from companion.core import cli_args
 from companion.core.errors import ConfigError
 from companion.core.shield import Shield
 from companion.core.spec import ACTION
@@ -172,7 +172,7 @@ def load_pretrain_config(path: Path | None, overrides: list[str]) -> PretrainCon
     if path is not None:
         try:
             data = tomllib.loads(Path(path).read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise ConfigError(f"pretrain: cannot read config {path}: {exc}") from exc
     data = apply_overrides(data, overrides)
     try:
@@ -589,18 +589,18 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="uav-pretrain", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p = cli_args.ArgumentParser(prog="uav-pretrain", description=__doc__.split("\n\n")[0], epilog=__doc__)
     p.add_argument("--config", type=Path, help="TOML file with PretrainConfig fields")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one PretrainConfig field")
     p.add_argument("--train-config", type=Path,
                    help=f"uav-train config the resume directory carries (default {FINETUNE_CONFIG.name})")
-    p.add_argument("--out", type=Path, default=Path("runs/pretrain"))
-    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--out", type=Path, default=Path("runs/pretrain"), help="run directory")
+    p.add_argument("--log-level", default="INFO", type=cli_args.log_level, help="logging level")
     args = p.parse_args(argv)
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
+        cli_args.output_dir(args.out, "--out")
         cfg = load_pretrain_config(args.config, args.overrides)
         train_cfg = finetune_config(cfg, args.train_config)
         rounds = pretrain(cfg, args.out, train_cfg)

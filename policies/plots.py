@@ -22,7 +22,6 @@ Needs matplotlib (``pip install -e ".[plot]"``).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.core import cli_args
 from companion.core.errors import CompanionError
 
 
@@ -165,10 +165,10 @@ def read_progress(path: Path) -> dict[str, np.ndarray]:
     try:
         with open(path, newline="") as f:
             rows = list(csv.DictReader(f))
-    except OSError as exc:
-        raise CompanionError(f"uav-plot: cannot read {path}: {exc}") from exc
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CompanionError(f"cannot read {path}: {exc}") from exc
     if not rows:
-        raise CompanionError(f"uav-plot: {path} holds no rows")
+        raise CompanionError(f"{path} holds no rows")
 
     def num(v: str | None) -> float:
         try:
@@ -197,7 +197,7 @@ def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None 
         cols = read_progress(Path(path))
         x = cols.get("time/total_timesteps")
         if x is None:
-            raise CompanionError(f"uav-plot: {path} has no time/total_timesteps column")
+            raise CompanionError(f"{path} has no time/total_timesteps column")
         tag = labels[n] if labels else Path(path).parent.parent.name
         for ax, (title, keys) in zip(axes.flat, TRAINING_PANELS, strict=True):
             for key in keys:
@@ -314,7 +314,7 @@ def _axis_of(cond: tuple[float, ...]) -> str | None:
     """The one perturbed axis of a condition (None for the clean run); two at once is refused."""
     hot = _perturbed(cond)
     if len(hot) > 1:
-        raise CompanionError(f"uav-plot robustness: a run perturbs {' and '.join(hot)} at once; "
+        raise CompanionError(f"robustness: a run perturbs {' and '.join(hot)} at once; "
                              "give one perturbation per run (or a single --axis)")
     return hot[0] if hot else None
 
@@ -326,9 +326,9 @@ def plot_robustness(points: Sequence[RobustnessPoint], out: Path, axis: str = "a
     at 0 in every panel."""
     plt = _pyplot()
     if axis != "all" and axis not in ROBUSTNESS_AXES:
-        raise CompanionError(f"uav-plot robustness: --axis must be 'all' or one of {', '.join(ROBUSTNESS_AXES)}")
+        raise CompanionError(f"robustness: --axis must be 'all' or one of {', '.join(ROBUSTNESS_AXES)}")
     if not points:
-        raise CompanionError("uav-plot robustness: the summaries hold no rows")
+        raise CompanionError("robustness: the summaries hold no rows")
     k = list(ROBUSTNESS_AXES)
     if axis == "all":
         axes = [a for a in k if any(_axis_of(p.condition) == a for p in points)] or k[:1]
@@ -381,9 +381,12 @@ def _read_summary(path: Path) -> list[dict[str, Any]]:
     """The summary rows of a ``uav-eval --out`` ``summary.json`` (or a bare list of rows)."""
     try:
         data = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CompanionError(f"uav-plot: cannot read {path}: {exc}") from exc
-    return data["summary"] if isinstance(data, dict) else data
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CompanionError(f"cannot read {path}: {exc}") from exc
+    rows = data.get("summary") if isinstance(data, dict) else data
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise CompanionError(f"{path} is not a uav-eval summary.json (no list of summary rows)")
+    return rows
 
 
 def _save(fig: Any, out: Path) -> Path:
@@ -395,8 +398,7 @@ def _save(fig: Any, out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="uav-plot", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = cli_args.ArgumentParser(prog="uav-plot", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
     for name in ("lidar", "trajectories"):
         sp = sub.add_parser(name)
@@ -435,6 +437,7 @@ def main(argv: list[str] | None = None) -> int:
     bp.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
     try:
+        cli_args.output_file(args.out, "--out")
         if args.cmd == "lidar":
             tr = fly_traced(args.method, args.scenario, args.instance, args.seed, split=args.split,
                             weights=args.weights, keep_observations=True)
@@ -451,7 +454,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{tr.method}: {tr.outcome}, {len(tr.positions_enu_m) - 1} steps")
         elif args.cmd == "training":
             if args.label and len(args.label) != len(args.logs):
-                raise CompanionError("uav-plot training: give one --label per --logs")
+                raise CompanionError("training: give one --label per --logs")
             path = plot_training(args.logs, args.out, args.label)
         elif args.cmd == "checkpoints":
             from policies.checkpoints import evaluate_checkpoints, saved_actors, select

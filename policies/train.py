@@ -54,6 +54,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
+from companion.core import cli_args
 from companion.core.errors import ConfigError
 from companion.errors import PolicyLoadError
 from policies.callbacks import (
@@ -176,9 +177,8 @@ def adapt_resumed(model: Any, cfg: TrainConfig, saved: dict[str, Any]) -> None:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
+    p = cli_args.ArgumentParser(
         prog="uav-train", description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="Config keys: see policies/config.py (TrainConfig); nested keys use dots.")
     p.add_argument("--config", type=Path, help="TOML file with TrainConfig fields")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -202,7 +202,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                    help="fly 8 stage-1 episodes per beta with an untrained policy's actions and print, "
                         "as JSON, what goal guidance alone reaches; no training")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    p.add_argument("--log-level", default="INFO", type=cli_args.log_level, help="logging level")
     return p.parse_args(argv)
 
 
@@ -306,8 +306,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    logging.basicConfig(level=getattr(logging, str(args.log_level).upper(), logging.INFO),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         cfg, run_dir = resolve_config(args)
         if args.describe:
@@ -337,6 +336,7 @@ def main(argv: list[str] | None = None) -> int:
             size = sum(f.stat().st_size for f in out.iterdir())
             print(f"resume dir: {out}  steps={meta['num_timesteps']}  size={size / 2**20:.1f} MiB")
             return 0
+        cli_args.output_dir(run_dir, "--out")
         last = train(cfg, run_dir, resume=args.resume, progress=not args.no_progress)
     except (ConfigError, PolicyLoadError) as exc:
         print(f"uav-train: {exc}", file=sys.stderr)

@@ -1,8 +1,22 @@
-"""The help format every command shares: descriptions as written, and each option's real default."""
+"""What every command shares on its command line: the help format, one-line errors, argument
+types that check their value, and path checks made before any flight or training starts.
+
+A bad value ends the command with exit status 2 and one line naming the flag, e.g.
+``uav-eval: argument --episodes: must be >= 1, got 0`` — never a traceback.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from companion.core.errors import ConfigError
+
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
@@ -16,3 +30,112 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
         if default is None or default is False or default == argparse.SUPPRESS or "default" in text:
             return text
         return super()._get_help_string(action)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with :class:`HelpFormatter` and a one-line error (``prog: message``, exit 2)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def finite_float(text: str) -> float:
+    """A finite number (NaN and ±inf refused)."""
+    return _number(text)
+
+
+def non_negative_float(text: str) -> float:
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def fraction(text: str) -> float:
+    """A finite number in [0, 1]."""
+    value = _number(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 1], got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def log_level(text: str) -> str:
+    """A logging level name, case-insensitive."""
+    level = text.upper()
+    if level not in LOG_LEVELS:
+        raise argparse.ArgumentTypeError(f"expected one of {', '.join(LOG_LEVELS)}, got {text!r}")
+    return level
+
+
+def input_file(path: str | os.PathLike[str], flag: str) -> Path:
+    """``path`` as a readable regular file, or ConfigError naming ``flag``."""
+    p = Path(path)
+    if not p.exists():
+        raise ConfigError(f"{flag}: no such file: {p}")
+    if not p.is_file():
+        raise ConfigError(f"{flag}: not a regular file: {p}")
+    if not os.access(p, os.R_OK):
+        raise ConfigError(f"{flag}: not readable: {p}")
+    return p
+
+
+def output_file(path: str | os.PathLike[str], flag: str) -> Path:
+    """``path`` as a file that can be written: not a directory, in a directory that exists
+    (or can be made) and is writable. Checked before the work that produces it starts."""
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{flag}: is a directory, expected a file path: {p}")
+    output_dir(p.parent if str(p.parent) else Path("."), flag)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ConfigError(f"{flag}: not writable: {p}")
+    return p
+
+
+def output_dir(path: str | os.PathLike[str], flag: str) -> Path:
+    """``path`` as a directory that exists or is made now, and is writable."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(f"{flag}: exists and is not a directory: {p}")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{flag}: cannot create directory {p}: {exc.strerror or exc}") from exc
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag}: directory not writable: {p}")
+    return p

@@ -45,8 +45,9 @@ def test_tiny_run_of_ours_and_stock() -> None:
 
 
 def test_bad_updates_and_config(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
-    assert main(["train", "--updates", "0"]) == 2
-    assert "--updates" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--updates", "0"])
+    assert exc.value.code == 2 and "--updates" in capsys.readouterr().err
     assert main(["train", "--config", str(tmp_path / "nope.toml")]) == 2
     assert "--config" in capsys.readouterr().err
     assert main(["train", "--set", "no_such=1", "--updates", "1"]) == 2
