@@ -6,9 +6,9 @@
 Runs uav-sim, the LiDAR relay and the companion of ``tests/integration/hil.py`` on loopback
 (scenario a, instance 0, the shipped policy) and, from a foreign UDP port:
 
-* ``spoof``: from the moment the companion believes the sensor (``--early``: from the sim's
-  first frame, racing the sensor to be heard first) to the end, one scan of an empty world
-  per real frame (30 Hz), numbered as the real stream's next frame;
+* ``spoof``: from the moment the companion believes the sensor (``--early``: from before
+  the sim's first frame, so the spoofer is heard first) to the end, 30 Hz scans of an empty
+  world, numbered as the real stream's next frame;
 * ``jump``: one otherwise valid datagram with sequence 2**30, 1 s into OFFBOARD;
 * ``none``: no attacker (the baseline).
 
@@ -79,9 +79,11 @@ def run(attack: str, seed: int, policy: str, early: bool = False, keyed: bool = 
                     while not done.is_set() and time.monotonic() < t_end:
                         if history:
                             f = _decode(history[-1], key)
-                            s.sendto(wire.encode(np.full_like(f.ranges_m, np.inf), f.sequence + 1, f.stamp_us + 1,
-                                                 f.yaw_ned_rad), dest)
-                            sent["n"] += 1
+                            seq, stamp, yaw = f.sequence + 1, f.stamp_us + 1, f.yaw_ned_rad
+                        else:  # --early: already sending before the sensor's first frame
+                            seq, stamp, yaw = sent["n"], sent["n"] * 33_333 + 1, 0.0
+                        s.sendto(wire.encode(np.full((5, 216), np.inf), seq, stamp, yaw), dest)
+                        sent["n"] += 1
                         time.sleep(1 / 30)
 
             t = None
