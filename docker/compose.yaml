@@ -11,5 +11,8 @@ services:
     depends_on: [companion]  # the sim resolves the companion's name when it starts
   companion:
     build: {context: .., dockerfile: docker/Dockerfile, target: companion}
+    # The sim sends from another container, so the LiDAR port listens on every interface
+    # (the companion's default is loopback, udp:127.0.0.1:14600) and the companion logs a
+    # warning saying so; on a shared network add --lidar-key FILE to both commands.
     command: ["--connect", "udpin:0.0.0.0:14540", "--lidar", "udp:0.0.0.0:14600", "--goal", "mission",
               "--takeoff", "--log-dir", "/tmp/flight"]

@@ -300,3 +300,28 @@ def test_without_a_key_an_authenticated_frame_is_refused_with_its_reason(source:
     sensor.send(_frame(0, key=KEY))
     assert source.poll(0.2) is None
     assert source.stats.lidar_unauthenticated == 1 and source.stats.frames == 0
+
+
+# -- configuration ----------------------------------------------------------------------------
+def test_lidar_config_defaults_and_bounds() -> None:
+    from companion.config import CompanionConfig
+
+    cfg = CompanionConfig.load()
+    assert cfg.lidar.url == "udp:127.0.0.1:14600" and cfg.lidar.source is None and cfg.lidar.key is None
+    for field, bad in (("source", "lidar.local"), ("url", "udp:127.0.0.1:70000"), ("repin_silent_s", float("nan")),
+                       ("replay_window_s", float("inf")), ("max_sequence_jump", 0), ("max_frame_interval_s", -1.0)):
+        with pytest.raises(ConfigError, match=rf"lidar\.{field}"):
+            CompanionConfig.load(overrides={"lidar": {field: bad}})
+
+
+def test_bad_lidar_flags_exit_2_naming_them(tmp_path, capsys) -> None:
+    from companion.cli import main
+
+    assert main(["--lidar-source", "lidar.local", "--goal", "1,1,-2"]) == 2
+    assert "lidar.source" in capsys.readouterr().err
+    key = tmp_path / "lidar.key"
+    key.write_bytes(KEY)
+    key.chmod(0o644)
+    assert main(["--lidar-key", str(key), "--lidar", "udp:127.0.0.1:0", "--goal", "1,1,-2"]) == 2
+    err = capsys.readouterr().err
+    assert "--lidar-key" in err and "world-readable" in err
