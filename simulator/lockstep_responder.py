@@ -5,8 +5,10 @@ It answers every LiDAR frame at once with a SET_POSITION_TARGET_LOCAL_NED whose
 ``echo`` mode the setpoint is zero velocity; in ``fly`` mode it also arms, takes off,
 prestreams, switches to OFFBOARD and flies straight at ``--goal-ned`` at 0.6 m/s (no
 avoidance: it is a load generator, not a policy). Commands are sent only just before
-an answer, and telemetry is drained before each decision, so a lockstep run with this
-responder is deterministic.
+an answer, telemetry is drained before each decision, and the script moves on only on
+what simulation time orders (COMMAND_ACK, EXTENDED_SYS_STATE, LOCAL_POSITION_NED; never on
+HEARTBEAT, which keeps PX4's 1 Hz of wall-clock time), so a lockstep run with this responder
+is deterministic.
 
     python -m simulator.lockstep_responder --mode fly --goal-ned 0 3.5 -2
 """
@@ -53,6 +55,8 @@ class Responder:
         self.custom_mode = 0
         self.armed = False
         self.heartbeat_seen = False
+        self.accepted: set[int] = set()  # commands acknowledged MAV_RESULT_ACCEPTED
+        self.landed_state = 0
         self.outcome: str | None = None
         self.frames = 0
         self.decode_errors = 0
@@ -74,6 +78,10 @@ class Responder:
                 self.heartbeat_seen = True
                 self.custom_mode = int(msg.custom_mode)
                 self.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+            elif t == "COMMAND_ACK" and msg.result == mavlink2.MAV_RESULT_ACCEPTED:
+                self.accepted.add(int(msg.command))
+            elif t == "EXTENDED_SYS_STATE":
+                self.landed_state = int(msg.landed_state)
             elif t == "LOCAL_POSITION_NED":
                 self.position_ned = np.array([msg.x, msg.y, msg.z])
             elif t == "STATUSTEXT":
@@ -94,21 +102,22 @@ class Responder:
         if ph == "wait_heartbeat" and self.heartbeat_seen:
             self.phase = "arm"
         elif ph == "arm":
-            if self.armed:
+            if mavlink2.MAV_CMD_COMPONENT_ARM_DISARM in self.accepted:
                 self.phase = "takeoff"
             elif retry:
                 self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
                 self.sent_at_s = sim_s
         elif ph == "takeoff":
-            if self.custom_mode == px4.AUTO_TAKEOFF:
+            if mavlink2.MAV_CMD_NAV_TAKEOFF in self.accepted:
                 self.phase = "climb"
             elif retry:
                 self._command(mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
                 self.sent_at_s = sim_s
-        if self.phase in ("takeoff", "climb") and self.custom_mode == px4.AUTO_LOITER and self.position_ned[2] < -1.0:
+        in_air = self.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR  # the takeoff has ended
+        if self.phase in ("takeoff", "climb") and in_air and self.position_ned[2] < -1.0:
             self.phase, self.prestream_from_s = "prestream", sim_s
         elif ph == "prestream" and sim_s - self.prestream_from_s >= PRESTREAM_S:
-            if self.custom_mode == px4.OFFBOARD:
+            if mavlink2.MAV_CMD_DO_SET_MODE in self.accepted:
                 self.phase = "offboard"
             elif retry:
                 main, sub = px4.split_custom_mode(px4.OFFBOARD)

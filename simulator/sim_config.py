@@ -142,6 +142,8 @@ class AutopilotConfig(_Frozen):
 
         known = stream_ids()
         for name, hz in v.items():
+            if name == "HEARTBEAT":
+                raise ValueError("HEARTBEAT: a constant 1 Hz stream, as PX4's; its rate cannot be set")
             if name not in known:
                 raise ValueError(f"{name}: not a telemetry stream (known: {', '.join(sorted(known))})")
             if not 0.0 <= float(hz) <= MAX_RATE_HZ:

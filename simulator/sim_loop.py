@@ -6,12 +6,17 @@ scored and a LiDAR frame goes out. Real-time mode paces ticks to the wall clock
 (``speed`` × real time, waiting on the sockets so input is handled at once); lockstep
 mode runs unpaced and, at each boundary, waits for the setpoint whose ``time_boot_ms``
 equals the frame's ``stamp_us // 1000`` (or ``lockstep_timeout_s`` of wall time).
-Every autopilot timer runs on simulation time, so a lockstep run is deterministic.
+Every autopilot timer runs on simulation time, so a lockstep run is deterministic. The one
+stream on the wall clock is HEARTBEAT: PX4 sends it at a constant 1 Hz
+(PX4-Autopilot src/modules/mavlink/streams/HEARTBEAT.hpp, ``const_rate()``) as the link's
+sign of life, and it stays 1 Hz of real time while a lockstep run waits for answers (and
+simulation time crawls) or races ahead of the clock.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -43,6 +48,8 @@ from simulator.world import World
 
 log = logging.getLogger(__name__)
 
+HEARTBEAT_ID = 0
+HEARTBEAT_PERIOD_S = 1.0  # PX4: a constant 1 Hz on every link
 RESYNC_LAG_S = 0.25  # further behind the wall clock than this: stop catching up, drop the lag
 FREE_FLIGHT_YAW_ENU_RAD = float(np.pi / 2)  # facing north
 LATENCY_WINDOW = 65_536  # answer latencies kept (~36 min at 30 Hz); the summary's percentiles cover these
@@ -81,6 +88,8 @@ class SimRunner:
         self.mission_runner = MissionRunner(self.mission, self.origin)
         self.ap.mission_runner = self.mission_runner
         self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz, mission=self.mission)
+        self.telemetry.detach(HEARTBEAT_ID)  # sent by _heartbeat on the wall clock
+        self._next_heartbeat_s = -math.inf
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
                                       on_setpoint=self._on_setpoint, mission=self.mission)
@@ -182,8 +191,18 @@ class SimRunner:
             self.answer_latency_s[self._answers % LATENCY_WINDOW] = time.perf_counter() - self._frame_sent_s
             self._answers += 1
 
+    def _heartbeat(self) -> float:
+        """Send the 1 Hz HEARTBEAT when due (wall clock); seconds until the next one."""
+        wall = self.clock()
+        if wall >= self._next_heartbeat_s:
+            nxt = self._next_heartbeat_s + HEARTBEAT_PERIOD_S
+            self._next_heartbeat_s = nxt if nxt > wall else wall + HEARTBEAT_PERIOD_S
+            self.links.send(Outgoing(self.telemetry.heartbeat(self.now_s), None))
+        return self._next_heartbeat_s - wall
+
     def _service(self, timeout_s: float) -> None:
         """Handle whatever input arrives within ``timeout_s`` (0: what is there now)."""
+        timeout_s = min(timeout_s, self._heartbeat())
         inputs = self.links.poll(timeout_s, self.cfg.links.max_datagrams_per_tick)
         now = self.now_s
         for msg, src in inputs:
@@ -302,7 +321,8 @@ class SimRunner:
             log.info("event=lidar_faults %s", " ".join(f"{k}={v:g}" for k, v in self.lidar.faults.as_dict().items()))
         lockstep = cfg.timing.lockstep
         world = self.world
-        for m in self.telemetry.due(self.now_s):  # a udpin peer can only answer once it has heard us
+        self._heartbeat()  # a udpin peer can only answer once it has heard us
+        for m in self.telemetry.due(self.now_s):
             self.links.send(Outgoing(m, None))
         self._frame()
         self._wall0 = self.clock()  # after the first scan: numba's cache load is not a late tick

@@ -103,6 +103,11 @@ class Telemetry:
             self._rates[ids[name]] = min(float(hz), MAX_RATE_HZ)
         self._next_due = {m: 0.0 for m in self._rates}
         self._earliest = 0.0  # the soonest next_due of any enabled stream
+        self._detached: set[int] = set()  # streams someone else schedules (their rate still reported)
+
+    def detach(self, msg_id: int) -> None:
+        """Leave ``msg_id`` out of :meth:`due`; its caller sends it on its own clock."""
+        self._detached.add(msg_id)
 
     # -- rates ----------------------------------------------------------------------
     def supports(self, msg_id: int) -> bool:
@@ -142,7 +147,7 @@ class Telemetry:
             return []
         out = []
         for msg_id, rate in self._rates.items():
-            if rate <= 0 or now_s + 1e-9 < self._next_due[msg_id]:
+            if rate <= 0 or now_s + 1e-9 < self._next_due[msg_id] or msg_id in self._detached:
                 continue
             period = 1.0 / rate
             nxt = self._next_due[msg_id] + period
