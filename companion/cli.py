@@ -6,8 +6,9 @@ Listens for the autopilot where PX4 sends (``udp:0.0.0.0:14540``) or connects an
 pymavlink can (``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``/dev/ttyACM0,921600``); reads
 the LiDAR stream (``--lidar udp:127.0.0.1:14600``; a sensor on another host needs an
 explicit ``udp:0.0.0.0:14600``, best with ``--lidar-source`` and ``--lidar-key``). Exit code
-0 when the goal was reached; otherwise non-zero with the reason printed (3 collision, 4 timeout, 5 yielded to the
-pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot, 2 bad configuration).
+0 when the goal was reached; otherwise non-zero with the reason printed (3 collision,
+4 timeout, 5 yielded to the pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot,
+2 bad configuration).
 
 Back to back (``--flights N``, e.g. a soak against ``uav-sim --episodes N --goal-mission``):
 each flight takes off, flies and ends; the next waits for the vehicle to be disarmed, then
