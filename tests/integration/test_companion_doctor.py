@@ -99,3 +99,9 @@ def test_no_autopilot_still_reports_the_lidar(tmp_path: Path) -> None:
 def test_no_autopilot_is_one_failure_with_the_ports_to_check() -> None:
     (c,) = diagnose(_Seen(), None, "udp:0.0.0.0:14540", None, False, 3.0)
     assert c.status == "fail" and "14540" in c.fix and "MAV_1_CONFIG" in c.fix
+
+
+def test_diagnose_without_an_autopilot_keeps_the_lidar_check() -> None:
+    lidar = {"frames": 90, "rate_hz": 30.0, "decode_errors": 0, "missing": 0, "invalid_fraction": 0.0}
+    checks = diagnose(_Seen(), lidar, "udp:0.0.0.0:14540", "udp:0.0.0.0:14600", False, 3.0)
+    assert [(c.name, c.status) for c in checks] == [("heartbeat", "fail"), ("lidar", "ok")]

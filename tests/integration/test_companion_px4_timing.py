@@ -68,28 +68,35 @@ def test_takeoff_to_goal_with_1hz_heartbeats(tmp_path: Path) -> None:
     assert "event=takeoff_complete" in f["log"]
 
 
-def test_takeover_is_honoured_on_the_heartbeat_that_shows_it(tmp_path: Path) -> None:
-    """A ground station switches to Hold: the companion's setpoints stop on the first 1 Hz
-    heartbeat that shows Hold, so within one heartbeat period (+ one control tick) of the switch."""
-    with hil(tmp_path, goal=GOAL, companion_args=("--policy", "goal-shield"),
+def _takeover(tmp: Path, delay_s: float) -> dict:
+    """A ground station switches to Hold ``delay_s`` into OFFBOARD; when the first heartbeat
+    showing Hold reached the companion and when its setpoints stopped, by the relay's clock."""
+    tmp.mkdir(parents=True, exist_ok=True)
+    with hil(tmp, goal=GOAL, companion_args=("--policy", "goal-shield"),
              lossy_link={"drop": 0.0, "reorder": 0.0, "px4_heartbeats": True}) as h:
         gcs, lossy = h["gcs"], h["lossy"]
         gcs.heartbeat()
         gcs.wait_mode(px4.OFFBOARD, 40.0)
-        time.sleep(1.3)
+        time.sleep(delay_s)
         t_switch = time.monotonic()
         gcs.set_mode(px4.AUTO_LOITER)
         rc = h["companion"].wait(timeout=10)
-        result = json.loads((tmp_path / "result.json").read_text())
+        result = json.loads((tmp / "result.json").read_text())
         hbs, setpoints = list(lossy.heartbeats), list(lossy.setpoints)
-    assert (rc, result["outcome"]) == (5, "yielded"), result
     t_shown = next(t for t, mode, _a in hbs if t > t_switch and mode != px4.OFFBOARD)
     last = max(setpoints)
-    after = [t for t in setpoints if t > t_shown]
-    print(f"takeover: heartbeat showing Hold {t_shown - t_switch:.3f} s after the switch; last setpoint "
-          f"{last - t_shown:+.3f} s from it ({len(after)} after it), {last - t_switch:.3f} s after the switch")
-    assert last - t_shown <= 0.1 and len(after) <= 2, (last - t_shown, len(after))
-    assert last - t_switch <= 1.0 + 0.15, last - t_switch
+    return {"rc": rc, "outcome": result["outcome"], "shown_s": t_shown - t_switch, "stop_after_shown_s": last - t_shown,
+            "setpoints_after_shown": sum(t > t_shown for t in setpoints), "stop_after_switch_s": last - t_switch}
+
+
+def test_takeover_is_honoured_on_the_heartbeat_that_shows_it(tmp_path: Path) -> None:
+    """A ground station switches to Hold: the companion's setpoints stop on the first 1 Hz
+    heartbeat that shows Hold, so within one heartbeat period (+ one control tick) of the switch."""
+    r = _takeover(tmp_path, 1.3)
+    print(f"takeover: {r}")
+    assert (r["rc"], r["outcome"]) == (5, "yielded"), r
+    assert r["stop_after_shown_s"] <= 0.1 and r["setpoints_after_shown"] <= 2, r
+    assert r["stop_after_switch_s"] <= 1.0 + 0.15, r
 
 
 RUNS = int(os.environ.get("UAV_PX4_RUNS", "0"))
@@ -119,3 +126,20 @@ def test_runs_takeoff_success_over_px4_timed_flights(tmp_path: Path, drop: float
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / f"px4-runs-{'loss10' if drop else '1hz'}.json").write_text(json.dumps(summary, indent=2))
     assert goals >= math.ceil(0.95 * RUNS), summary
+
+
+@pytest.mark.skipif(RUNS <= 0, reason="the takeover measurement: set UAV_PX4_RUNS=20 (about 5 min)")
+def test_runs_takeover_bound(tmp_path: Path) -> None:
+    """The switch lands at RUNS phases spread over one heartbeat period."""
+    runs = [_takeover(tmp_path / f"run{i}", 1.0 + i / RUNS) for i in range(RUNS)]
+    summary = {"runs": RUNS, "yielded": sum(r["outcome"] == "yielded" for r in runs),
+               **{f"{k}_max": max(r[k] for r in runs) for k in ("shown_s", "stop_after_shown_s",
+                                                               "setpoints_after_shown", "stop_after_switch_s")},
+               "stop_after_switch_s_median": sorted(r["stop_after_switch_s"] for r in runs)[RUNS // 2]}
+    print(json.dumps(summary))
+    out = os.environ.get("UAV_PX4_RUNS_OUT")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "px4-runs-takeover.json").write_text(json.dumps({"summary": summary, "runs": runs}, indent=2))
+    assert summary["yielded"] == RUNS, runs
+    assert summary["stop_after_shown_s_max"] <= 0.1 and summary["stop_after_switch_s_max"] <= 1.15, summary
