@@ -136,6 +136,7 @@ class SetupSequencer:
         self._param_sent = -math.inf
         self.ground_alt_m = 0.0
         self.target_alt_m: float | None = None
+        self._requested_alt_m: float | None = None  # --takeoff-alt as sent (None: not sent)
         self._reached_t: float | None = None
         self._takeoff_hb_t: float | None = None  # a heartbeat after the command showed AUTO.TAKEOFF
         #: altitude above the takeoff point when OFFBOARD was first asked for (None: not yet)
@@ -178,7 +179,7 @@ class SetupSequencer:
 
     def _target_alt(self, o: Observation) -> float | None:
         """PX4 climbs to max(the requested altitude, MIS_TAKEOFF_ALT) above the takeoff point."""
-        known = [a for a in (self.m.takeoff_altitude_m, o.takeoff_alt_param_m) if a is not None]
+        known = [a for a in (self._requested_alt_m, o.takeoff_alt_param_m) if a is not None]
         return max(known) if known else None
 
     # -- the step -----------------------------------------------------------------------
@@ -222,6 +223,11 @@ class SetupSequencer:
         alt = self.m.takeoff_altitude_m
         # PX4's param 7 is AMSL; NaN: MIS_TAKEOFF_ALT above home
         p7 = alt + o.home_amsl_m if alt is not None and o.home_amsl_m is not None else math.nan
+        if self._cmd is None:
+            self._requested_alt_m = alt if math.isfinite(p7) else None
+            if alt is not None and not math.isfinite(p7):
+                log.warning("event=takeoff_altitude_dropped requested_m=%.2f reason=no_home_position "
+                            "(the autopilot climbs to MIS_TAKEOFF_ALT)", alt)
         effect = (o.custom_mode == px4.AUTO_TAKEOFF and self._after_first_send(o.heartbeat_time)) or (
             o.landed_state == MAV_LANDED_STATE_TAKEOFF and self._after_first_send(o.landed_state_time))
         v, out = self._command(o, MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7),

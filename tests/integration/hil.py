@@ -149,7 +149,7 @@ class LossyLink(_UdpRelay):
     What passed is recorded with its ``time.monotonic()``: :attr:`heartbeats` (time, custom
     mode, armed) as forwarded to the companion, :attr:`setpoints` (times of the companion's
     SET_POSITION_TARGET_LOCAL_NED), :attr:`commands` (time, command, param1-3, the vehicle's
-    altitude from its last LOCAL_POSITION_NED)."""
+    altitude from its last LOCAL_POSITION_NED, param7)."""
 
     def __init__(self, companion_port: int, drop: float = 0.1, reorder: float = 0.1, seed: int = 0,
                  px4_heartbeats: bool = False) -> None:
@@ -173,7 +173,7 @@ class LossyLink(_UdpRelay):
         self.altitude_m = 0.0
         self.heartbeats: list[tuple[float, int, bool]] = []
         self.setpoints: list[float] = []
-        self.commands: list[tuple[float, int, float, float, float, float]] = []
+        self.commands: list[tuple[float, int, float, float, float, float, float]] = []
         self._t.start()
 
     def _decode(self, data: bytes, way: str) -> list:
@@ -218,7 +218,7 @@ class LossyLink(_UdpRelay):
                 self.setpoints.append(now)
             elif t == "COMMAND_LONG":
                 self.commands.append((now, int(m.command), float(m.param1), float(m.param2), float(m.param3),
-                                      self.altitude_m))
+                                      self.altitude_m, float(m.param7)))
         held = self._held.pop(dest, None)
         if held is None and self.rng.random() < self.reorder:
             self._held[dest] = data
@@ -230,7 +230,7 @@ class LossyLink(_UdpRelay):
 
     def offboard_requests(self) -> list[tuple[float, float]]:
         """(time, the vehicle's altitude) of each DO_SET_MODE OFFBOARD the companion sent."""
-        return [(t, alt) for t, cmd, _p1, main, _sub, alt in self.commands if cmd == 176 and int(main) == 6]
+        return [(t, alt) for t, cmd, _p1, main, _sub, alt, _p7 in self.commands if cmd == 176 and int(main) == 6]
 
 
 class Gcs:

@@ -29,10 +29,11 @@ TAKEOFF_DONE_FRACTION = 0.9
 MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF = 400, 22
 
 
-def _flight(tmp: Path, drop: float, seed: int, timeout_s: float = 120.0) -> dict:
+def _flight(tmp: Path, drop: float, seed: int, timeout_s: float = 120.0, goal: str = GOAL,
+            extra: tuple[str, ...] = ()) -> dict:
     """One takeoff-to-goal flight through a PX4-timed relay; what both ends and the relay saw."""
     tmp.mkdir(parents=True, exist_ok=True)
-    with hil(tmp, goal=GOAL, companion_args=("--policy", "goal-shield"),
+    with hil(tmp, goal=goal, companion_args=("--policy", "goal-shield", *extra),
              lossy_link={"drop": drop, "reorder": 0.0, "seed": seed, "px4_heartbeats": True}) as h:
         rc = h["companion"].wait(timeout=timeout_s)
         lossy = h["lossy"]
@@ -66,6 +67,19 @@ def test_takeoff_to_goal_with_1hz_heartbeats(tmp_path: Path) -> None:
     (_t, alt), target = f["offboard_requests"][0], f["result"]["stats"]["takeoff_target_alt_m"]
     assert target == pytest.approx(2.0) and alt >= 0.9 * target
     assert "event=takeoff_complete" in f["log"]
+
+
+def test_takeoff_alt_goes_out_amsl_and_is_flown(tmp_path: Path) -> None:
+    """--takeoff-alt 2.3 (above MIS_TAKEOFF_ALT's 2 m): NAV_TAKEOFF's param 7 is AMSL on PX4, so the
+    companion adds HOME_POSITION's altitude; the vehicle climbs to 2.3 m before OFFBOARD."""
+    f = _flight(tmp_path, drop=0.0, seed=0, goal="4.5,0,-2.3", extra=("--takeoff-alt", "2.3"))
+    assert (f["rc"], f["result"]["outcome"]) == (0, "goal"), f["result"]
+    _check_px4_timing(f)
+    (takeoff,) = [c for c in f["commands"] if c[1] == MAV_CMD_NAV_TAKEOFF]
+    assert takeoff[6] == pytest.approx(488.0 + 2.3, abs=0.01)  # uav-sim's home is 488 m AMSL
+    assert f["result"]["stats"]["takeoff_target_alt_m"] == pytest.approx(2.3)
+    (_t, alt), = f["offboard_requests"]
+    assert 0.9 * 2.3 <= alt <= 2.5, alt
 
 
 def _takeover(tmp: Path, delay_s: float) -> dict:

@@ -184,3 +184,14 @@ def test_offboard_refused_is_retried_at_the_pace_then_reported() -> None:
         fin = [a for a in acts if isinstance(a, Finish)]
     assert len(sends) == 11 and all(b[0] - a[0] >= 1.0 - 1e-9 for a, b in itertools.pairwise(sends))
     assert fin[0].outcome == "rejected" and "OFFBOARD refused (MAV_RESULT 1" in fin[0].reason
+
+
+def test_takeoff_alt_without_a_home_position_is_not_sent_and_not_waited_for() -> None:
+    seq = _seq(takeoff_altitude_m=3.0)
+    seq.step(_obs(0.0))
+    seq.step(_obs(0.1, acks={MAV_CMD_COMPONENT_ARM_DISARM: (0, 0.05)}))
+    (cmd,) = _sends(seq.step(_obs(0.2)), MAV_CMD_NAV_TAKEOFF)
+    assert math.isnan(cmd.params[6])  # the autopilot's MIS_TAKEOFF_ALT, so that is the target
+    seq.step(_obs(0.3, acks={MAV_CMD_NAV_TAKEOFF: (0, 0.25)}))
+    seq.step(_obs(0.4, takeoff_alt_param_m=2.0))
+    assert seq.target_alt_m == 2.0
