@@ -19,11 +19,14 @@ from numba import njit
 
 from companion.core import frames
 from companion.core.types import VehicleState
+from simulator.dsl_pid import DSLPID, DSLPIDGains, _dsl_step
 from simulator.obstacles import ObstacleField, _advance, _first_contact
 from simulator.quad import CascadedPID, PIDGains, QuadParams, _pid_step
 from simulator.scenarios import ArenaConfig
 
 CollisionKind = Literal["obstacle", "fence", "ground", "altitude"]
+Controller = Literal["cascaded", "dsl-pid"]
+CONTROLLERS: tuple[Controller, ...] = ("cascaded", "dsl-pid")
 _KINDS: tuple[CollisionKind | None, ...] = (None, "fence", "altitude", "obstacle")
 
 
@@ -58,6 +61,21 @@ def _tick(first, pos, orn, vel, ang, v_ref, yaw_ref, integ, gains, phys, dt, mov
     return 0, thrust, tx, ty, tz
 
 
+@njit(cache=True)
+def _tick_dsl(first, pos, orn, vel, ang, v_ref, yaw_ref, state, gains, phys, dt, move,
+              centres, obs_vel, radii, height, bound, quad_r, fence_lim, band_lo, band_hi):  # pragma: no cover
+    """:func:`_tick` with gym-pybullet-drones' DSLPIDControl (:mod:`simulator.dsl_pid`)."""
+    if not first:
+        if move:
+            _advance(centres, obs_vel, radii, dt, bound)
+        code = _contact_code(pos[0], pos[1], pos[2], fence_lim, band_lo, band_hi, centres, radii,
+                             height, quad_r)
+        if code != 0:
+            return code, 0.0, 0.0, 0.0, 0.0
+    thrust, tx, ty, tz = _dsl_step(pos, orn, vel, v_ref, yaw_ref, state, gains, phys, dt)
+    return 0, thrust, tx, ty, tz
+
+
 @dataclass(frozen=True)
 class QuadSnapshot:
     """Raw ENU state read from PyBullet."""
@@ -85,16 +103,25 @@ class QuadSnapshot:
 
 
 class World:
-    """One PyBullet client holding one quad; every PyBullet call names the client id."""
+    """One PyBullet client holding one quad; every PyBullet call names the client id.
+
+    ``controller`` picks what turns the velocity command into thrust and torque: "cascaded"
+    (:class:`simulator.quad.CascadedPID`, the default) or "dsl-pid" (gym-pybullet-drones'
+    DSLPIDControl under its VEL action, :class:`simulator.dsl_pid.DSLPID`; ``gains`` must then
+    be a :class:`DSLPIDGains` or None). Both run at ``physics_hz``. With "dsl-pid" the quad
+    also takes the cf2x's inertia from :class:`QuadParams`, as gym-pybullet-drones loads it;
+    "cascaded" keeps the inertia PyBullet derives from the collision cylinder (docs/vehicle.md).
+    """
 
     def __init__(
         self,
         arena: ArenaConfig | None = None,
         quad: QuadParams | None = None,
-        gains: PIDGains | None = None,
+        gains: PIDGains | DSLPIDGains | None = None,
         physics_hz: int = 240,
         gui: bool = False,
         mirror_obstacles: bool | None = None,
+        controller: Controller = "cascaded",
     ) -> None:
         self.arena = arena or ArenaConfig()
         self.quad = quad or QuadParams()
@@ -102,7 +129,20 @@ class World:
         self.dt_s = 1.0 / physics_hz
         self.gui = gui
         self.mirror_obstacles = gui if mirror_obstacles is None else mirror_obstacles
-        self.pid = CascadedPID(self.quad, gains or PIDGains(), self.dt_s)
+        self.controller = controller
+        self.pid: CascadedPID | DSLPID
+        if controller == "cascaded":
+            if isinstance(gains, DSLPIDGains):
+                raise ValueError("controller: 'cascaded' takes PIDGains, got DSLPIDGains")
+            self.pid = CascadedPID(self.quad, gains or PIDGains(), self.dt_s)
+            self._tick = _tick
+        elif controller == "dsl-pid":
+            if isinstance(gains, PIDGains):
+                raise ValueError("controller: 'dsl-pid' takes DSLPIDGains, got PIDGains")
+            self.pid = DSLPID(self.quad, gains or DSLPIDGains(), self.dt_s)
+            self._tick = _tick_dsl
+        else:
+            raise ValueError(f"controller: unknown {controller!r}; known: {', '.join(CONTROLLERS)}")
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         c = self.client
         p.resetSimulation(physicsClientId=c)
@@ -119,6 +159,12 @@ class World:
             self.quad_id = p.loadURDF(str(path), [0, 0, 0.1], physicsClientId=c)
         p.changeDynamics(self.quad_id, -1, linearDamping=0.0, angularDamping=0.0,
                          physicsClientId=c)
+        if controller == "dsl-pid":
+            # gym-pybullet-drones loads cf2x.urdf with URDF_USE_INERTIA_FROM_FILE; without it PyBullet
+            # derives the inertia from the collision cylinder (3.79e-5, 3.79e-5, 7.14e-5 kg·m², the
+            # cascaded default), 2.7x the cf2x's roll and pitch inertia DSLPIDControl's gains are for.
+            q = self.quad
+            p.changeDynamics(self.quad_id, -1, localInertiaDiagonal=[q.ixx, q.iyy, q.izz], physicsClientId=c)
         p.setCollisionFilterGroupMask(self.quad_id, -1, 1, 1, physicsClientId=c)
         self.obstacles = ObstacleField.empty()
         self._bodies: list[int] = []
@@ -259,6 +305,7 @@ class World:
         ground_z = self.ground_contact_altitude_m
         centres, obs_vel, radii, height, bound = o.centres_m, o.velocities_m_s, o.radii_m, o.height_m, o.bound_m
         thrust = tx = ty = tz = 0.0
+        tick = self._tick
         for i in range(substeps):
             pos, orn = get_pose(qid, physicsClientId=c)
             if (pos[2] < ground_z) != self._ground_active:
@@ -267,7 +314,7 @@ class World:
                 vel, ang = get_vel(qid, physicsClientId=c)
             else:
                 vel = ang = zero
-            code, thrust, tx, ty, tz = _tick(
+            code, thrust, tx, ty, tz = tick(
                 i == 0, pos, orn, vel, ang, v_ref, yaw_ref, integ, gains, phys, dt, move_obstacles,
                 centres, obs_vel, radii, height, bound, qr, fence_lim, lo, hi)
             if code:
