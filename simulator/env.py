@@ -38,7 +38,7 @@ from simulator.scenarios import (
     sample_episode,
     sample_layout,
 )
-from simulator.world import World
+from simulator.world import Controller, World
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +77,10 @@ class EnvConfig(BaseModel):
                                                                   "that decision instead")
     control_delay_ms: float = Field(0.0, ge=0.0, le=1000.0, description="setpoint transport delay, "
                                                                         "applied at physics-tick resolution")
+    controller: Controller = Field("cascaded", description="what tracks the velocity command: 'cascaded' "
+                                                           "(simulator.quad) or 'dsl-pid' (gym-pybullet-drones' "
+                                                           "DSLPIDControl under its VEL action, "
+                                                           "simulator.dsl_pid; docs/vehicle.md)")
 
 
 class UAVNavEnv(gym.Env):
@@ -101,7 +105,7 @@ class UAVNavEnv(gym.Env):
         arena = self._arena()
         gui = cfg.gui
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
-                           mirror_obstacles=cfg.mirror_obstacles or gui)
+                           mirror_obstacles=cfg.mirror_obstacles or gui, controller=cfg.controller)
         self.lidar = AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m)
         self.core = DecisionCore(frame_stack=cfg.frame_stack, shield=cfg.shield)
         frames_n = 2 if cfg.frame_stack else 1

@@ -171,6 +171,9 @@ class SimConfig(_Frozen):
     lidar_faults: LidarFaultsConfig = LidarFaultsConfig()
     gui: bool = False
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
+    controller: Literal["cascaded", "dsl-pid"] = Field(
+        "cascaded", description="what tracks the autopilot's velocity: 'cascaded' or 'dsl-pid' "
+                                "(gym-pybullet-drones' DSLPIDControl; docs/vehicle.md)")
 
     @classmethod
     def load(cls, path: Path | None = None, overrides: dict[str, Any] | None = None) -> SimConfig:

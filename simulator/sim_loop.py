@@ -69,7 +69,8 @@ class SimRunner:
         e = cfg.episode
         self.episode_index = 0
         self.layout = None if scen.name == "empty" else sample_layout(scen, e.instance, e.split)
-        self.world = World(arena=arena, physics_hz=t.physics_hz, gui=cfg.gui, mirror_obstacles=cfg.gui)
+        self.world = World(arena=arena, physics_hz=t.physics_hz, gui=cfg.gui, mirror_obstacles=cfg.gui,
+                           controller=cfg.controller)
         self.episode, spawn, yaw_enu, takeoff_alt = self._place(e.episode_seed)
         # One throw-away tick loads the jitted physics from numba's cache now, not on the first
         # live tick (~0.4 s, which would delay the first COMMAND_ACK); then start clean.

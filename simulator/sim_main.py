@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
                     help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
     ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
+    ap.add_argument("--controller", choices=("cascaded", "dsl-pid"),
+                    help="what tracks the autopilot's velocity: the cascaded PID or gym-pybullet-drones' "
+                         "DSLPIDControl (docs/vehicle.md) [cascaded]")
     ap.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="[INFO]")
     return ap
 
@@ -94,6 +97,8 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         out["autopilot"] = {"stream_rates_hz": rates}
     if args.gui is not None:
         out["gui"] = args.gui
+    if args.controller is not None:
+        out["controller"] = args.controller
     if args.log_level is not None:
         out["log_level"] = args.log_level
     return out
