@@ -6,6 +6,7 @@
     uav-bench scaling --workers 2 --json -     uav-eval throughput, 1 worker against N, alternated
     uav-bench startup --rounds 5               a fresh process's policy load and env build
     uav-bench train --updates 4 --json -       uav-train's env steps/s beside stock sb3-contrib
+    uav-bench response --json -                the vehicle's velocity response, each controller
 """
 
 from __future__ import annotations
@@ -342,6 +343,25 @@ def _train(args: argparse.Namespace, out: TextIO) -> int:
     return 0
 
 
+def _response(args: argparse.Namespace, out: TextIO) -> int:
+    from simulator.response import format_table, response_table
+    from simulator.world import CONTROLLERS
+
+    names = [c.strip() for c in args.controller.split(",") if c.strip()]
+    bad = [c for c in names if c not in CONTROLLERS]
+    if not names or bad:
+        print(f"uav-bench response: --controller: unknown {', '.join(bad) or 'empty list'}; known: "
+              f"{', '.join(CONTROLLERS)}", file=sys.stderr)
+        return 2
+    result = response_table(names)
+    if args.json == "-":
+        print(format_table(result), file=sys.stderr)
+        print(json.dumps(result, indent=2), file=out)
+        return 0
+    _emit(result, args.json, out, lambda r, o: print(format_table(r), file=o))
+    return 0
+
+
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     out = out if out is not None else sys.stdout  # looked up per call, not bound at import
     ap = cli_args.ArgumentParser(prog="uav-bench", description=__doc__)
@@ -389,6 +409,11 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                          "evaluation.every_updates)")
     tr.add_argument("--no-stock", action="store_true", help="skip the stock RecurrentPPO run")
     tr.add_argument("--json", metavar="PATH")
+    rs = sub.add_parser("response", help="velocity step, reversal and climb response per controller "
+                                         "(simulator.response; docs/vehicle.md)")
+    rs.add_argument("--controller", default="cascaded,dsl-pid",
+                    help="comma-separated controllers: cascaded, dsl-pid")
+    rs.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout, the table to stderr)")
     args = ap.parse_args(argv)
     from companion.core.errors import CompanionError
 
@@ -408,6 +433,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         return 2
     if args.what == "train":
         return _train(args, out)
+    if args.what == "response":
+        return _response(args, out)
     if args.what == "startup":
         if args.rounds < 1:
             print("uav-bench startup: --rounds must be >= 1", file=sys.stderr)
