@@ -20,6 +20,7 @@ on a decision boundary, so ``decision`` and ``tick`` fly the same ticks; both ar
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -77,13 +78,15 @@ def _world(controller: Controller, timing: Timing, physics_hz: int) -> World:
 
 
 def fly(controller: Controller, timing: Timing, phases: list[tuple[np.ndarray, float]],
-        spec: ResponseSpec = ResponseSpec()) -> Trace:
+        spec: ResponseSpec = ResponseSpec(), setup: Callable[[World], None] | None = None) -> Trace:
     """Hover ``spec.settle_s``, then fly ``phases`` [(ENU velocity, seconds)]; the trace covers the
-    last phase, one row per physics tick."""
+    last phase, one row per physics tick. ``setup`` may change the new world first (a what-if)."""
     if timing not in TIMINGS:
         raise ValueError(f"timing: unknown {timing!r}; known: {', '.join(TIMINGS)}")
     world = _world(controller, timing, spec.physics_hz)
     try:
+        if setup is not None:
+            setup(world)
         world.reset_vehicle(np.array([0.0, 0.0, spec.hover_altitude_m]), 0.0)
         schedule = [(np.zeros(3), spec.settle_s), *phases]
         per_call = 1 if timing == "tick" else DECISION_TICKS
@@ -137,15 +140,16 @@ def reversal_figures(tr: Trace) -> dict[str, float]:
     }
 
 
-def measure(controller: Controller, timing: Timing, spec: ResponseSpec = ResponseSpec()) -> dict[str, float]:
-    """The seven figures of one controller under one timing."""
+def measure(controller: Controller, timing: Timing, spec: ResponseSpec = ResponseSpec(),
+            setup: Callable[[World], None] | None = None) -> dict[str, float]:
+    """The seven figures of one controller under one timing (``setup``: see :func:`fly`)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller: unknown {controller!r}; known: {', '.join(CONTROLLERS)}")
     fwd = np.array([spec.speed_m_s, 0.0, 0.0])
-    step = step_figures(fly(controller, timing, [(fwd, spec.phase_s)], spec), spec.speed_m_s, 0)
-    rev = reversal_figures(fly(controller, timing, [(fwd, spec.phase_s), (-fwd, spec.phase_s)], spec))
+    step = step_figures(fly(controller, timing, [(fwd, spec.phase_s)], spec, setup), spec.speed_m_s, 0)
+    rev = reversal_figures(fly(controller, timing, [(fwd, spec.phase_s), (-fwd, spec.phase_s)], spec, setup))
     up = np.array([0.0, 0.0, spec.vertical_m_s])
-    vert = step_figures(fly(controller, timing, [(up, spec.phase_s)], spec), spec.vertical_m_s, 2)
+    vert = step_figures(fly(controller, timing, [(up, spec.phase_s)], spec, setup), spec.vertical_m_s, 2)
     return {
         "step_t50_s": step["t50_s"],
         "step_t90_s": step["t90_s"],
@@ -174,7 +178,9 @@ def format_table(result: dict) -> str:
             ("step_overshoot_pct", "over %", "{:.1f}"), ("reversal_forward_m", "fwd m", "{:.3f}"),
             ("reversal_min_velocity_m_s", "vmin m/s", "{:.2f}"), ("reversal_max_tilt_deg", "tilt deg", "{:.1f}"),
             ("vertical_t90_s", "z t90 s", "{:.3f}")]
-    lines = [f"{'row':26s}" + "".join(f"{h:>10s}" for _, h, _ in cols)]
-    for name, figs in [*result["rows"].items(), *((f"{k} (issue)", v) for k, v in result["reference"].items())]:
-        lines.append(f"{name:26s}" + "".join(f"{fmt.format(figs[k]):>10s}" for k, _, fmt in cols))
+    named = [*result["rows"].items(), *((f"{k} (issue)", v) for k, v in result["reference"].items())]
+    w = max([26, *(len(n) + 2 for n, _ in named)])
+    lines = [f"{'row':{w}s}" + "".join(f"{h:>10s}" for _, h, _ in cols)]
+    for name, figs in named:
+        lines.append(f"{name:{w}s}" + "".join(f"{fmt.format(figs[k]):>10s}" for k, _, fmt in cols))
     return "\n".join(lines)
