@@ -82,12 +82,12 @@ def test_takeoff_alt_goes_out_amsl_and_is_flown(tmp_path: Path) -> None:
     assert 0.9 * 2.3 <= alt <= 2.5, alt
 
 
-def _takeover(tmp: Path, delay_s: float) -> dict:
+def _takeover(tmp: Path, delay_s: float, drop: float = 0.0, seed: int = 0) -> dict:
     """A ground station switches to Hold ``delay_s`` into OFFBOARD; when the first heartbeat
     showing Hold reached the companion and when its setpoints stopped, by the relay's clock."""
     tmp.mkdir(parents=True, exist_ok=True)
     with hil(tmp, goal=GOAL, companion_args=("--policy", "goal-shield"),
-             lossy_link={"drop": 0.0, "reorder": 0.0, "px4_heartbeats": True}) as h:
+             lossy_link={"drop": drop, "reorder": 0.0, "seed": seed, "px4_heartbeats": True}) as h:
         gcs, lossy = h["gcs"], h["lossy"]
         gcs.heartbeat()
         gcs.wait_mode(px4.OFFBOARD, 40.0)
@@ -142,11 +142,13 @@ def test_runs_takeoff_success_over_px4_timed_flights(tmp_path: Path, drop: float
     assert goals >= math.ceil(0.95 * RUNS), summary
 
 
-@pytest.mark.skipif(RUNS <= 0, reason="the takeover measurement: set UAV_PX4_RUNS=20 (about 5 min)")
-def test_runs_takeover_bound(tmp_path: Path) -> None:
-    """The switch lands at RUNS phases spread over one heartbeat period."""
-    runs = [_takeover(tmp_path / f"run{i}", 1.0 + i / RUNS) for i in range(RUNS)]
-    summary = {"runs": RUNS, "yielded": sum(r["outcome"] == "yielded" for r in runs),
+@pytest.mark.skipif(RUNS <= 0, reason="the takeover measurement: set UAV_PX4_RUNS=20 (about 5 min per condition)")
+@pytest.mark.parametrize("drop", [0.0, 0.1], ids=["1hz", "loss10"])
+def test_runs_takeover_bound(tmp_path: Path, drop: float) -> None:
+    """The switch lands at RUNS phases spread over one heartbeat period. With loss, the
+    heartbeat that shows the switch may be lost: one more period."""
+    runs = [_takeover(tmp_path / f"run{i}", 1.0 + i / RUNS, drop, seed=i) for i in range(RUNS)]
+    summary = {"drop": drop, "runs": RUNS, "yielded": sum(r["outcome"] == "yielded" for r in runs),
                **{f"{k}_max": max(r[k] for r in runs) for k in ("shown_s", "stop_after_shown_s",
                                                                "setpoints_after_shown", "stop_after_switch_s")},
                "stop_after_switch_s_median": sorted(r["stop_after_switch_s"] for r in runs)[RUNS // 2]}
@@ -154,6 +156,8 @@ def test_runs_takeover_bound(tmp_path: Path) -> None:
     out = os.environ.get("UAV_PX4_RUNS_OUT")
     if out:
         Path(out).mkdir(parents=True, exist_ok=True)
-        (Path(out) / "px4-runs-takeover.json").write_text(json.dumps({"summary": summary, "runs": runs}, indent=2))
+        name = "px4-runs-takeover.json" if not drop else "px4-runs-takeover-loss10.json"
+        (Path(out) / name).write_text(json.dumps({"summary": summary, "runs": runs}, indent=2))
     assert summary["yielded"] == RUNS, runs
-    assert summary["stop_after_shown_s_max"] <= 0.1 and summary["stop_after_switch_s_max"] <= 1.15, summary
+    periods = 1 if not drop else 2
+    assert summary["stop_after_shown_s_max"] <= 0.1 and summary["stop_after_switch_s_max"] <= periods + 0.15, summary
