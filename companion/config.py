@@ -26,8 +26,9 @@ class LinkConfig(_Frozen):
     source_system: int = Field(1, ge=1, le=255, description="our sysid (the vehicle's)")
     source_component: int = Field(191, ge=1, le=255, description="191 = onboard computer")
     heartbeat_timeout_s: float = Field(30.0, gt=0, description="wait this long for the first HEARTBEAT (the companion often boots before the autopilot)")
-    command_timeout_s: float = Field(1.0, gt=0, description="wait per COMMAND_ACK")
-    command_retries: int = Field(3, ge=1)
+    command_timeout_s: float = Field(1.0, gt=0, description="wait per COMMAND_ACK: a command with neither an "
+                                                             "answer nor its effect seen is re-sent this often")
+    command_retries: int = Field(3, ge=1, description="tries of an unanswered command before giving up (exit 8)")
     signing_key: Path | None = Field(
         None, description="MAVLink 2 signing key file (32 bytes raw or 64 hex digits, mode 600); "
                           "when set, everything we send is signed and unsigned or forged input is refused")
@@ -80,7 +81,8 @@ class WatchdogConfig(_Frozen):
     lidar_hold_s: float = Field(1.0, gt=0, description="older LiDAR → ask for Hold, stop commanding")
     state_zero_s: float = Field(0.1, gt=0, description="older ATTITUDE/LOCAL_POSITION_NED → zero velocity")
     state_hold_s: float = Field(1.0, gt=0)
-    heartbeat_lost_s: float = Field(3.0, gt=0, description="no autopilot HEARTBEAT → stop and exit")
+    heartbeat_lost_s: float = Field(3.0, gt=0, description="no autopilot HEARTBEAT this long, with the autopilot "
+                                                           "silent for 1 s (or twice this long) → stop and exit")
 
     @model_validator(mode="after")
     def _order(self) -> WatchdogConfig:
