@@ -87,12 +87,21 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     env = _cached(("env", scenario, frame_stack, shield, tuple(sorted(extra.items()))),
                   lambda: UAVNavEnv(scenario=scenario, split="test", frame_stack=frame_stack, shield=shield,
                                     **extra))
+    label = row_label(method, extra)
     rows = []
     for seed in seeds:
         r = run_episode(env, policy, instance, seed)
-        rows.append(Row(method, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
+        rows.append(Row(label, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
                         r.shield_activations, r.decision_ms_mean, r.shield_correction_total))
     return rows
+
+
+def row_label(method: str, perturb: dict | None) -> str:
+    """The method's name in the rows: ``method@controller`` when the vehicle's controller is not
+    the default one, so runs under two controllers merge (``--from-csv``) as two methods and
+    McNemar compares them episode by episode."""
+    ctrl = (perturb or {}).get("controller")
+    return f"{method}@{ctrl}" if ctrl else method
 
 
 def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, list[str]]:
@@ -122,6 +131,9 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
         extra = [*extra, "--backend", backend]
     sim_flags = [a for key, flag in _SIM_FAULT_FLAGS.items() if (perturb or {}).get(key)
                  for a in (flag, repr(float(perturb[key])))]
+    if (perturb or {}).get("controller"):
+        sim_flags += ["--controller", str(perturb["controller"])]
+    label = row_label(method, perturb)
     for seed in seeds:
         with tempfile.TemporaryDirectory(prefix="uav-eval-") as tmp:
             out = fly(scenario, instance, seed, policy=policy, weights=weights, log_dir=Path(tmp),
@@ -132,7 +144,7 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
                 logged = map(json.loads, dec.read_text().splitlines())
                 lat = [r["latency_ms"] for r in logged if r["watchdog"] == "ok"]  # policy decisions only
         sim = out.sim
-        rows.append(Row(method, "mavlink", scenario, instance, seed, str(sim.get("outcome")),
+        rows.append(Row(label, "mavlink", scenario, instance, seed, str(sim.get("outcome")),
                         float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)),
                         -1, float(np.median(lat)) if lat else float("nan")))
     return rows
@@ -382,11 +394,11 @@ def mcnemar_line(t: dict) -> str:
 
 
 def _table(summary: list[dict], out: TextIO) -> None:
-    print(f"{'method':12s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
+    print(f"{'method':20s} {'transport':9s} {'scen':5s} {'n':>5s} {'success %':>13s} {'collision %':>13s} "
           f"{'timeout %':>12s} {'path m':>7s} {'ms p50':>7s}", file=out)
     for s in summary:
         n = s["instances"]
-        print(f"{s['method']:12s} {s['transport']:9s} {s['scenario']:5s} {s['episodes']:5d} "
+        print(f"{s['method']:20s} {s['transport']:9s} {s['scenario']:5s} {s['episodes']:5d} "
               f"{_pm(s['success_rate'], s['success_std'], n):>13s} "
               f"{_pm(s['collision_rate'], s['collision_std'], n):>13s} "
               f"{_pm(s['timeout_rate'], s['timeout_std'], n):>12s} "
@@ -423,6 +435,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                         "the policy)")
     g.add_argument("--control-delay-ms", type=cli_args.non_negative_float, default=0.0, metavar="MS",
                    help="setpoint transport delay (physics-tick resolution, 4.2 ms; in-process only)")
+    ap.add_argument("--controller", choices=["cascaded", "dsl-pid"], default="cascaded",
+                    help="the vehicle's velocity controller (docs/vehicle.md), in-process and in uav-sim; "
+                         "rows under dsl-pid are labelled METHOD@dsl-pid")
     ap.add_argument("--ray", metavar="ADDRESS", default=None,
                     help="fan out over a Ray cluster: its address, 'auto' (the running cluster) or "
                          "'local' (start one on this machine with --workers CPUs); default: a local "
@@ -464,6 +479,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
                                  ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms))
                if v}
+    if args.controller != "cascaded":
+        perturb["controller"] = args.controller
     if "control_delay_ms" in perturb and "mavlink" in transports:
         print("uav-eval: --control-delay-ms applies to --transport inprocess only (over MAVLink the link's own "
               "delay applies); the LiDAR faults apply to both", file=sys.stderr)
@@ -503,7 +520,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
     summary = summarize(rows)
     condition = {"lidar_noise_m": args.lidar_noise, "lidar_dropout": args.lidar_dropout,
-                 "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms}
+                 "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms,
+                 "controller": args.controller}
     for srow in summary:
         srow.update(condition)
     report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone

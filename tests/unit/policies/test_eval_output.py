@@ -98,3 +98,18 @@ def test_uav_episode_json_to_stdout_is_one_document(capsys: pytest.CaptureFixtur
     with pytest.raises(SystemExit) as exc:
         episode_main(["--log-level", "LOUD"])
     assert exc.value.code == 2 and "--log-level" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_controller_option_labels_the_rows_and_reaches_the_env(tmp_path: Path) -> None:
+    out = io.StringIO()
+    args = ["--methods", "goal-shield", "--scenarios", "a", "--instances", "1", "--episodes", "2",
+            "--workers", "1", "--no-progress", "--json", "-"]
+    assert main([*args, "--controller", "dsl-pid"], out=out) == 0
+    (dsl,) = json.loads(out.getvalue())
+    assert dsl["method"] == "goal-shield@dsl-pid" and dsl["controller"] == "dsl-pid"
+    out = io.StringIO()
+    assert main(args, out=out) == 0
+    (cas,) = json.loads(out.getvalue())
+    assert cas["method"] == "goal-shield" and cas["controller"] == "cascaded"
+    assert dsl["path_length_m"] != cas["path_length_m"]  # another vehicle flew the same episodes
