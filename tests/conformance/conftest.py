@@ -12,7 +12,8 @@ Tests that need uav-sim itself (a signing key of ours) are skipped against an ex
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, field
 
 import pytest
 
@@ -43,6 +44,7 @@ class Target:
     gcs: Client | None
     sim: SimProcess | None
     mavsdk_url: str
+    stop_heartbeats: threading.Event = field(default_factory=threading.Event)
 
     @property
     def external(self) -> bool:
@@ -65,10 +67,23 @@ def _start(tmp_dir, *extra: str) -> Target:
     if target.client.wait_heartbeat(START_TIMEOUT_S) is None:
         _stop(target)
         pytest.fail("no HEARTBEAT from the autopilot")
+    threading.Thread(target=_gcs_heartbeats, args=(target,), daemon=True).start()
     return target
 
 
+def _gcs_heartbeats(target: Target) -> None:
+    """1 Hz MAV_TYPE_GCS heartbeats from both clients: PX4 refuses to arm without a ground station."""
+    while not target.stop_heartbeats.wait(1.0):
+        for c in (target.client, target.gcs):
+            if c is not None:
+                try:
+                    c.send(c.conn.mav.heartbeat_send, 6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, ACTIVE
+                except OSError:
+                    return
+
+
 def _stop(target: Target) -> None:
+    target.stop_heartbeats.set()
     target.client.close()
     if target.gcs is not None:
         target.gcs.close()
