@@ -72,7 +72,7 @@ def _start(tmp_dir, *extra: str) -> Target:
 
 
 def _gcs_heartbeats(target: Target) -> None:
-    """1 Hz MAV_TYPE_GCS heartbeats from both clients: PX4 refuses to arm without a ground station."""
+    """1 Hz MAV_TYPE_GCS heartbeats from both clients: the autopilot sees a ground station, as with QGroundControl."""
     while not target.stop_heartbeats.wait(1.0):
         for c in (target.client, target.gcs):
             if c is not None:
