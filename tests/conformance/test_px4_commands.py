@@ -79,3 +79,27 @@ def test_mission_start_without_a_mission_is_denied(vehicle) -> None:
 def test_disarm_when_disarmed_is_accepted(vehicle) -> None:
     ack, _ = vehicle.client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0)
     assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_set_mission_current_out_of_range_fails(vehicle) -> None:
+    c = vehicle.client
+    c.send(c.conn.mav.mission_clear_all_send, 1, 1, mav.MAV_MISSION_TYPE_MISSION)
+    assert c.recv("MISSION_ACK", 2.0) is not None
+    ack, _ = c.command(mav.MAV_CMD_DO_SET_MISSION_CURRENT, 5)
+    assert ack is not None and ack.result == mav.MAV_RESULT_FAILED
+
+
+def test_land_start_without_a_landing_in_the_mission_is_accepted(vehicle) -> None:
+    ack, _ = vehicle.client.command(mav.MAV_CMD_DO_LAND_START)
+    assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_arming_and_disarming_say_why(vehicle) -> None:
+    c = vehicle.client
+    c.statustexts.clear()
+    ack, _ = c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+    ack, _ = c.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+    c.pump(0.5)
+    assert "Armed by external command" in c.statustexts and "Disarmed by external command" in c.statustexts

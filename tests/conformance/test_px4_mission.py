@@ -73,7 +73,14 @@ def test_mission_mode_flies_the_items_and_reports_them(start_target) -> None:
     assert hb is not None and hb.custom_mode == 0x04040000  # still AUTO.MISSION, holding
     pos = c.position()
     assert abs(pos.x - 1.0) < 0.3 and abs(pos.y - 1.0) < 0.3 and abs(pos.z + ALT_M) < 0.3
-    c.command(mav.MAV_CMD_NAV_LAND)
+    # RTL as PX4 says it (Commander.cpp, rtl_direct.cpp), down to the disarm after landing
+    ack, _ = c.command(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED
+    c.recv("STATUSTEXT", 30.0, lambda m: "Disarmed by landing" in m.text)
+    said = c.statustexts
+    for text in ("Returning to launch", "RTL: land at destination", "Disarmed by landing"):
+        assert text in said, said
+    assert said.index("Returning to launch") < said.index("RTL: land at destination")
 
 
 mavsdk = pytest.importorskip("mavsdk.asyncio")

@@ -74,3 +74,28 @@ def test_list_starts_with_the_hash_check(vehicle) -> None:
             break
         seen.add(m.param_id)
     assert set(CONNECT_PARAMS) <= seen
+
+
+def test_set_of_an_unknown_parameter_gets_param_error(vehicle) -> None:
+    c = vehicle.client
+    c.drain()
+    c.send(c.conn.mav.param_set_send, 1, 1, b"NO_SUCH_PARAM", 1.0, mav.MAV_PARAM_TYPE_REAL32)
+    m = c.recv(("PARAM_VALUE", "PARAM_ERROR"), 2.0)
+    assert m is not None and m.get_type() == "PARAM_ERROR" and m.error == mav.MAV_PARAM_ERROR_DOES_NOT_EXIST, m
+
+
+def test_set_with_the_wrong_type_is_not_answered(vehicle) -> None:
+    c = vehicle.client
+    c.drain()
+    c.send(c.conn.mav.param_set_send, 1, 1, b"COM_OF_LOSS_T", 2.0, mav.MAV_PARAM_TYPE_INT32)
+    assert c.recv(("PARAM_VALUE", "PARAM_ERROR"), 1.0, lambda m: m.get_type() == "PARAM_ERROR"
+                  or m.param_id == "COM_OF_LOSS_T") is None
+    m = _read(c, "COM_OF_LOSS_T")
+    assert m.param_value != struct.unpack("<f", struct.pack("<i", 2))[0]  # unchanged
+
+
+def test_requests_for_system_0_are_not_answered(vehicle) -> None:
+    c = vehicle.client
+    c.drain()
+    c.send(c.conn.mav.param_request_read_send, 0, 0, b"MAV_SYS_ID", -1)
+    assert c.recv(("PARAM_VALUE", "PARAM_ERROR"), 1.0) is None
