@@ -5,6 +5,7 @@ Imitates PX4-Autopilot ``src/modules/mavlink/mavlink_main.cpp`` (``Mavlink::hand
 
 * a message received on a link whose ``MAV_<n>_FORWARD`` is 1 is offered to every other link
   whose ``MAV_<n>_FORWARD`` is 1;
+* SETUP_SIGNING is never forwarded (the MAVLink signing spec's rule);
 * a message addressed to the autopilot itself (target system 1 *and* component 1) is kept;
 * HEARTBEAT is forwarded only while ``MAV_HB_FORW_EN`` is 1 (PX4's default);
 * a link passes the message on only if it has seen the target: for a broadcast (target system
@@ -29,6 +30,7 @@ from simulator.px4_modes import AUTOPILOT_COMPID, AUTOPILOT_SYSID
 
 log = logging.getLogger(__name__)
 HEARTBEAT_ID = 0
+SETUP_SIGNING_ID = 256
 MAX_SEEN = 64  # PX4 keeps a small fixed table of components per link too
 
 
@@ -72,6 +74,8 @@ class Forwarder:
         system, component = msg.get_srcSystem(), msg.get_srcComponent()
         self.seen[link].note(system, component)
         if (system, component) == (AUTOPILOT_SYSID, AUTOPILOT_COMPID) or not self.forwarding_on(link):
+            return ()
+        if msg.get_msgId() == SETUP_SIGNING_ID:
             return ()
         tsys, tcomp = message_target(msg)
         if (tsys, tcomp) == (AUTOPILOT_SYSID, AUTOPILOT_COMPID):

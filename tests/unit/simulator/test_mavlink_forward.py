@@ -43,3 +43,10 @@ def test_forward_parameters_switch_it_off() -> None:
     params.set("MAV_HB_FORW_EN", 1)
     params.set("MAV_1_FORWARD", 0)
     assert list(f.targets(decoded(HB, 1, 191), 0)) == []  # the other link does not forward
+
+
+def test_setup_signing_is_never_forwarded() -> None:
+    f = Forwarder(ParamStore(), 2)
+    f.targets(decoded(GCS_HB, 255, 190), 1)
+    setup = mav.MAVLink_setup_signing_message(255, 190, bytes(32), 0)
+    assert list(f.targets(decoded(setup, 1, 191), 0)) == []
