@@ -50,7 +50,13 @@ class QuadParams:
 
 @dataclass(frozen=True)
 class PIDGains:
-    """Gains of the cascade; rates in 1/s."""
+    """Gains of the cascade; rates in 1/s.
+
+    ``vel_p`` and ``vel_i`` act on the horizontal velocity error (m/s² per m/s, and per m of
+    its integral); ``vel_p_z`` and ``vel_i_z`` on the vertical one, the horizontal gains when
+    None. They are the structure of PX4's MPC_XY_VEL_P_ACC / MPC_XY_VEL_I_ACC and
+    MPC_Z_VEL_P_ACC / MPC_Z_VEL_I_ACC (:class:`simulator.perturb.ResponsePerturbation`).
+    """
 
     vel_p: float = 5.0
     vel_i: float = 0.5
@@ -60,6 +66,8 @@ class PIDGains:
     att_p_yaw: float = 6.0
     rate_p_rp: float = 120.0
     rate_p_yaw: float = 40.0
+    vel_p_z: float | None = None
+    vel_i_z: float | None = None
 
     def as_array(self) -> np.ndarray:
         return np.array(
@@ -72,6 +80,8 @@ class PIDGains:
                 self.att_p_yaw,
                 self.rate_p_rp,
                 self.rate_p_yaw,
+                self.vel_p if self.vel_p_z is None else self.vel_p_z,
+                self.vel_i if self.vel_i_z is None else self.vel_i_z,
             ]
         )
 
@@ -127,10 +137,10 @@ def _pid_step(pos, quat, vel, angvel, v_ref, yaw_ref, integ, gains, phys, dt):  
     lim = gains[2]
     integ[0] = min(max(integ[0] + ex * dt * gains[1], -lim), lim)
     integ[1] = min(max(integ[1] + ey * dt * gains[1], -lim), lim)
-    integ[2] = min(max(integ[2] + ez * dt * gains[1], -lim), lim)
+    integ[2] = min(max(integ[2] + ez * dt * gains[9], -lim), lim)
     ax = gains[0] * ex + integ[0]
     ay = gains[0] * ey + integ[1]
-    az = gains[0] * ez + integ[2] + g
+    az = gains[8] * ez + integ[2] + g
     if az < 0.2 * g:
         az = 0.2 * g
     # tilt limit
@@ -228,6 +238,15 @@ class CascadedPID:
 
     def reset(self) -> None:
         self._integ[:] = 0.0
+
+    def set_velocity_gains(self, p_xy: float, i_xy: float, p_z: float, i_z: float) -> None:
+        """Replace the velocity loop's gains in place (the compiled step reads this array)."""
+        g = self._gains
+        g[0], g[1], g[8], g[9] = p_xy, i_xy, p_z, i_z
+
+    def restore_gains(self) -> None:
+        """Back to the gains the controller was built with."""
+        self._gains[:] = self.gains.as_array()
 
     def control(self, pos, quat, vel, angvel, v_ref, yaw_ref: float) -> tuple[float, float, float, float]:
         """(thrust N along body z, torque N·m world frame) for ENU state tuples."""

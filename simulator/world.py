@@ -239,6 +239,18 @@ class World:
                 x, y = self.obstacles.centres_m[i]
                 p.resetBasePositionAndOrientation(b, [x, y, h], [0, 0, 0, 1], physicsClientId=c)
 
+    def set_velocity_gains(self, p_xy: float, i_xy: float, p_z: float, i_z: float) -> None:
+        """The cascaded controller's velocity-loop gains from the next tick (m/s² per m/s, and per
+        m of the integral); :meth:`restore_gains` puts its own back. Only "cascaded" has them."""
+        if not isinstance(self.pid, CascadedPID):
+            raise ValueError(f"controller: velocity-loop gains are the cascaded controller's, not {self.controller!r}'s")
+        self.pid.set_velocity_gains(p_xy, i_xy, p_z, i_z)
+
+    def restore_gains(self) -> None:
+        """The controller's own gains back (after :meth:`set_velocity_gains`)."""
+        if isinstance(self.pid, CascadedPID):
+            self.pid.restore_gains()
+
     def _set_ground(self, active: bool) -> None:
         g = 1 if active else 0
         p.setCollisionFilterGroupMask(self.ground_id, -1, g, g, physicsClientId=self.client)
