@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from companion.core import frames
 from companion.core import reward as rw
@@ -28,7 +28,14 @@ from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
 from simulator.errors import SamplingError
 from simulator.lidar import AnalyticLidar
-from simulator.perturb import LidarPerturbation
+from simulator.perturb import (
+    NOMINAL_RESPONSE,
+    RESPONSE_RANGES,
+    LidarPerturbation,
+    ResponseDraw,
+    ResponsePerturbation,
+    check_response_range,
+)
 from simulator.scenarios import (
     Episode,
     MixtureConfig,
@@ -81,6 +88,40 @@ class EnvConfig(BaseModel):
                                                            "(simulator.quad) or 'dsl-pid' (gym-pybullet-drones' "
                                                            "DSLPIDControl under its VEL action, "
                                                            "simulator.dsl_pid; docs/vehicle.md)")
+    # the autopilot's response, drawn per episode (simulator.perturb.ResponsePerturbation)
+    response_spread: float = Field(0.0, ge=0.0, le=1.0, description="0: the nominal vehicle; S: each episode "
+                                                                    "draws its velocity-loop gains and command "
+                                                                    "delay within S x the ranges below "
+                                                                    "(cascaded controller only)")
+    response_vel_p_xy: tuple[float, float] = Field(RESPONSE_RANGES["vel_p_xy"],
+                                                   description="horizontal velocity P, m/s^2 per m/s")
+    response_vel_i_xy: tuple[float, float] = Field(RESPONSE_RANGES["vel_i_xy"],
+                                                   description="horizontal velocity I, m/s^2 per m")
+    response_vel_p_z: tuple[float, float] = Field(RESPONSE_RANGES["vel_p_z"],
+                                                  description="vertical velocity P, m/s^2 per m/s")
+    response_vel_i_z: tuple[float, float] = Field(RESPONSE_RANGES["vel_i_z"],
+                                                  description="vertical velocity I, m/s^2 per m")
+    response_delay_ms: tuple[float, float] = Field(RESPONSE_RANGES["delay_ms"],
+                                                   description="command delay, ms (ticks), on top of "
+                                                               "control_delay_ms")
+
+    @field_validator("response_vel_p_xy", "response_vel_i_xy", "response_vel_p_z", "response_vel_i_z",
+                     "response_delay_ms")
+    @classmethod
+    def _response_range(cls, v: tuple[float, float], info: Any) -> tuple[float, float]:
+        check_response_range(info.field_name.removeprefix("response_"), float(v[0]), float(v[1]))
+        return v
+
+    @model_validator(mode="after")
+    def _response_controller(self) -> EnvConfig:
+        if self.response_spread > 0.0 and self.controller != "cascaded":
+            raise ValueError("response_spread: the response randomisation sets the cascaded controller's "
+                             f"gains; controller is {self.controller!r}")
+        return self
+
+    def response_perturbation(self) -> ResponsePerturbation:
+        return ResponsePerturbation(self.response_spread, tuple(
+            (k, *getattr(self, f"response_{k}")) for k in RESPONSE_RANGES))
 
 
 class UAVNavEnv(gym.Env):
@@ -121,7 +162,10 @@ class UAVNavEnv(gym.Env):
         self.episode: Episode | None = None
         self._lidar_faults = LidarPerturbation(cfg.lidar_noise_m, cfg.lidar_dropout, cfg.lidar_invalid)
         self._perturbed = self._lidar_faults.active
-        self._delay_ticks = round(cfg.control_delay_ms * 1e-3 * cfg.physics_hz)
+        self._base_delay_ticks = round(cfg.control_delay_ms * 1e-3 * cfg.physics_hz)
+        self._delay_ticks = self._base_delay_ticks
+        self._response = cfg.response_perturbation()
+        self.response: ResponseDraw = NOMINAL_RESPONSE  # this episode's (the nominal one when off)
         self._pending: deque[np.ndarray] = deque()
         self._noise_rng = np.random.default_rng(0)
         self._reset_counters()
@@ -207,6 +251,8 @@ class UAVNavEnv(gym.Env):
         self.core.reset()
         self._prev_action = np.zeros(3)
         self._noise_rng = LidarPerturbation.rng(episode_seed, instance)
+        if self._response.active:
+            self._draw_response(episode_seed, instance)
         self._pending = deque([np.zeros(3)] * self._delay_ticks)
         obs = self._observe()
         if obs is None:  # lidar_invalid: hover until a scan is usable, as the companion does
@@ -214,8 +260,16 @@ class UAVNavEnv(gym.Env):
             if obs is None:  # it ended first (hit, goal or time): the first step reports it, flying nothing
                 self._reset_end = (hit,)
                 obs = self._observe(force=True)
-        info = {"scenario": cfg.name, "instance": instance, "episode_seed": episode_seed}
+        info: dict[str, Any] = {"scenario": cfg.name, "instance": instance, "episode_seed": episode_seed}
+        if self._response.active:
+            info["response"] = self.response.as_dict()
         return obs, info
+
+    def _draw_response(self, episode_seed: int, instance: int) -> None:
+        """This episode's velocity-loop gains and command delay, from its own seeds."""
+        d = self.response = self._response.draw(ResponsePerturbation.rng(episode_seed, instance))
+        self.world.set_velocity_gains(d.vel_p_xy, d.vel_i_xy, d.vel_p_z, d.vel_i_z)
+        self._delay_ticks = self._base_delay_ticks + round(d.delay_ms * 1e-3 * self.config.physics_hz)
 
     def _observe(self, force: bool = False) -> dict[str, np.ndarray] | None:
         """The policy's observation of the current state; None for a scan the companion would
