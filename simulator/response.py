@@ -14,12 +14,17 @@ and ``control-30hz`` (dsl-pid only) runs the controller itself once per decision
 motor RPMs, gym-pybullet-drones' VEL action at ``ctrl_freq=30``. Every command change here falls
 on a decision boundary, so ``decision`` and ``tick`` fly the same ticks; both are reported.
 
+:func:`measure_response` flies the cascaded controller with one
+:class:`simulator.perturb.ResponseDraw` (velocity-loop gains and a command delay, each tick
+flying the command sent that many ticks earlier): the response randomisation's vehicles.
+
 ``uav-bench response`` prints these figures; docs/vehicle.md records them.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -27,6 +32,7 @@ from typing import Literal
 import numpy as np
 
 from simulator.dsl_pid import DSLPIDGains
+from simulator.perturb import ResponseDraw
 from simulator.world import CONTROLLERS, Controller, World
 
 Timing = Literal["decision", "tick", "control-30hz"]
@@ -78,9 +84,12 @@ def _world(controller: Controller, timing: Timing, physics_hz: int) -> World:
 
 
 def fly(controller: Controller, timing: Timing, phases: list[tuple[np.ndarray, float]],
-        spec: ResponseSpec = ResponseSpec(), setup: Callable[[World], None] | None = None) -> Trace:
+        spec: ResponseSpec = ResponseSpec(), setup: Callable[[World], None] | None = None,
+        delay_ticks: int = 0) -> Trace:
     """Hover ``spec.settle_s``, then fly ``phases`` [(ENU velocity, seconds)]; the trace covers the
-    last phase, one row per physics tick. ``setup`` may change the new world first (a what-if)."""
+    last phase, one row per physics tick, its time counted from the command. ``setup`` may change
+    the new world first (a what-if); with ``delay_ticks`` each tick flies the command sent that
+    many ticks earlier (hover before the first), as the env's command delay."""
     if timing not in TIMINGS:
         raise ValueError(f"timing: unknown {timing!r}; known: {', '.join(TIMINGS)}")
     world = _world(controller, timing, spec.physics_hz)
@@ -92,6 +101,7 @@ def fly(controller: Controller, timing: Timing, phases: list[tuple[np.ndarray, f
         per_call = 1 if timing == "tick" else DECISION_TICKS
         rows: list[tuple[float, ...]] = []
         start = np.zeros(3)
+        pending: deque[np.ndarray] = deque([np.zeros(3)] * delay_ticks)
         for n, (v, seconds) in enumerate(schedule):
             ticks = round(seconds * spec.physics_hz)
             if ticks % DECISION_TICKS:
@@ -104,7 +114,11 @@ def fly(controller: Controller, timing: Timing, phases: list[tuple[np.ndarray, f
                 # A decision's ticks one at a time: World.step(v, 8) gives the same ticks bit for bit
                 # (tests/unit/simulator/test_quad_dsl_pid.py), and each tick is logged.
                 for _ in range(per_call):
-                    world.step(v, 1)
+                    if delay_ticks:
+                        pending.append(v)
+                        world.step(pending.popleft(), 1)
+                    else:
+                        world.step(v, 1)
                     if last:
                         s = world.snapshot()
                         qx, qy = s.quaternion_xyzw[0], s.quaternion_xyzw[1]
@@ -141,15 +155,16 @@ def reversal_figures(tr: Trace) -> dict[str, float]:
 
 
 def measure(controller: Controller, timing: Timing, spec: ResponseSpec = ResponseSpec(),
-            setup: Callable[[World], None] | None = None) -> dict[str, float]:
-    """The seven figures of one controller under one timing (``setup``: see :func:`fly`)."""
+            setup: Callable[[World], None] | None = None, delay_ticks: int = 0) -> dict[str, float]:
+    """The seven figures of one controller under one timing (``setup``, ``delay_ticks``: see :func:`fly`)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"controller: unknown {controller!r}; known: {', '.join(CONTROLLERS)}")
     fwd = np.array([spec.speed_m_s, 0.0, 0.0])
-    step = step_figures(fly(controller, timing, [(fwd, spec.phase_s)], spec, setup), spec.speed_m_s, 0)
-    rev = reversal_figures(fly(controller, timing, [(fwd, spec.phase_s), (-fwd, spec.phase_s)], spec, setup))
+    kw = {"setup": setup, "delay_ticks": delay_ticks}
+    step = step_figures(fly(controller, timing, [(fwd, spec.phase_s)], spec, **kw), spec.speed_m_s, 0)
+    rev = reversal_figures(fly(controller, timing, [(fwd, spec.phase_s), (-fwd, spec.phase_s)], spec, **kw))
     up = np.array([0.0, 0.0, spec.vertical_m_s])
-    vert = step_figures(fly(controller, timing, [(up, spec.phase_s)], spec, setup), spec.vertical_m_s, 2)
+    vert = step_figures(fly(controller, timing, [(up, spec.phase_s)], spec, **kw), spec.vertical_m_s, 2)
     return {
         "step_t50_s": step["t50_s"],
         "step_t90_s": step["t90_s"],
@@ -159,6 +174,17 @@ def measure(controller: Controller, timing: Timing, spec: ResponseSpec = Respons
         "reversal_max_tilt_deg": rev["max_tilt_deg"],
         "vertical_t90_s": vert["t90_s"],
     }
+
+
+def measure_response(draw: ResponseDraw, spec: ResponseSpec = ResponseSpec()) -> dict[str, float]:
+    """The seven figures of the cascaded controller flying ``draw``'s gains and delay (the delay
+    rounded to physics ticks, as the env applies it), under ``decision`` timing."""
+
+    def gains(world: World) -> None:
+        world.set_velocity_gains(draw.vel_p_xy, draw.vel_i_xy, draw.vel_p_z, draw.vel_i_z)
+
+    return measure("cascaded", "decision", spec, setup=gains,
+                   delay_ticks=round(draw.delay_ms * 1e-3 * spec.physics_hz))
 
 
 def response_table(controllers: list[Controller], spec: ResponseSpec = ResponseSpec()) -> dict:
