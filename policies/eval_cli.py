@@ -435,6 +435,11 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                         "the policy)")
     g.add_argument("--control-delay-ms", type=cli_args.non_negative_float, default=0.0, metavar="MS",
                    help="setpoint transport delay (physics-tick resolution, 4.2 ms; in-process only)")
+    g.add_argument("--response-spread", type=cli_args.fraction, default=0.0, metavar="S",
+                   help="the autopilot's response drawn per episode from its seeds within S x the ranges of "
+                        "simulator.perturb.RESPONSE_RANGES (velocity-loop gains, command delay; 0 = the "
+                        "nominal vehicle, 1 = the full ranges; docs/vehicle.md); cascaded controller, "
+                        "in-process only")
     ap.add_argument("--controller", choices=["cascaded", "dsl-pid"], default="cascaded",
                     help="the vehicle's velocity controller (docs/vehicle.md), in-process and in uav-sim; "
                          "rows under dsl-pid are labelled METHOD@dsl-pid")
@@ -477,13 +482,18 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                   "(the planners run in-process only)", file=sys.stderr)
             return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
-                                 ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms))
+                                 ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms),
+                                 ("response_spread", args.response_spread))
                if v}
     if args.controller != "cascaded":
         perturb["controller"] = args.controller
     if "control_delay_ms" in perturb and "mavlink" in transports:
         print("uav-eval: --control-delay-ms applies to --transport inprocess only (over MAVLink the link's own "
               "delay applies); the LiDAR faults apply to both", file=sys.stderr)
+        return 2
+    if "response_spread" in perturb and ("mavlink" in transports or args.controller != "cascaded"):
+        print("uav-eval: --response-spread applies to --transport inprocess and --controller cascaded only "
+              "(it sets the cascaded controller's velocity-loop gains in the env)", file=sys.stderr)
         return 2
     try:
         from simulator.env import EnvConfig
@@ -521,7 +531,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     summary = summarize(rows)
     condition = {"lidar_noise_m": args.lidar_noise, "lidar_dropout": args.lidar_dropout,
                  "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms,
-                 "controller": args.controller}
+                 "response_spread": args.response_spread, "controller": args.controller}
     for srow in summary:
         srow.update(condition)
     report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone

@@ -275,7 +275,8 @@ def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> 
 
 
 ROBUSTNESS_AXES = {"lidar_noise_m": "LiDAR range noise σ (m)", "lidar_dropout": "lost returns (fraction)",
-                   "lidar_invalid": "rays flagged invalid (fraction)", "control_delay_ms": "control delay (ms)"}
+                   "lidar_invalid": "rays flagged invalid (fraction)", "control_delay_ms": "control delay (ms)",
+                   "response_spread": "autopilot response spread S (0 nominal, 1 full ranges)"}
 
 
 @dataclass(frozen=True)
@@ -359,7 +360,8 @@ def robustness_table(points: Sequence[RobustnessPoint]) -> str:
     methods = list(dict.fromkeys(p.method for p in points))
     names = list(ROBUSTNESS_AXES)
     label = {"lidar_noise_m": "range noise σ = {:g} m", "lidar_dropout": "{:.0%} of returns lost",
-             "lidar_invalid": "{:.0%} of rays flagged invalid", "control_delay_ms": "{:g} ms control delay"}
+             "lidar_invalid": "{:.0%} of rays flagged invalid", "control_delay_ms": "{:g} ms control delay",
+             "response_spread": "response spread S = {:g}"}
     by = {(p.condition, p.method): p for p in points}
 
     def order(c: tuple[float, ...]) -> tuple[int, list[int], tuple[float, ...]]:
