@@ -139,3 +139,40 @@ def output_dir(path: str | os.PathLike[str], flag: str) -> Path:
     if not os.access(p, os.W_OK | os.X_OK):
         raise ConfigError(f"{flag}: directory not writable: {p}")
     return p
+
+
+#: pymavlink's network schemes: the ones that listen may bind port 0 (any free port)
+_LISTEN_SCHEMES = ("udp", "udpin", "tcpin")
+_SEND_SCHEMES = ("udpout", "udpbcast", "tcp")
+
+
+def mavlink_url(url: str, flag: str) -> str:
+    """``url`` as a pymavlink connection string, or ConfigError naming ``flag``:
+    ``udp:``/``udpin:``/``tcpin:HOST:PORT`` (port 0-65535), ``udpout:``/``udpbcast:``/``tcp:HOST:PORT``
+    (port 1-65535), or a serial device ``/dev/NAME[,BAUD]`` (``COMn[,BAUD]`` on Windows)."""
+    text = url.strip()
+    device, sep, baud = text.partition(",")
+    if text.startswith("/") or text.upper().startswith("COM"):
+        if not device or (sep and not (baud.isdigit() and int(baud) > 0)):
+            raise ConfigError(f"{flag}: expected a serial device DEVICE[,BAUD] with a positive baud rate, "
+                              f"got {url!r}")
+        return url
+    scheme, colon, rest = text.partition(":")
+    if not colon or scheme not in (*_LISTEN_SCHEMES, *_SEND_SCHEMES):
+        raise ConfigError(f"{flag}: unknown link {url!r}; expected udp:, udpin:, udpout:, udpbcast:, tcp: or "
+                          f"tcpin:HOST:PORT, or a serial device /dev/NAME,BAUD")
+    host, _, port = rest.rpartition(":")
+    lowest = 0 if scheme in _LISTEN_SCHEMES else 1
+    if not host or not port.isdigit() or not lowest <= int(port) <= 65535:
+        raise ConfigError(f"{flag}: expected {scheme}:HOST:PORT with a port in {lowest}-65535, got {url!r}")
+    return url
+
+
+def config_error_names_flags(message: str, root: str, flags: dict[tuple[str, str], str]) -> str:
+    """A config error's message with each field a flag set named by that flag too:
+    ``companion.mission.goal_ned_m: …`` → ``--goal (companion.mission.goal_ned_m): …``.
+    ``flags`` maps (section, field) to the flag that set it."""
+    for (section, field), flag in flags.items():
+        name = f"{root}.{section}.{field}"
+        message = message.replace(f"{name}:", f"{flag} ({name}):").replace(f"{name}.", f"{flag} ({name}).")
+    return message

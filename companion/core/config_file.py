@@ -27,10 +27,15 @@ def load_config(model: type[M], root: str, path: Path | None = None,
     """
     data: dict[str, Any] = {}
     if path is not None:
+        from companion.core.cli_args import input_file
+
         try:
-            data = tomllib.loads(Path(path).read_text())
-        except FileNotFoundError as exc:
-            raise ConfigError(f"--config: no such file {path}") from exc
+            data = tomllib.loads(input_file(path, "--config").read_text(encoding="utf-8"))
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"--config: {path} is not a text (UTF-8 TOML) file: {exc.reason} at byte "
+                              f"{exc.start}") from exc
+        except OSError as exc:
+            raise ConfigError(f"--config: cannot read {path}: {exc.strerror or exc}") from exc
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
     for key, value in (overrides or {}).items():

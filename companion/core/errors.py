@@ -20,7 +20,7 @@ class ConfigError(CompanionError, ValueError):
         for err in exc.errors():
             loc = ".".join(str(p) for p in err.get("loc", ()))
             where = f"{root}.{loc}" if loc else root
-            msg = err.get("msg", "invalid")
+            msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
             if err.get("type") == "extra_forbidden":
                 msg = "unknown key"
             lines.append(f"{where}: {msg}")
