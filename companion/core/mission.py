@@ -10,6 +10,11 @@ Commands: NAV_WAYPOINT and the NAV_LOITER_* items become waypoints (NAV_WAYPOINT
 the acceptance radius, is kept when positive); NAV_LAND becomes the final waypoint, flown
 and then landed; NAV_RETURN_TO_LAUNCH a waypoint at home at the previous item's altitude;
 NAV_TAKEOFF and DO_* items are skipped (the companion takes off by itself with --takeoff).
+
+:class:`Geofence` is the reach every goal must lie in (the companion's ``--goal`` and each
+mission waypoint): a vertical cylinder about the local frame's origin. :func:`refusal` says
+why a mission may not be flown (an item whose position is not finite, a waypoint outside the
+fence), so that none of its items becomes a goal.
 """
 
 from __future__ import annotations
@@ -110,6 +115,53 @@ def waypoints(items: list[MissionItem], home: Home | None) -> tuple[list[Waypoin
         acc = float(it.param2) if it.command == NAV_WAYPOINT and math.isfinite(it.param2) and it.param2 > 0 else None
         out.append(Waypoint(it.seq, pos, acc))
     return out, notes
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """A goal must be finite, within ``radius_m`` horizontally of the local origin and between
+    ``min_alt_m`` and ``max_alt_m`` above it (NED: altitude = -down). ``prefix`` is where the
+    settings ``geofence_radius_m``, ``geofence_min_alt_m``, ``geofence_max_alt_m`` live, for the
+    messages."""
+
+    radius_m: float
+    min_alt_m: float
+    max_alt_m: float
+    prefix: str = "mission."
+
+    def check(self, ned_m: tuple[float, float, float] | np.ndarray) -> str | None:
+        """None when ``ned_m`` may be flown to, else why not (naming the value and the fence)."""
+        n, e, d = (float(v) for v in ned_m)
+        shown = f"({n:g}, {e:g}, {d:g})"
+        if not all(math.isfinite(v) for v in (n, e, d)):
+            return f"{shown} is not finite"
+        dist = math.hypot(n, e)
+        if dist > self.radius_m:
+            return (f"{shown} is {dist:.4g} m from the origin, outside the geofence radius "
+                    f"{self.radius_m:g} m ({self.prefix}geofence_radius_m)")
+        if not self.min_alt_m <= -d <= self.max_alt_m:
+            return (f"{shown} is {-d:.4g} m above the origin, outside the geofence's "
+                    f"{self.min_alt_m:g}-{self.max_alt_m:g} m ({self.prefix}geofence_min_alt_m / "
+                    f"{self.prefix}geofence_max_alt_m)")
+        return None
+
+
+def refusal(items: list[MissionItem], wps: list[Waypoint], home: Home | None, fence: Geofence) -> str | None:
+    """Why this mission may not be flown, or None: an item that would be a waypoint but has a
+    non-finite position (other than the NaN of a NAV_LAND "land here"), or a waypoint outside
+    ``fence``. The whole mission is refused: flying the rest would skip a point the ground
+    station asked for."""
+    for it in items:
+        if it.command not in _WAYPOINTS:
+            continue
+        pos = _position(it, home)
+        if not isinstance(pos, str) and not all(math.isfinite(v) for v in pos):
+            return f"mission item {it.seq}: position {tuple(pos)} is not finite"
+    for w in wps:
+        why = fence.check(w.ned_m)
+        if why is not None:
+            return f"mission item {w.seq}: {why}"
+    return None
 
 
 def index_for_current(wps: list[Waypoint], current_seq: int) -> int:
