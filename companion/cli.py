@@ -8,7 +8,14 @@ the LiDAR stream (``--lidar udp:127.0.0.1:14600``; a sensor on another host need
 explicit ``udp:0.0.0.0:14600``, best with ``--lidar-source`` and ``--lidar-key``). Exit code
 0 when the goal was reached; otherwise non-zero with the reason printed (3 collision,
 4 timeout, 5 yielded to the pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot,
-2 bad configuration).
+2 bad configuration or a goal or mission item it will not fly).
+
+Every flag, config value and path is checked before the link opens: a bad one ends the
+command with exit 2 and one line naming the flag (``companion: --goal (companion.mission.goal_ned_m):
+(1e+09, 0, -2) is 1e+09 m from the origin, outside the geofence radius 7.5 m
+(mission.geofence_radius_m)``); output paths (``--log-dir``, ``--result-json``) are checked
+before the flight, and a result file that cannot be written after it does not change the
+flight's exit code.
 
 Back to back (``--flights N``, e.g. a soak against ``uav-sim --episodes N --goal-mission``):
 each flight takes off, flies and ends; the next waits for the vehicle to be disarmed, then
@@ -22,12 +29,14 @@ import argparse
 import gc
 import json
 import logging
+import math
 import signal
 import sys
 import time
 from pathlib import Path
 
 from companion.config import CompanionConfig
+from companion.core import cli_args
 from companion.core.errors import CompanionError, ConfigError
 from policies.backends import BACKENDS, DEFAULT_BACKEND
 
@@ -40,13 +49,14 @@ def _goal(text: str) -> tuple[float, float, float] | str:
     try:
         n, e, d = (float(v) for v in text.split(","))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"--goal: expected N,E,D in metres, got {text!r}") from exc
+        raise argparse.ArgumentTypeError(f"expected N,E,D in metres or 'mission', got {text!r}") from exc
+    if not all(math.isfinite(v) for v in (n, e, d)):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
     return n, e, d
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="companion", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = cli_args.ArgumentParser(prog="companion", description=__doc__)
     ap.add_argument("--connect", help="autopilot link (pymavlink URL); default udp:127.0.0.1:14540")
     ap.add_argument("--lidar", help="LiDAR stream to bind, udp:HOST:PORT; default udp:127.0.0.1:14600 (loopback; "
                                     "udp:0.0.0.0:PORT listens on every interface: pin --lidar-source, set --lidar-key)")
@@ -61,19 +71,20 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--backend", choices=list(BACKENDS),
                     help=f"inference engine (default {DEFAULT_BACKEND}; see policies.runner)")
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
-    ap.add_argument("--takeoff-alt", type=float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
+    ap.add_argument("--takeoff-alt", type=cli_args.finite_float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
-    ap.add_argument("--flights", type=int, help="fly N times back to back (0: until stopped), waiting for the "
+    ap.add_argument("--flights", type=cli_args.non_negative_int, help="fly N times back to back (0: until stopped), waiting for the "
                                                 "disarm between flights, e.g. against uav-sim --episodes; "
                                                 "needs --takeoff (default 1)")
-    ap.add_argument("--max-flight-s", type=float, help="ask for Hold if the goal is not reached in time")
+    ap.add_argument("--max-flight-s", type=cli_args.finite_float, help="ask for Hold if the goal is not reached in time")
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
     ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here")
     ap.add_argument("--config", type=Path, help="TOML file with the sections of CompanionConfig")
     ap.add_argument("--result-json", type=Path, help="write the outcome as JSON here")
-    ap.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING (default INFO)")
+    ap.add_argument("--log-level", type=cli_args.log_level, default=None,
+                    help=f"{', '.join(cli_args.LOG_LEVELS)} (default INFO)")
     return ap
 
 
@@ -95,6 +106,31 @@ _FLAG_FIELDS = {
     "signing_key": ("link", "signing_key"),
     "log_level": ("log", "level"),
 }
+#: (section, field) → the flag that sets it, for messages
+_FIELD_FLAGS = {field: "--" + dest.replace("_", "-") for dest, field in _FLAG_FIELDS.items()}
+_FIELD_FLAGS[("mission", "takeoff")] = "--takeoff"
+_FIELD_FLAGS[("policy", "shield")] = "--no-shield"
+
+
+def _preflight(cfg: CompanionConfig, args: argparse.Namespace) -> tuple[bytes | None, bytes | None]:
+    """Every path checked (and the keys read) before the policy loads and the link opens:
+    ConfigError naming the flag. Returns the MAVLink and LiDAR keys."""
+    from companion.core.signing import load_signing_key
+
+    if cfg.policy.weights is not None:
+        weights = cli_args.input_file(cfg.policy.weights, "--weights")
+        from policies.netspec import metadata_path
+
+        cli_args.input_file(metadata_path(weights), "--weights (its metadata)")
+    if cfg.log.log_dir is not None:
+        cli_args.output_dir(cfg.log.log_dir, "--log-dir")
+        for name in ("flight.tlog", "decisions.jsonl"):
+            cli_args.output_file(cfg.log.log_dir / name, "--log-dir")
+    if args.result_json is not None:
+        cli_args.output_file(args.result_json, "--result-json")
+    key = load_signing_key(cfg.link.signing_key, "--signing-key") if cfg.link.signing_key else None
+    lidar_key = load_signing_key(cfg.lidar.key, "--lidar-key") if cfg.lidar.key else None
+    return key, lidar_key
 
 
 def _overrides(args: argparse.Namespace) -> dict:
@@ -122,15 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         cfg = CompanionConfig.load(args.config, _overrides(args))
+        key, lidar_key = _preflight(cfg, args)
     except ConfigError as exc:
-        print(f"companion: configuration error: {exc}", file=sys.stderr)
+        message = cli_args.config_error_names_flags(str(exc), "companion", _FIELD_FLAGS)
+        print(f"companion: configuration error: {message}", file=sys.stderr)
         return 2
     logging.basicConfig(level=cfg.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s")
     log.info("event=config resolved=%s", cfg.model_dump_json())
     # Imported here so `companion --help` and config errors stay fast.
     from companion.control import EPISODE_OUTCOMES, Companion
-    from companion.core.signing import load_signing_key
     from companion.decision_log import DecisionLog
+    from companion.errors import PolicyLoadError
     from companion.lidar_guard import parse_source
     from companion.lidar_source import UdpLidarSource
     from companion.link import MavlinkLink
@@ -141,7 +179,10 @@ def main(argv: list[str] | None = None) -> int:
     results: list = []
     interrupted = False
     try:
-        policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
+        try:
+            policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
+        except PolicyLoadError as exc:
+            raise ConfigError(f"--weights {cfg.policy.weights or '(the shipped policy)'}: {exc}") from exc
         from companion.core.warmup import warm_up
 
         log.info("event=kernels_warm seconds=%.3f", warm_up())
@@ -154,10 +195,9 @@ def main(argv: list[str] | None = None) -> int:
             decisions = DecisionLog(cfg.log.log_dir / "decisions.jsonl")
         lc = cfg.lidar
         lidar = UdpLidarSource(lc.url, source=parse_source(lc.source) if lc.source else None,
-                               key=load_signing_key(lc.key, "--lidar-key") if lc.key else None,
+                               key=lidar_key,
                                repin_silent_s=lc.repin_silent_s, replay_window_s=lc.replay_window_s,
                                max_sequence_jump=lc.max_sequence_jump, max_frame_interval_s=lc.max_frame_interval_s)
-        key = load_signing_key(cfg.link.signing_key, "--signing-key") if cfg.link.signing_key else None
         link = MavlinkLink(cfg.link.connect, cfg.link.source_system, cfg.link.source_component, tlog,
                            signing_key=key)
         link.start()
@@ -199,7 +239,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"outcome={result.outcome} reason={result.reason!r} decisions={result.decisions} "
               f"flight_s={result.flight_s:.1f}")
     if args.result_json:
-        args.result_json.write_text(json.dumps(summary, indent=2))
+        try:  # checked before the flight; a failure now must not replace the flight's exit code
+            args.result_json.write_text(json.dumps(summary, indent=2))
+        except OSError as exc:
+            print(f"companion: --result-json: cannot write {args.result_json}: {exc.strerror or exc}",
+                  file=sys.stderr)
     if interrupted:
         return 130
     # back to back: 0 only if every flight reached its goal, else the last failure's code

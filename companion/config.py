@@ -2,6 +2,9 @@
 
 Every run logs the resolved config; a bad key or value fails at start with a message
 that names the field (``companion.watchdog.lidar_hold_s: Input should be greater than 0``).
+Every number must be finite (NaN and ±inf are refused everywhere: no threshold is switched
+off by an infinite value; "off" is spelled ``None`` or 0 where a field offers it) and lie in
+its bounds.
 """
 
 from __future__ import annotations
@@ -11,27 +14,43 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from companion.core.cli_args import LOG_LEVELS, mavlink_url
 from companion.core.config_file import load_config
 from companion.core.errors import ConfigError
+from companion.core.mission import Geofence
 from companion.lidar_guard import parse_source, parse_udp_url
 from policies.backends import BACKENDS, DEFAULT_BACKEND
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+def _field_check(check, value: str) -> str:
+    """Run a check that raises ConfigError("field: why") and re-raise the why for pydantic."""
+    try:
+        check(value)
+    except ConfigError as exc:
+        raise ValueError(str(exc).partition(": ")[2]) from exc
+    return value
 
 
 class LinkConfig(_Frozen):
     connect: str = Field("udp:127.0.0.1:14540", description="pymavlink URL of the autopilot link")
     source_system: int = Field(1, ge=1, le=255, description="our sysid (the vehicle's)")
     source_component: int = Field(191, ge=1, le=255, description="191 = onboard computer")
-    heartbeat_timeout_s: float = Field(30.0, gt=0, description="wait this long for the first HEARTBEAT (the companion often boots before the autopilot)")
-    command_timeout_s: float = Field(1.0, gt=0, description="wait per COMMAND_ACK: a command with neither an "
+    heartbeat_timeout_s: float = Field(30.0, gt=0, le=3600, description="wait this long for the first HEARTBEAT (the companion often boots before the autopilot)")
+    command_timeout_s: float = Field(1.0, gt=0, le=30, description="wait per COMMAND_ACK: a command with neither an "
                                                              "answer nor its effect seen is re-sent this often")
-    command_retries: int = Field(3, ge=1, description="tries of an unanswered command before giving up (exit 8)")
+    command_retries: int = Field(3, ge=1, le=100, description="tries of an unanswered command before giving up (exit 8)")
     signing_key: Path | None = Field(
         None, description="MAVLink 2 signing key file (32 bytes raw or 64 hex digits, mode 600); "
                           "when set, everything we send is signed and unsigned or forged input is refused")
+
+    @field_validator("connect")
+    @classmethod
+    def _connect(cls, v: str) -> str:
+        return _field_check(lambda u: mavlink_url(u, "link.connect"), v)
 
 
 class LidarConfig(_Frozen):
@@ -52,7 +71,7 @@ class LidarConfig(_Frozen):
                                    "taken as the stream's next (a restart is confirmed by the frames after it)")
     max_frame_interval_s: float = Field(0.5, gt=0, le=60, description="a capture stamp later than this per "
                                         "sequence step does not continue the stream")
-    max_gap_frames: int = Field(3, ge=1, description="a larger sequence gap resets the frame stack")
+    max_gap_frames: int = Field(3, ge=1, le=1000, description="a larger sequence gap resets the frame stack")
 
     @field_validator("source")
     @classmethod
@@ -77,12 +96,15 @@ class LidarConfig(_Frozen):
 class WatchdogConfig(_Frozen):
     """Graded stale-data watchdog (PX4-Avoidance style): zero velocity, then Hold."""
 
-    lidar_zero_s: float = Field(0.1, gt=0, description="older LiDAR → zero-velocity setpoints")
-    lidar_hold_s: float = Field(1.0, gt=0, description="older LiDAR → ask for Hold, stop commanding")
-    state_zero_s: float = Field(0.1, gt=0, description="older ATTITUDE/LOCAL_POSITION_NED → zero velocity")
-    state_hold_s: float = Field(1.0, gt=0)
-    heartbeat_lost_s: float = Field(3.0, gt=0, description="no autopilot HEARTBEAT this long, with the autopilot "
-                                                           "silent for 1 s (or twice this long) → stop and exit")
+    lidar_zero_s: float = Field(0.1, gt=0, le=1.0, description="older LiDAR → zero-velocity setpoints (s, "
+                                                                 "at most 1)")
+    lidar_hold_s: float = Field(1.0, gt=0, le=10.0, description="older LiDAR → ask for Hold, stop commanding "
+                                                                "(s, at most 10: Hold cannot be switched off)")
+    state_zero_s: float = Field(0.1, gt=0, le=1.0, description="older ATTITUDE/LOCAL_POSITION_NED → zero "
+                                                                "velocity (s, at most 1)")
+    state_hold_s: float = Field(1.0, gt=0, le=10.0, description="older state → ask for Hold (s, at most 10)")
+    heartbeat_lost_s: float = Field(3.0, gt=0, le=30.0, description="no autopilot HEARTBEAT this long, with the "
+                                    "autopilot silent for 1 s (or twice this long) → stop and exit (s, at most 30)")
 
     @model_validator(mode="after")
     def _order(self) -> WatchdogConfig:
@@ -94,28 +116,55 @@ class WatchdogConfig(_Frozen):
 
 
 class MissionConfig(_Frozen):
-    goal_ned_m: tuple[float, float, float] | None = Field(None, description="goal, local NED metres")
+    goal_ned_m: tuple[float, float, float] | None = Field(
+        None, description="goal, local NED metres; must lie inside the geofence")
+    geofence_radius_m: float = Field(
+        7.5, gt=0, le=10_000, description="reach of every goal and mission waypoint: at most this far "
+        "horizontally from the local origin (default: the 8 m arena's 10 m fence square, corners included)")
+    geofence_min_alt_m: float = Field(0.5, ge=-1000, le=10_000, description="goals at least this high above "
+                                      "the local origin (m; NED down = -altitude)")
+    geofence_max_alt_m: float = Field(4.0, gt=0, le=10_000, description="goals at most this high above the "
+                                      "local origin (m; default: the arena's 4 m fence height)")
     goal_source: Literal["fixed", "mission"] = Field(
         "fixed", description="fixed: goal_ned_m; mission: the autopilot's mission waypoints, kept current")
-    wait_mission_s: float = Field(15.0, gt=0, description="mission: wait this long for waypoints before offboard")
-    mission_refresh_s: float = Field(2.0, gt=0, description="mission: download again this often")
-    goal_radius_m: float = Field(0.3, gt=0)
+    wait_mission_s: float = Field(15.0, gt=0, le=3600, description="mission: wait this long for waypoints before offboard")
+    mission_refresh_s: float = Field(2.0, gt=0, le=600, description="mission: download again this often")
+    goal_radius_m: float = Field(0.3, gt=0, le=100)
     takeoff: bool = Field(False, description="arm, take off, then start offboard")
-    takeoff_altitude_m: float | None = Field(None, gt=0, description="None: the autopilot's MIS_TAKEOFF_ALT")
+    takeoff_altitude_m: float | None = Field(None, gt=0, description="None: the autopilot's MIS_TAKEOFF_ALT; "
+                                             "at most geofence_max_alt_m; only with takeoff")
     on_goal: Literal["hold", "land"] = "hold"
-    prestream_s: float = Field(1.2, ge=1.0, description="setpoints streamed before asking for OFFBOARD")
-    max_flight_s: float | None = Field(None, gt=0, description="give up (Hold) after this long in offboard")
-    wait_offboard_s: float = Field(30.0, gt=0, description="without --takeoff: wait for an airborne vehicle")
+    prestream_s: float = Field(1.2, ge=1.0, le=60, description="setpoints streamed before asking for OFFBOARD")
+    max_flight_s: float | None = Field(None, gt=0, le=86_400, description="give up (Hold) after this long "
+                                       "in offboard; None: no limit")
+    wait_offboard_s: float = Field(30.0, gt=0, le=3600, description="without --takeoff: wait for an airborne vehicle")
     flights: int = Field(1, ge=0, description="flights back to back (0: until stopped), each from the ground: "
                                                "after a goal, collision or timeout wait for the vehicle to be "
                                                "disarmed (uav-sim --episodes resets it), then take off again")
-    wait_disarmed_s: float = Field(120.0, gt=0, description="flights > 1: wait this long for the disarm "
+    wait_disarmed_s: float = Field(120.0, gt=0, le=3600, description="flights > 1: wait this long for the disarm "
                                                            "between flights")
+
+    @property
+    def geofence(self) -> Geofence:
+        return Geofence(self.geofence_radius_m, self.geofence_min_alt_m, self.geofence_max_alt_m)
 
     @model_validator(mode="after")
     def _flights_take_off(self) -> MissionConfig:
         if self.flights != 1 and not self.takeoff:
             raise ValueError("flights: back-to-back flights start from the ground and need takeoff (--takeoff)")
+        if self.takeoff_altitude_m is not None and not self.takeoff:
+            raise ValueError("takeoff_altitude_m (--takeoff-alt) does nothing without takeoff (--takeoff)")
+        if self.geofence_min_alt_m >= self.geofence_max_alt_m:
+            raise ValueError("geofence_min_alt_m must be below geofence_max_alt_m")
+        if self.takeoff_altitude_m is not None and self.takeoff_altitude_m > self.geofence_max_alt_m:
+            raise ValueError(f"takeoff_altitude_m (--takeoff-alt) {self.takeoff_altitude_m:g} m is above "
+                             f"geofence_max_alt_m {self.geofence_max_alt_m:g} m")
+        if self.goal_ned_m is not None:
+            if self.goal_source == "mission":
+                raise ValueError("goal_ned_m: a fixed goal does nothing with goal_source 'mission' (--goal mission)")
+            why = self.geofence.check(self.goal_ned_m)
+            if why is not None:
+                raise ValueError(f"goal_ned_m (--goal): {why}")
         return self
 
 
@@ -130,6 +179,18 @@ class PolicyConfig(_Frozen):
                               "trades ≤1e-3 action error; auto = the first of those that agrees")
     threads: int = Field(1, ge=1, le=64, description="inference threads (1 = lowest jitter at batch 1)")
     shield: bool = True
+
+    @model_validator(mode="after")
+    def _used_by_the_policy(self) -> PolicyConfig:
+        """goal-shield is a rule, not a network: weights, an engine and threads do nothing for it."""
+        if self.name == "goal-shield":
+            unused = [f"{f} ({flag})" for f, flag in (("weights", "--weights"), ("backend", "--backend"),
+                                                      ("threads", "[policy] threads"))
+                      if f in self.model_fields_set]
+            if unused:
+                raise ValueError(f"{', '.join(unused)}: does nothing for the goal-shield policy (it has no "
+                                 "network); drop it")
+        return self
 
     @field_validator("backend")
     @classmethod
@@ -149,7 +210,14 @@ class ObstacleOutputConfig(_Frozen):
 
 class LogConfig(_Frozen):
     log_dir: Path | None = Field(None, description="write flight.tlog and decisions.jsonl here")
-    level: str = "INFO"
+    level: str = Field("INFO", description=f"logging level, one of {', '.join(LOG_LEVELS)} (any case)")
+
+    @field_validator("level")
+    @classmethod
+    def _level(cls, v: str) -> str:
+        if v.upper() not in LOG_LEVELS:
+            raise ValueError(f"expected one of {', '.join(LOG_LEVELS)}, got {v!r}")
+        return v.upper()
 
 
 class CompanionConfig(_Frozen):

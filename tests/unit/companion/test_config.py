@@ -32,7 +32,7 @@ def test_toml_and_overrides(tmp_path: Path) -> None:
     ("toml", "field"),
     [("[watchdog]\nlidar_zero_s = -1\n", "companion.watchdog.lidar_zero_s"),
      ("[mission]\nonn_goal = 'hold'\n", "companion.mission.onn_goal: unknown key"),
-     ("[watchdog]\nlidar_zero_s = 2.0\n", "lidar_zero_s must be below lidar_hold_s"),
+     ("[watchdog]\nlidar_zero_s = 1.0\n", "lidar_zero_s must be below lidar_hold_s"),
      ("[bogus]\nx = 1\n", "companion.bogus: unknown key"),
      ("[mission]\nflights = 0\n", "back-to-back flights start from the ground and need takeoff")],
 )
