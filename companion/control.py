@@ -51,9 +51,10 @@ log = logging.getLogger(__name__)
 EPISODE_OUTCOMES = ("goal", "collision", "timeout")
 
 
-#: exit codes by outcome; 0 only for the goal
+#: exit codes by outcome; 0 only for the goal; "refused": a mission item the companion will
+#: not fly (not finite, outside the geofence), the configuration's exit code
 EXIT_CODES = {
-    "goal": 0, "error": 1, "collision": 3, "timeout": 4, "yielded": 5, "lidar_lost": 6,
+    "goal": 0, "error": 1, "refused": 2, "collision": 3, "timeout": 4, "yielded": 5, "lidar_lost": 6,
     "state_lost": 6, "link_lost": 7, "rejected": 8,
 }
 
@@ -127,7 +128,8 @@ class Companion:
                          "stack_resets": 0, "obstacle_distance_sent": 0, "commands_sent": 0}
         self.mission: MissionClient | None = None
         if config.mission.goal_source == "mission":
-            self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s)
+            self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s,
+                                         fence=config.mission.geofence)
         self._wp_index = 0
         self._wp_version = -1
         self._ap_seq: int | None = None
@@ -234,16 +236,19 @@ class Companion:
     # -- setup phases ---------------------------------------------------------------
     def _observe(self, st: AutopilotState, now: float) -> Observation:
         alt = self.link.params.get("MIS_TAKEOFF_ALT")
-        wait = None
+        wait = refused = None
+        checked = True
         if self.mission is not None:
             snap = self.mission.snapshot()
+            refused, checked = snap.refused, snap.checked
             if not snap.waypoints:
                 wait = snap.error or ("; ".join(snap.notes) if snap.notes else "the mission is empty")
         return Observation(now=now, heartbeat_time=st.heartbeat_time, custom_mode=st.custom_mode, armed=st.armed,
                            landed_state=st.landed_state, landed_state_time=st.landed_state_time,
                            altitude_m=-float(st.position_ned_m[2]), position_time=st.position_time,
                            acks=self.link.acks(), takeoff_alt_param_m=None if alt is None else float(alt[0]),
-                           home_amsl_m=None if st.home is None else float(st.home[2]), mission_wait=wait)
+                           home_amsl_m=None if st.home is None else float(st.home[2]), mission_wait=wait,
+                           mission_refused=refused, mission_checked=checked)
 
     def _tick_setup(self, st: AutopilotState, now: float) -> FlightResult | None:
         """Carry out what the setup sequencer asks for (companion/setup.py)."""
@@ -314,6 +319,9 @@ class Companion:
         it), advance on arrival, finish after the last one."""
         m = self.cfg.mission
         snap = self.mission.snapshot()
+        if snap.refused is not None:  # none of its items becomes a goal: hold where we are
+            self._request_hold()
+            return self._finish("refused", f"{snap.refused}; asked for Hold")
         wps = snap.waypoints
         if not wps:
             return None  # keep the last goal (or hover) until a mission arrives

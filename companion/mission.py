@@ -6,6 +6,11 @@ NED waypoints with the home position (:mod:`companion.core.mission`), and downlo
 whenever MISSION_CURRENT's item count changes and every ``refresh_s`` (an upload of the same
 length is caught by the periodic check), so a mission uploaded in flight moves the goal.
 The control loop reads :meth:`snapshot` and never waits on the link.
+
+A mission with an item that is not finite or lies outside the geofence
+(:func:`companion.core.mission.refusal`) is refused whole: its snapshot has no waypoints and
+says why in ``refused``, so none of its items becomes a goal; the control loop then stops
+(before arming: exit 2; in flight: Hold, then exit 2).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from companion.core.mission import Home, MissionItem, Waypoint, waypoints
+from companion.core.mission import Geofence, Home, MissionItem, Waypoint, refusal, waypoints
 from companion.link import MavlinkLink
 
 log = logging.getLogger(__name__)
@@ -33,11 +38,17 @@ class MissionSnapshot:
     waypoints: tuple[Waypoint, ...] = ()
     notes: tuple[str, ...] = field(default_factory=tuple)
     error: str | None = None
+    #: why the autopilot's mission is not flown (an item not finite or outside the geofence)
+    refused: str | None = None
+    #: a download has completed or failed at least once: the mission (or its absence) is known
+    checked: bool = False
 
 
 class MissionClient:
-    def __init__(self, link: MavlinkLink, refresh_s: float = 2.0, timeout_s: float = 0.5, retries: int = 4) -> None:
+    def __init__(self, link: MavlinkLink, refresh_s: float = 2.0, timeout_s: float = 0.5, retries: int = 4,
+                 fence: Geofence | None = None) -> None:
         self.link = link
+        self.fence = fence
         self.refresh_s = refresh_s
         self.timeout_s = timeout_s
         self.retries = retries
@@ -85,8 +96,8 @@ class MissionClient:
                 except MissionDownloadError as exc:
                     log.warning("event=mission_download_failed error=%s", exc)
                     with self._lock:
-                        self._snap = MissionSnapshot(self._snap.version, self._snap.waypoints,
-                                                     self._snap.notes, str(exc))
+                        s = self._snap
+                        self._snap = MissionSnapshot(s.version, s.waypoints, s.notes, str(exc), s.refused, True)
             self._stop.wait(0.1)
 
     def _publish(self, items: list[MissionItem], home_raw: tuple | None) -> None:
@@ -95,11 +106,15 @@ class MissionClient:
             return
         wps, notes = waypoints(items, home)
         self._items, self._home_used = items, home_raw
+        refused = None if self.fence is None else refusal(items, wps, home, self.fence)
+        if refused is not None:
+            log.error("event=mission_refused reason=%r items=%d", refused, len(items))
+            wps = []
         with self._lock:
-            changed = tuple(wps) != self._snap.waypoints
+            changed = tuple(wps) != self._snap.waypoints or refused != self._snap.refused
             version = self._snap.version + int(changed)
-            self._snap = MissionSnapshot(version, tuple(wps), tuple(notes), None)
-        if changed:
+            self._snap = MissionSnapshot(version, tuple(wps), tuple(notes), None, refused, True)
+        if changed and refused is None:
             log.info("event=mission_loaded version=%d waypoints=%d items=%d notes=%s", version, len(wps),
                      len(items), list(notes))
 

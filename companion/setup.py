@@ -20,6 +20,11 @@ control loop to carry out (:class:`SendCommand`, :class:`ReadParam`, :class:`Sta
 * DO_SET_MODE is ACKed ACCEPTED when the transition happened, TEMPORARILY_REJECTED when denied
   (OFFBOARD without a setpoint stream).
 
+With ``--goal mission`` the first ARM waits for the first mission download (at most
+``mission.wait_mission_s``), and a mission the companion refuses (an item not finite or outside
+the geofence) ends the flight in any phase before OFFBOARD with outcome ``refused`` (exit 2),
+so a vehicle on the ground never arms for it.
+
 Every command is re-sent at ``pace_s`` (the link's ``command_timeout_s``), ``max_tries`` times
 without an answer, never every tick (:class:`~companion.pacing.CommandTries`).
 """
@@ -86,6 +91,10 @@ class Observation:
     home_amsl_m: float | None = None
     #: --goal mission: None when waypoints are there (or no mission is flown), else why not
     mission_wait: str | None = None
+    #: --goal mission: why the autopilot's mission is refused (None: it is not)
+    mission_refused: str | None = None
+    #: --goal mission: a download has completed or failed (True when no mission is flown)
+    mission_checked: bool = True
 
 
 @dataclass(frozen=True)
@@ -188,6 +197,8 @@ class SetupSequencer:
             self._enter(self._first_phase, o.now)
         in_phase = o.now - self.phase_t
         out: list[Action] = []
+        if o.mission_refused is not None and self.phase not in (Phase.OFFBOARD, Phase.DONE):
+            return [Finish("refused", f"{o.mission_refused}; not flown")]
         if self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.CLIMB):
             out += self._param_read(o)
         if self.phase == Phase.WAIT_DISARMED:
@@ -196,6 +207,9 @@ class SetupSequencer:
             elif in_phase > self.m.wait_disarmed_s:
                 out.append(Finish("rejected", f"vehicle still armed {self.m.wait_disarmed_s:.0f} s after the "
                                               "last flight"))
+        elif self.phase == Phase.ARM and not o.mission_checked and in_phase < self.m.wait_mission_s \
+                and self._cmd is None:
+            pass  # the mission's first download decides whether there is anything to arm for
         elif self.phase == Phase.ARM:
             armed_seen = o.armed and self._after_first_send(o.heartbeat_time)
             v, sends = self._command(o, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", armed_seen, ARM_REFUSALS)
