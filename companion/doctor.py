@@ -25,7 +25,6 @@ Exit code 0 when nothing failed (warnings allowed), 1 otherwise, 2 on bad argume
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -36,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from companion.config import WatchdogConfig
+from companion.core import cli_args
 from companion.core.errors import ConfigError
 from companion.mavlink import mavlink2, mavutil
 from companion.params import decode_param_value
@@ -316,16 +316,29 @@ def crc_check() -> Check:
 
 def main(argv: list[str] | None = None, out=None) -> int:
     out = out or sys.stdout
-    ap = argparse.ArgumentParser(prog="companion doctor", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap = cli_args.ArgumentParser(prog="companion doctor", description=__doc__.split("\n\n")[0], epilog=__doc__)
     ap.add_argument("--connect", default="udp:0.0.0.0:14540", help="autopilot link (pymavlink URL)")
     ap.add_argument("--lidar", default=None, help="also check the LiDAR stream on udp:HOST:PORT")
-    ap.add_argument("--duration", type=float, default=3.0, help="seconds to measure after the first heartbeat")
-    ap.add_argument("--heartbeat-timeout", type=float, default=10.0, help="seconds to wait for the autopilot")
+    ap.add_argument("--duration", type=cli_args.finite_float, default=3.0,
+                    help="seconds to measure after the first heartbeat (0.5-600)")
+    ap.add_argument("--heartbeat-timeout", type=cli_args.finite_float, default=10.0,
+                    help="seconds to wait for the autopilot (0.1-3600)")
     ap.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file")
     ap.add_argument("--json", metavar="PATH", help="also write the checks as JSON ('-' = stdout)")
     args = ap.parse_args(argv)
     try:
+        from companion.lidar_guard import parse_udp_url
+
+        cli_args.mavlink_url(args.connect, "--connect")
+        if args.lidar is not None:
+            try:
+                parse_udp_url(args.lidar)
+            except ConfigError as exc:
+                raise ConfigError(f"--lidar: {str(exc).partition(': ')[2]}") from exc
+        if args.json is not None and args.json != "-":
+            cli_args.output_file(args.json, "--json")
+        if not (0.1 <= args.heartbeat_timeout <= 3600):
+            raise ConfigError("--heartbeat-timeout: must lie within 0.1-3600 s")
         key = None
         if args.signing_key is not None:
             from companion.core.signing import load_signing_key
@@ -349,5 +362,8 @@ def main(argv: list[str] | None = None, out=None) -> int:
         if args.json == "-":
             print(payload, file=out)
         else:
-            Path(args.json).write_text(payload + "\n")
+            try:  # checked at start; a failure now must not hide the verdict
+                Path(args.json).write_text(payload + "\n")
+            except OSError as exc:
+                print(f"companion doctor: --json: cannot write {args.json}: {exc.strerror or exc}", file=sys.stderr)
     return 1 if failed else 0

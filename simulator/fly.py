@@ -6,11 +6,11 @@ for PX4 — and print the outcome.
 
 The goal handed to the companion (local NED) is the scenario episode's goal; the
 companion arms, takes off, streams setpoints, switches to OFFBOARD and flies there.
+Bad flags end it with exit 2 and one line naming the flag before either process starts.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -22,8 +22,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.core import frames
-from simulator.scenarios import resolve, sample_episode, sample_layout, scenario_names
+from companion.core import cli_args, frames
+from companion.core.errors import ConfigError
+from simulator.scenarios import PRESETS, resolve, sample_episode, sample_layout
 
 
 def free_udp_port() -> int:
@@ -105,18 +106,30 @@ def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lo
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="uav-fly", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default="a", help=f"one of: {', '.join(scenario_names())}")
-    ap.add_argument("--instance", type=int, default=0)
-    ap.add_argument("--episode-seed", type=int, default=7)
-    ap.add_argument("--split", default="test", choices=["train", "validation", "test"])
-    ap.add_argument("--policy", default="proposed", choices=["proposed", "goal-shield"])
-    ap.add_argument("--weights", default=None)
+    ap = cli_args.ArgumentParser(prog="uav-fly", description=__doc__)
+    ap.add_argument("--scenario", default="a", choices=sorted(PRESETS), metavar="SCENARIO",
+                    help=f"one of: {', '.join(sorted(PRESETS))} (uav-sim's)")
+    ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=7, help="start, goal, moving obstacles")
+    ap.add_argument("--split", default="test", choices=["train", "validation", "test"], help="seed stream")
+    ap.add_argument("--policy", default="proposed", choices=["proposed", "goal-shield"], help="which policy flies")
+    ap.add_argument("--weights", default=None, help="weights of the proposed policy (default: the shipped ones)")
     ap.add_argument("--realtime", action="store_true", help="pace the sim to the wall clock (default lockstep)")
     ap.add_argument("--log-dir", type=Path, help="companion logs (flight.tlog, decisions.jsonl)")
-    ap.add_argument("--timeout-s", type=float, default=300.0)
+    ap.add_argument("--timeout-s", type=cli_args.finite_float, default=300.0, help="give up after this long")
     args = ap.parse_args(argv)
+    try:
+        if args.weights is not None:
+            if args.policy != "proposed":
+                raise ConfigError(f"--weights: does nothing for --policy {args.policy} (it has no network)")
+            cli_args.input_file(args.weights, "--weights")
+        if args.log_dir is not None:
+            cli_args.output_dir(args.log_dir, "--log-dir")
+        if not 1.0 <= args.timeout_s <= 86_400:
+            raise ConfigError(f"--timeout-s: must lie within 1-86400 s, got {args.timeout_s:g}")
+    except ConfigError as exc:
+        print(f"uav-fly: {exc}", file=sys.stderr)
+        return 2
     try:
         out = fly(args.scenario, args.instance, args.episode_seed, args.split, not args.realtime,
                   args.policy, args.weights, args.log_dir, args.timeout_s)
