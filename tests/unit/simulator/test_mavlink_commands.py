@@ -221,3 +221,14 @@ def test_offboard_after_a_stream_through_the_handler(h) -> None:
         h.handle(sp, GCS, k * 0.05)
     (ack,) = acks(h.handle(cmd(176, 1, 6, 0), GCS, 1.21))
     assert ack.msg.result == 0 and h.ap.mode == OFFBOARD
+
+
+def test_the_hash_check_changes_with_any_value(h) -> None:
+    def hash_value() -> float:
+        (v,) = h.handle(mav.MAVLink_param_request_read_message(1, 1, b"_HASH_CHECK", -1), GCS, 0.0)
+        assert v.msg.param_id == "_HASH_CHECK"
+        return v.msg.param_value
+
+    before = hash_value()
+    h.handle(mav.MAVLink_param_set_message(1, 1, b"NAV_ACC_RAD", 0.5, 9), GCS, 0.0)
+    assert hash_value() != before
