@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -224,11 +225,12 @@ def test_offboard_after_a_stream_through_the_handler(h) -> None:
 
 
 def test_the_hash_check_changes_with_any_value(h) -> None:
-    def hash_value() -> float:
+    def hash_value() -> bytes:  # the value's bytes (as a float it may be a NaN)
         (v,) = h.handle(mav.MAVLink_param_request_read_message(1, 1, b"_HASH_CHECK", -1), GCS, 0.0)
         assert v.msg.param_id == "_HASH_CHECK"
-        return v.msg.param_value
+        return struct.pack("<f", v.msg.param_value)
 
+    assert hash_value() == hash_value()
     before = hash_value()
     h.handle(mav.MAVLink_param_set_message(1, 1, b"NAV_ACC_RAD", 0.5, 9), GCS, 0.0)
     assert hash_value() != before
