@@ -33,7 +33,7 @@ from simulator.scenarios import PRESETS
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)  # every number finite
 
 
 class LinksConfig(_Frozen):

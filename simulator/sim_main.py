@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from companion.core import cli_args
 from companion.core.errors import CompanionError, ConfigError
 from simulator.scenarios import PRESETS
 
@@ -24,7 +25,7 @@ log = logging.getLogger(__name__)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
+    ap = cli_args.ArgumentParser(
         prog="uav-sim",
         description="Simulated PX4 quadrotor on MAVLink UDP (sysid 1, compid 1) with a 5x216 LiDAR stream. "
                     "The vehicle spawns landed below the scenario start; the episode starts when it is first "
@@ -57,12 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--lockstep", action="store_true", default=None,
                    help="advance one decision only when its LiDAR frame is answered (setpoint time_boot_ms == "
                         "stamp_us // 1000) or after --lockstep-timeout-s")
-    g.add_argument("--lockstep-timeout-s", type=float, help="wall seconds to wait for the answer [0.5]")
-    g.add_argument("--speed", type=float, help="real-time factor without lockstep [1.0]")
+    g.add_argument("--lockstep-timeout-s", type=cli_args.finite_float, help="wall seconds to wait for the answer [0.5]")
+    g.add_argument("--speed", type=cli_args.finite_float, help="real-time factor without lockstep [1.0]")
     g = ap.add_argument_group("lidar faults (robustness: the env's lidar_noise_m / _dropout / _invalid)")
-    g.add_argument("--lidar-noise", type=float, metavar="SIGMA_M", help="Gaussian range noise on returns [0]")
-    g.add_argument("--lidar-dropout", type=float, metavar="FRACTION", help="rays whose return is lost [0]")
-    g.add_argument("--lidar-invalid", type=float, metavar="FRACTION", help="rays flagged invalid on the wire [0]")
+    g.add_argument("--lidar-noise", type=cli_args.finite_float, metavar="SIGMA_M", help="Gaussian range noise on returns [0]")
+    g.add_argument("--lidar-dropout", type=cli_args.fraction, metavar="FRACTION", help="rays whose return is lost [0]")
+    g.add_argument("--lidar-invalid", type=cli_args.fraction, metavar="FRACTION", help="rays flagged invalid on the wire [0]")
     ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
                     help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
     ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
@@ -104,14 +105,37 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+#: (section, field) → the flag that sets it, named in a config error's message
+FIELD_FLAGS = {("episode", "scenario"): "--scenario", ("episode", "instance"): "--instance",
+               ("episode", "episode_seed"): "--episode-seed", ("episode", "episodes"): "--episodes",
+               ("episode", "outcome_json"): "--outcome-json", ("links", "mavlink"): "--mavlink",
+               ("links", "gcs"): "--gcs", ("links", "lidar_out"): "--lidar-out", ("links", "lidar_key"): "--lidar-key",
+               ("links", "signing_key"): "--signing-key", ("timing", "lockstep_timeout_s"): "--lockstep-timeout-s",
+               ("timing", "speed"): "--speed", ("lidar_faults", "noise_m"): "--lidar-noise",
+               ("lidar_faults", "dropout"): "--lidar-dropout", ("lidar_faults", "invalid"): "--lidar-invalid",
+               ("autopilot", "stream_rates_hz"): "--stream-rate"}
+
+
+def preflight(cfg: Any) -> None:
+    """The paths and keys, checked before the world is built: ConfigError naming the flag."""
+    from companion.core.signing import load_signing_key
+
+    if cfg.episode.outcome_json is not None:
+        cli_args.output_file(cfg.episode.outcome_json, "--outcome-json")
+    for path, flag in ((cfg.links.signing_key, "--signing-key"), (cfg.links.lidar_key, "--lidar-key")):
+        if path is not None:
+            load_signing_key(path, flag)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from simulator.sim_config import SimConfig  # after argparse: --help stays fast
 
     try:
         cfg = SimConfig.load(args.config, overrides_from_args(args))
+        preflight(cfg)
     except ConfigError as exc:
-        print(f"uav-sim: {exc}", file=sys.stderr)
+        print(f"uav-sim: {cli_args.config_error_names_flags(str(exc), 'sim', FIELD_FLAGS)}", file=sys.stderr)
         return 2
     logging.basicConfig(level=cfg.log_level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s %(message)s")
