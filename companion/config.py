@@ -151,7 +151,8 @@ class MissionConfig(_Frozen):
     @model_validator(mode="after")
     def _flights_take_off(self) -> MissionConfig:
         if self.flights != 1 and not self.takeoff:
-            raise ValueError("flights: back-to-back flights start from the ground and need takeoff (--takeoff)")
+            raise ValueError("flights (--flights): back-to-back flights start from the ground and need "
+                             "takeoff (--takeoff)")
         if self.takeoff_altitude_m is not None and not self.takeoff:
             raise ValueError("takeoff_altitude_m (--takeoff-alt) does nothing without takeoff (--takeoff)")
         if self.geofence_min_alt_m >= self.geofence_max_alt_m:

@@ -38,6 +38,7 @@ def load_config(model: type[M], root: str, path: Path | None = None,
             raise ConfigError(f"--config: cannot read {path}: {exc.strerror or exc}") from exc
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"--config: {path} is not valid TOML: {exc}") from exc
+    from_file = {k: set(v) if isinstance(v, dict) else None for k, v in data.items()}
     for key, value in (overrides or {}).items():
         if isinstance(value, dict):
             section = data.setdefault(key, {})
@@ -46,7 +47,18 @@ def load_config(model: type[M], root: str, path: Path | None = None,
             section.update(value)
         else:
             data[key] = value
+    given = {k: set(v) if isinstance(v, dict) else None for k, v in (overrides or {}).items()}
+
+    def origin(loc: tuple) -> str:
+        """`` (in --config FILE)`` for a value (or a whole section) the file set and no flag overrode."""
+        if not loc or loc[0] not in from_file:
+            return ""
+        keys, flags = from_file[loc[0]], given.get(loc[0]) or set()
+        if len(loc) == 1:  # a whole section or a top-level value: the file's unless a flag touched it
+            return "" if loc[0] in given else f" (in --config {path})"
+        return f" (in --config {path})" if keys is None or (loc[1] in keys and loc[1] not in flags) else ""
+
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError.from_validation(exc, root) from exc
+        raise ConfigError.from_validation(exc, root, origin if path is not None else None) from exc
