@@ -2,15 +2,25 @@
 """The response randomisation's vehicles measured: the corners of S x the ranges, and references.
 
     .venv/bin/python tools/response_ranges.py
+    .venv/bin/python tools/response_ranges.py --breakdown EPISODES_CSV --spread S
 
 Rows (``simulator.response``, decision timing, docs/vehicle.md): the two controllers; the
 cascaded controller with PX4's default velocity-loop gains (MPC_XY_VEL_P_ACC 1.8,
 MPC_XY_VEL_I_ACC 0.4, MPC_Z_VEL_P_ACC 4, MPC_Z_VEL_I_ACC 2, no delay); and at each spread S the
 slowest corner (lowest gains, longest delay) and the most aggressive (highest gains, no delay) of
 :class:`simulator.perturb.ResponsePerturbation`. Prints a markdown table.
+
+``--breakdown`` reads a ``uav-eval --response-spread S`` run's episodes.csv, redraws each
+episode's parameters from its (seed, instance) as the env did, and prints each method's success
+in the low, middle and high third of each parameter's interval (log scale for the gains).
 """
 
 from __future__ import annotations
+
+import argparse
+import csv
+import math
+from pathlib import Path
 
 from simulator.perturb import ResponseDraw, ResponsePerturbation
 from simulator.response import measure, measure_response
@@ -24,7 +34,38 @@ def _gains(d: ResponseDraw) -> str:
     return f"P/I xy {d.vel_p_xy:.2f}/{d.vel_i_xy:.2f}, z {d.vel_p_z:.2f}/{d.vel_i_z:.2f}, delay {d.delay_ms:.1f} ms"
 
 
+def breakdown(path: Path, spread: float) -> None:
+    pert = ResponsePerturbation(spread)
+    bounds = pert.bounds()
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    print("| method | parameter | interval | low third | middle third | high third |")
+    print("|---|---|---|---|---|---|")
+    for method in sorted({r["method"] for r in rows}):
+        mine = [r for r in rows if r["method"] == method]
+        draws = [pert.draw(ResponsePerturbation.rng(int(r["seed"]), int(r["instance"]))).as_dict() for r in mine]
+        for k, (lo, hi) in bounds.items():
+            cells = []
+            for third in range(3):
+                goal = n = 0
+                for r, d in zip(mine, draws, strict=True):
+                    v = d[k]
+                    x = (math.log(v / lo) / math.log(hi / lo)) if k != "delay_ms" else (v - lo) / (hi - lo)
+                    if min(int(x * 3), 2) == third:
+                        n += 1
+                        goal += r["outcome"] == "goal"
+                cells.append(f"{100 * goal / n:.1f} % of {n}" if n else "—")
+            print(f"| {method} | {k} | {lo:.3g}–{hi:.3g} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--breakdown", type=Path, metavar="EPISODES_CSV")
+    ap.add_argument("--spread", type=float, default=1.0, metavar="S")
+    args = ap.parse_args()
+    if args.breakdown is not None:
+        breakdown(args.breakdown, args.spread)
+        return
     rows: list[tuple[str, str, dict[str, float]]] = [
         ("cascaded", "P/I xy 5/0.5, z 5/0.5", measure("cascaded", "decision")),
         ("dsl-pid", "DSLPIDControl", measure("dsl-pid", "decision")),
