@@ -1,0 +1,168 @@
+"""Goals and mission items: finite and inside the geofence, or refused (exit 2) before anything
+arms; a mission refused in flight never becomes a goal (Hold, exit 2)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from companion.config import CompanionConfig, MissionConfig
+from companion.control import EXIT_CODES, Companion
+from companion.core import px4
+from companion.core.errors import ConfigError
+from companion.core.mission import (
+    FRAME_GLOBAL_RELATIVE_ALT_INT,
+    FRAME_LOCAL_NED,
+    NAV_LAND,
+    NAV_WAYPOINT,
+    Geofence,
+    Home,
+    MissionItem,
+    refusal,
+    waypoints,
+)
+from companion.link import AutopilotState
+from companion.mission import MissionClient, MissionSnapshot
+from companion.setup import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, Finish, Observation, SetupSequencer
+
+FENCE = MissionConfig().geofence
+HOME = Home(47.397742, 8.545594, 488.0, (0.0, 0.0, 0.0))
+
+
+def _local(seq: int, n: float, e: float, d: float, command: int = NAV_WAYPOINT) -> MissionItem:
+    return MissionItem(seq, FRAME_LOCAL_NED, command, 0, 0, 0, 0, round(n * 1e4), round(e * 1e4), d)
+
+
+def test_default_fence_covers_the_arena_and_nothing_far() -> None:
+    assert (FENCE.radius_m, FENCE.min_alt_m, FENCE.max_alt_m) == (7.5, 0.5, 4.0)
+    for ok in ((4.5, 0, -2), (5.0, 5.0, -2.0), (-3.5, 3.0, -0.5), (0, 0, -4)):  # corners of the 10 m square
+        assert FENCE.check(ok) is None, ok
+    for bad, words in (((math.nan, 0, -2), "not finite"), ((math.inf, 0, -2), "not finite"),
+                       ((1e9, 0, -2), "geofence_radius_m"), ((6, 6, -2), "geofence_radius_m"),
+                       ((1, 1, 2), "geofence_min_alt_m"), ((1, 1, -9), "geofence_max_alt_m")):
+        why = FENCE.check(bad)
+        assert why is not None and words in why, (bad, why)
+
+
+@pytest.mark.parametrize("goal", [(math.nan, 0.0, -2.0), (math.inf, 0.0, -2.0), (1e9, 0.0, -2.0), (0.0, 0.0, 1.0)])
+def test_config_refuses_a_goal_outside_the_fence(goal: tuple[float, float, float]) -> None:
+    with pytest.raises(ConfigError, match="goal_ned_m"):
+        CompanionConfig.load(overrides={"mission": {"goal_ned_m": goal}})
+
+
+def test_the_reach_is_a_setting() -> None:
+    cfg = CompanionConfig.load(overrides={"mission": {"goal_ned_m": (40.0, 0.0, -10.0), "geofence_radius_m": 60.0,
+                                                      "geofence_max_alt_m": 20.0}})
+    assert cfg.mission.goal_ned_m == (40.0, 0.0, -10.0)
+    for bad in ({"geofence_radius_m": math.inf}, {"geofence_radius_m": 0.0},
+                {"geofence_min_alt_m": 5.0, "geofence_max_alt_m": 4.0}):
+        with pytest.raises(ConfigError, match="geofence"):
+            CompanionConfig.load(overrides={"mission": bad})
+
+
+@pytest.mark.parametrize(("section", "field"), [("watchdog", "lidar_hold_s"), ("watchdog", "state_hold_s"),
+                                                ("watchdog", "heartbeat_lost_s"), ("link", "command_timeout_s"),
+                                                ("mission", "wait_mission_s"), ("obstacle_distance", "rate_hz")])
+@pytest.mark.parametrize("value", [math.inf, math.nan, 1e300])
+def test_no_threshold_is_switched_off_by_an_infinite_value(section: str, field: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=rf"companion\.{section}\.{field}"):
+        CompanionConfig.load(overrides={section: {field: value}})
+
+
+def test_mission_refusal_names_the_item() -> None:
+    good = [_local(0, 2, 0, -2), _local(1, 2, 2, -2)]
+    assert refusal(good, waypoints(good, HOME)[0], HOME, FENCE) is None
+    far = [_local(0, 2, 0, -2), _local(1, 200, 0, -2)]
+    why = refusal(far, waypoints(far, HOME)[0], HOME, FENCE)
+    assert why is not None and why.startswith("mission item 1:") and "geofence_radius_m" in why
+    nan_alt = [_local(0, 2, 0, -2), _local(1, 2, 2, math.nan)]
+    assert "item 1" in refusal(nan_alt, waypoints(nan_alt, HOME)[0], HOME, FENCE) and \
+        "not finite" in refusal(nan_alt, waypoints(nan_alt, HOME)[0], HOME, FENCE)
+    # a global item 1 km north of home, 2 m up
+    far_global = [MissionItem(0, FRAME_GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, 0, 0, 0, 0,
+                              round((HOME.lat_deg + 0.009) * 1e7), round(HOME.lon_deg * 1e7), 2.0)]
+    assert "mission item 0" in refusal(far_global, waypoints(far_global, HOME)[0], HOME, FENCE)
+    # NAV_LAND with NaN position lands at the last waypoint: not a refusal
+    land_here = [_local(0, 2, 0, -2), MissionItem(1, FRAME_LOCAL_NED, NAV_LAND, 0, 0, 0, 0, 0, 0, math.nan)]
+    assert refusal(land_here, waypoints(land_here, HOME)[0], HOME, FENCE) is None
+
+
+def test_the_mission_client_publishes_a_refused_mission_without_waypoints() -> None:
+    client = MissionClient(link=None, fence=FENCE)  # type: ignore[arg-type]  # _publish needs no link
+    client._publish([_local(0, 2, 0, -2)], None)
+    first = client.snapshot()
+    assert len(first.waypoints) == 1 and first.refused is None and first.checked
+    client._publish([_local(0, 2, 0, -2), _local(1, 1e6, 0, -2)], None)
+    refused = client.snapshot()
+    assert refused.waypoints == () and "mission item 1" in refused.refused and refused.version == first.version + 1
+    client._publish([_local(0, -1, -1, -2)], None)  # a good upload after it is flown again
+    again = client.snapshot()
+    assert again.refused is None and again.waypoints[0].ned_m == (-1.0, -1.0, -2.0)
+
+
+def test_the_sequencer_never_arms_for_a_refused_mission() -> None:
+    seq = SetupSequencer(MissionConfig(takeoff=True, goal_source="mission"), pace_s=1.0, max_tries=3)
+    base = {"heartbeat_time": 0.0, "custom_mode": px4.AUTO_LOITER, "takeoff_alt_param_m": 2.0}
+    acts = seq.step(Observation(now=0.0, mission_checked=False, **base))
+    assert not acts  # the first ARM waits for the first download
+    acts = seq.step(Observation(now=0.1, mission_checked=True, mission_refused="mission item 1: far", **base))
+    assert acts == [Finish("refused", "mission item 1: far; not flown")]
+    assert EXIT_CODES["refused"] == 2
+    seq = SetupSequencer(MissionConfig(takeoff=True, goal_source="mission"), pace_s=1.0, max_tries=3)
+    seq.step(Observation(now=0.0, mission_checked=False, **base))
+    acts = seq.step(Observation(now=0.2, mission_checked=True, **base))
+    assert [a.command for a in acts if hasattr(a, "command")] == [MAV_CMD_COMPONENT_ARM_DISARM]
+
+
+class _Link:
+    """Enough of MavlinkLink for a flight in OFFBOARD: records commands, acks each at once."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[int, tuple]] = []
+        self.velocities: list[np.ndarray] = []
+        self.state = AutopilotState(sysid=1, heartbeat_time=time.monotonic(), custom_mode=px4.OFFBOARD, armed=True)
+
+    def snapshot(self) -> AutopilotState:
+        return self.state
+
+    def send_command(self, command: int, params: tuple, confirmation: int = 0) -> None:
+        self.commands.append((command, params))
+
+    def acks(self) -> dict[int, tuple[int, float]]:
+        return {c: (0, time.monotonic() + 1.0) for c, _p in self.commands}
+
+    def send_velocity(self, v, yaw, t_ms) -> None:
+        self.velocities.append(np.asarray(v))
+
+
+class _Mission:
+    def __init__(self, snap: MissionSnapshot) -> None:
+        self.snap = snap
+
+    def snapshot(self) -> MissionSnapshot:
+        return self.snap
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_mission_refused_in_flight_holds_and_never_becomes_the_goal() -> None:
+    cfg = CompanionConfig.load(overrides={"mission": {"goal_source": "mission", "takeoff": True},
+                                          "policy": {"name": "goal-shield"}})
+    link = _Link()
+    from policies.baselines.goal_shield import GoalShieldPolicy
+
+    lidar = type("Lidar", (), {"stats": type("Stats", (), {})()})()
+    comp = Companion(cfg, link, lidar=lidar, policy=GoalShieldPolicy())  # type: ignore[arg-type]
+    comp.mission = _Mission(MissionSnapshot(1, (), (), None, "mission item 0: (1e+06, 0, -2) is far", True))
+    comp.goal_ned = np.array([2.0, 0.0, -2.0])  # the previous mission's waypoint
+    result = comp._mission_step(link.state, time.monotonic())
+    assert result is not None and result.outcome == "refused" and result.exit_code == 2
+    assert "mission item 0" in result.reason
+    assert link.commands and link.commands[0][0] == MAV_CMD_DO_SET_MODE  # Hold asked for
+    main, sub = px4.split_custom_mode(px4.AUTO_LOITER)
+    assert link.commands[0][1][1:] == (main, sub)
+    assert not link.velocities  # no setpoint toward anything after the refusal
