@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from companion import cli, control, link, lidar_source, policy
+from companion import cli, control, lidar_source, link, policy
 from companion.core import warmup
 
 

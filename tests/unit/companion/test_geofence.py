@@ -18,7 +18,6 @@ from companion.core.mission import (
     FRAME_LOCAL_NED,
     NAV_LAND,
     NAV_WAYPOINT,
-    Geofence,
     Home,
     MissionItem,
     refusal,
@@ -26,7 +25,13 @@ from companion.core.mission import (
 )
 from companion.link import AutopilotState
 from companion.mission import MissionClient, MissionSnapshot
-from companion.setup import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, Finish, Observation, SetupSequencer
+from companion.setup import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    Finish,
+    Observation,
+    SetupSequencer,
+)
 
 FENCE = MissionConfig().geofence
 HOME = Home(47.397742, 8.545594, 488.0, (0.0, 0.0, 0.0))
