@@ -107,9 +107,16 @@ _FLAG_FIELDS = {
     "log_level": ("log", "level"),
 }
 #: (section, field) → the flag that sets it, for messages
-_FIELD_FLAGS = {field: "--" + dest.replace("_", "-") for dest, field in _FLAG_FIELDS.items()}
-_FIELD_FLAGS[("mission", "takeoff")] = "--takeoff"
-_FIELD_FLAGS[("policy", "shield")] = "--no-shield"
+def _given_flags(args: argparse.Namespace) -> dict[tuple[str, str], str]:
+    """(section, field) → the flag that set it on this command line (a value from --config
+    keeps its field's name alone)."""
+    given = {field: "--" + dest.replace("_", "-") for dest, field in _FLAG_FIELDS.items()
+             if getattr(args, dest) is not None}
+    if args.takeoff:
+        given[("mission", "takeoff")] = "--takeoff"
+    if args.no_shield:
+        given[("policy", "shield")] = "--no-shield"
+    return given
 
 
 def _preflight(cfg: CompanionConfig, args: argparse.Namespace) -> tuple[bytes | None, bytes | None]:
@@ -160,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = CompanionConfig.load(args.config, _overrides(args))
         key, lidar_key = _preflight(cfg, args)
     except ConfigError as exc:
-        message = cli_args.config_error_names_flags(str(exc), "companion", _FIELD_FLAGS)
+        message = cli_args.config_error_names_flags(str(exc), "companion", _given_flags(args))
         print(f"companion: configuration error: {message}", file=sys.stderr)
         return 2
     logging.basicConfig(level=cfg.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s")
