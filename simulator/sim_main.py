@@ -132,10 +132,13 @@ def main(argv: list[str] | None = None) -> int:
     from simulator.sim_config import SimConfig  # after argparse: --help stays fast
 
     try:
-        cfg = SimConfig.load(args.config, overrides_from_args(args))
+        overrides = overrides_from_args(args)
+        cfg = SimConfig.load(args.config, overrides)
         preflight(cfg)
     except ConfigError as exc:
-        print(f"uav-sim: {cli_args.config_error_names_flags(str(exc), 'sim', FIELD_FLAGS)}", file=sys.stderr)
+        given = {(section, field): flag for (section, field), flag in FIELD_FLAGS.items()
+                 if field in overrides.get(section, {})}
+        print(f"uav-sim: {cli_args.config_error_names_flags(str(exc), 'sim', given)}", file=sys.stderr)
         return 2
     logging.basicConfig(level=cfg.log_level, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s %(message)s")
