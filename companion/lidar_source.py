@@ -101,7 +101,7 @@ class UdpLidarSource:
             self.sock.bind((host, port))
         except OSError as exc:
             self.sock.close()
-            raise ConfigError(f"lidar.url: cannot bind {host}:{port}: {exc}") from exc
+            raise ConfigError(f"--lidar (lidar.url): cannot bind {host}:{port}: {exc}") from exc
         if not (host.startswith("127.") or host == "localhost"):
             log.warning("event=lidar_listening_beyond_loopback address=%s:%d authenticated=%s note=%s", host, port,
                         key is not None, "any host that can reach this port can send scans; pin the sensor "

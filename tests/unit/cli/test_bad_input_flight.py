@@ -172,3 +172,17 @@ def test_sim_outcome_json_on_a_directory_leaves_no_tmp(files: dict[str, str], tm
     with pytest.raises(OSError):  # the write itself, should the directory appear after the start
         write_outcome(target, {"outcome": "goal"})
     assert sorted(os.listdir(tmp_path)) == ["out.json"]
+
+
+@pytest.mark.parametrize("flag", ["--lidar", "--connect"])
+def test_a_port_in_use_is_one_line_naming_the_flag(flag: str, capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        busy = f"{'udp' if flag == '--lidar' else 'udpin'}:127.0.0.1:{taken.getsockname()[1]}"
+        ports = {"--lidar": "udp:127.0.0.1:0", "--connect": "udpin:127.0.0.1:0", flag: busy}
+        rc = companion_cli.main([*GOAL, "--policy", "goal-shield", "--lidar", ports["--lidar"],
+                                 "--connect", ports["--connect"]])
+    err = capsys.readouterr().err
+    assert rc == 2 and flag in err and "in use" in err and "Traceback" not in err, err
