@@ -106,7 +106,8 @@ _FLAG_FIELDS = {
     "signing_key": ("link", "signing_key"),
     "log_level": ("log", "level"),
 }
-#: (section, field) → the flag that sets it, for messages
+
+
 def _given_flags(args: argparse.Namespace) -> dict[tuple[str, str], str]:
     """(section, field) → the flag that set it on this command line (a value from --config
     keeps its field's name alone)."""
