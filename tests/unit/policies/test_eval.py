@@ -220,4 +220,6 @@ def test_uav_bench_startup_times_a_fresh_process(capsys: pytest.CaptureFixture[s
     assert r["total_max_s"] >= r["total_p50_s"] > 0
     assert bench.main(["startup", "--method", "no-such-policy", "--rounds", "1"]) == 2
     assert "unknown policy 'no-such-policy'" in capsys.readouterr().err
-    assert bench.main(["startup", "--rounds", "0"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["startup", "--rounds", "0"])
+    assert exc.value.code == 2 and "--rounds" in capsys.readouterr().err
