@@ -54,6 +54,10 @@ MAV_LANDED_STATE_TAKEOFF = 3
 TAKEOFF_DONE_FRACTION = 0.9
 #: MIS_TAKEOFF_ALT read this many times (1 s apart) before the takeoff gives up on it
 PARAM_TRIES = 5
+#: with --takeoff-alt, how long the takeoff waits for HOME_POSITION (NAV_TAKEOFF's param 7 is
+#: AMSL): uav-sim sends it every 2 s, as PX4's stream sets do (0.5 Hz, mavlink_main.cpp
+#: configure_streams_to_default); after that the autopilot's MIS_TAKEOFF_ALT applies
+HOME_WAIT_S = 3.0
 ARM_REFUSALS = 15      # pre-arm checks may take a while to pass: ~15 s at a 1 s pace
 OFFBOARD_REFUSALS = 10  # the setpoint stream may not be seen yet
 CLIMB_LIMIT_S = 60.0
@@ -237,6 +241,9 @@ class SetupSequencer:
         alt = self.m.takeoff_altitude_m
         # PX4's param 7 is AMSL; NaN: MIS_TAKEOFF_ALT above home
         p7 = alt + o.home_amsl_m if alt is not None and o.home_amsl_m is not None else math.nan
+        if self._cmd is None and alt is not None and o.home_amsl_m is None \
+                and o.now - self.phase_t < HOME_WAIT_S:
+            return []  # param 7 is AMSL: wait (bounded) for HOME_POSITION before sending the takeoff
         if self._cmd is None:
             self._requested_alt_m = alt if math.isfinite(p7) else None
             if alt is not None and not math.isfinite(p7):

@@ -186,12 +186,25 @@ def test_offboard_refused_is_retried_at_the_pace_then_reported() -> None:
     assert fin[0].outcome == "rejected" and "OFFBOARD refused (MAV_RESULT 1" in fin[0].reason
 
 
-def test_takeoff_alt_without_a_home_position_is_not_sent_and_not_waited_for() -> None:
+def test_takeoff_alt_waits_a_bounded_time_for_the_home_position() -> None:
+    from companion.setup import HOME_WAIT_S
+
     seq = _seq(takeoff_altitude_m=3.0)
     seq.step(_obs(0.0))
     seq.step(_obs(0.1, acks={MAV_CMD_COMPONENT_ARM_DISARM: (0, 0.05)}))
-    (cmd,) = _sends(seq.step(_obs(0.2)), MAV_CMD_NAV_TAKEOFF)
-    assert math.isnan(cmd.params[6])  # the autopilot's MIS_TAKEOFF_ALT, so that is the target
-    seq.step(_obs(0.3, acks={MAV_CMD_NAV_TAKEOFF: (0, 0.25)}))
-    seq.step(_obs(0.4, takeoff_alt_param_m=2.0))
+    assert _sends(seq.step(_obs(0.2)), MAV_CMD_NAV_TAKEOFF) == []  # param 7 is AMSL: wait for home
+    assert _sends(seq.step(_obs(0.1 + HOME_WAIT_S - 0.05)), MAV_CMD_NAV_TAKEOFF) == []
+    (cmd,) = _sends(seq.step(_obs(0.2 + HOME_WAIT_S)), MAV_CMD_NAV_TAKEOFF)
+    assert math.isnan(cmd.params[6])  # no home: the autopilot's MIS_TAKEOFF_ALT, so that is the target
+    seq.step(_obs(0.3 + HOME_WAIT_S, acks={MAV_CMD_NAV_TAKEOFF: (0, 0.25 + HOME_WAIT_S)}))
+    seq.step(_obs(0.4 + HOME_WAIT_S, takeoff_alt_param_m=2.0))
     assert seq.target_alt_m == 2.0
+
+
+def test_takeoff_alt_is_sent_once_the_home_position_arrives() -> None:
+    seq = _seq(takeoff_altitude_m=3.0)
+    seq.step(_obs(0.0))
+    seq.step(_obs(0.1, acks={MAV_CMD_COMPONENT_ARM_DISARM: (0, 0.05)}))
+    assert _sends(seq.step(_obs(0.2)), MAV_CMD_NAV_TAKEOFF) == []
+    (cmd,) = _sends(seq.step(_obs(1.5, home_amsl_m=488.0)), MAV_CMD_NAV_TAKEOFF)
+    assert cmd.params[6] == 491.0
