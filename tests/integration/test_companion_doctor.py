@@ -31,6 +31,7 @@ def _doctor(tmp_path: Path, *sim_args: str, doctor_args: tuple[str, ...] = (),
     return r.returncode, r.stdout
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_doctor_reports_all_green_against_uav_sim(tmp_path: Path) -> None:
     rc, text = _doctor(tmp_path)
     assert rc == 0, text

@@ -34,6 +34,7 @@ def _result(h: dict, timeout_s: float) -> tuple[int, dict]:
     return rc, json.loads((h["tmp"] / "result.json").read_text())
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_full_flight_to_goal_lockstep_with_logs(tmp_path: Path) -> None:
     # scenario a, instance 0, episode 2: the goal-shield baseline reaches the goal in-process
     out = fly("a", 0, 2, policy="goal-shield", log_dir=tmp_path, timeout_s=180)

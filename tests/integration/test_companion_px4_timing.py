@@ -59,6 +59,7 @@ def _check_px4_timing(f: dict) -> None:
     assert len(arms) <= 3 and len(takeoffs) <= 3, (arms, takeoffs)
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_takeoff_to_goal_with_1hz_heartbeats(tmp_path: Path) -> None:
     f = _flight(tmp_path, drop=0.0, seed=0)
     assert (f["rc"], f["result"]["outcome"]) == (0, "goal"), f["result"]
@@ -103,6 +104,7 @@ def _takeover(tmp: Path, delay_s: float, drop: float = 0.0, seed: int = 0) -> di
             "setpoints_after_shown": sum(t > t_shown for t in setpoints), "stop_after_switch_s": last - t_switch}
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_takeover_is_honoured_on_the_heartbeat_that_shows_it(tmp_path: Path) -> None:
     """A ground station switches to Hold: the companion's setpoints stop on the first 1 Hz
     heartbeat that shows Hold, so within one heartbeat period (+ one control tick) of the switch."""

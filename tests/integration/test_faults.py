@@ -45,6 +45,7 @@ def test_companion_sigkill_mid_flight_puts_the_sim_in_hold(tmp_path: Path) -> No
     assert seen_after <= COM_OF_LOSS_T + 0.2 + 1.0, seen_after
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_flight_over_a_link_that_drops_10_percent_and_reorders(tmp_path: Path) -> None:
     """PX4's timing too: the autopilot's heartbeats pass at 1 Hz only (no extra one on a mode
     change), so 10 % of them are lost as well; the takeoff must still complete at altitude."""

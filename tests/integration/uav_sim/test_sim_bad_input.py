@@ -50,6 +50,7 @@ def hostile_datagrams(rng: random.Random) -> list[bytes]:
     return out
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_bad_input_neither_kills_nor_moves(client, start_sim, tmp_path) -> None:
     outcome = tmp_path / "outcome.json"
     sim = start_sim("--scenario", "empty", "--mavlink", f"udpout:127.0.0.1:{client.port}", "--lidar-out",

@@ -69,6 +69,7 @@ async def _not(fn) -> bool:
     return not await fn()
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_mavsdk_flight(start_sim) -> None:
     port = free_udp_port()
     sim = start_sim("--scenario", "empty", "--mavlink", f"udpout:127.0.0.1:{port}", "--lidar-out",

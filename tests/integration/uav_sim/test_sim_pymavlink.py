@@ -30,6 +30,7 @@ def sim_args(client, tmp_path, *extra: str) -> list[str]:
             f"127.0.0.1:{free_udp_port()}", "--outcome-json", str(tmp_path / "outcome.json"), *extra]
 
 
+@pytest.mark.ci  # the slow group's representative in the default run
 def test_full_flight(client, start_sim, tmp_path) -> None:
     sim = start_sim(*sim_args(client, tmp_path))
     hb = client.wait_heartbeat()
