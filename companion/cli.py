@@ -232,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         for closer in (link, lidar, decisions, tlog):
             if closer is not None:
                 closer.close()
+    if cfg.log.log_dir is not None:  # before the outcome line, which stays the last one
+        print(f"logs: {cfg.log.log_dir / 'flight.tlog'}, {cfg.log.log_dir / 'decisions.jsonl'}")
     result = results[-1]
     summary = {"outcome": result.outcome, "reason": result.reason, "decisions": result.decisions,
                "flight_s": result.flight_s, "stats": result.stats}

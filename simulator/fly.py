@@ -138,9 +138,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sim = out.sim
     print(f"simulator: outcome={sim.get('outcome')} path_m={sim.get('path_length_m', float('nan')):.2f} "
-          f"time_s={sim.get('episode_time_s', float('nan')):.1f}")
-    print(f"companion: {out.companion_line} (exit {out.companion_rc})")
-    print(f"wall-clock: {out.wall_s:.1f} s")
+          f"policy_sim_s={sim.get('episode_time_s', float('nan')):.1f}  (simulated seconds the policy flew)")
+    print(f"companion: {out.companion_line} (exit {out.companion_rc}; flight_s: its wall-clock seconds in OFFBOARD"
+          f"{', lockstep runs faster than real time' if not args.realtime else ''})")
+    print(f"logs: {args.log_dir}" if args.log_dir is not None else
+          "logs: not kept (the run's temporary folder is deleted; --log-dir DIR keeps flight.tlog and decisions.jsonl)")
+    print(f"wall-clock: {out.wall_s:.1f} s for takeoff, flight and shutdown")
     return 0 if sim.get("outcome") == "goal" else 1
 
 
