@@ -10,6 +10,9 @@ explicit ``udp:0.0.0.0:14600``, best with ``--lidar-source`` and ``--lidar-key``
 4 timeout, 5 yielded to the pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot,
 2 bad configuration or a goal or mission item it will not fly).
 
+Before a first flight against a real autopilot, ``companion doctor --connect URL --lidar URL``
+checks the link and names the PX4 setting behind every problem (``companion doctor --help``).
+
 Every flag, config value and path is checked before the link opens: a bad one ends the
 command with exit 2 and one line naming the flag (``companion: --goal (companion.mission.goal_ned_m):
 (1e+09, 0, -2) is 1e+09 m from the origin, outside the geofence radius 7.5 m

@@ -316,7 +316,8 @@ def crc_check() -> Check:
 
 def main(argv: list[str] | None = None, out=None) -> int:
     out = out or sys.stdout
-    ap = cli_args.ArgumentParser(prog="companion doctor", description=__doc__.split("\n\n")[0], epilog=__doc__)
+    first, _, rest = __doc__.partition("\n\n")
+    ap = cli_args.ArgumentParser(prog="companion doctor", description=first, epilog=rest)
     ap.add_argument("--connect", default="udp:0.0.0.0:14540", help="autopilot link (pymavlink URL)")
     ap.add_argument("--lidar", default=None, help="also check the LiDAR stream on udp:HOST:PORT")
     ap.add_argument("--duration", type=cli_args.finite_float, default=3.0,

@@ -29,15 +29,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="uav-sim",
         description="Simulated PX4 quadrotor on MAVLink UDP (sysid 1, compid 1) with a 5x216 LiDAR stream. "
                     "The vehicle spawns landed below the scenario start; the episode starts when it is first "
-                    "in OFFBOARD in the air.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                    "in OFFBOARD in the air. Flags override the --config file; a flag left out keeps the "
+                    "file's value or the default shown.")
     ap.add_argument("--config", type=Path, help="TOML file (sections links, timing, episode, autopilot); "
                                                 "flags given here override it")
     g = ap.add_argument_group("episode")
-    g.add_argument("--scenario", choices=sorted(PRESETS), help="obstacle configuration [a]; empty = free flight")
-    g.add_argument("--instance", type=int, help="static layout seed [0]")
-    g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles [0]")
-    g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream [test]")
+    g.add_argument("--scenario", choices=sorted(PRESETS), help="obstacle configuration (default: a); empty = free flight")
+    g.add_argument("--instance", type=int, help="static layout seed (default: 0)")
+    g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles (default: 0)")
+    g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream (default: test)")
     g.add_argument("--goal-mission", action="store_true", default=None,
                    help="preload the episode's goal as a one-waypoint mission (companion --goal mission)")
     g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM)")
@@ -45,32 +45,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit 0 once the outcome (of the last episode) is written")
     g.add_argument("--episodes", type=int, help="back-to-back episodes (seeds episode-seed, episode-seed+1, ...); "
                                                 "0: until stopped; the vehicle is reset, landed and disarmed, "
-                                                "after each outcome [1]")
+                                                "after each outcome (default: 1)")
     g = ap.add_argument_group("links")
-    g.add_argument("--mavlink", help="offboard link [udpout:127.0.0.1:14540]")
+    g.add_argument("--mavlink", help="offboard link (default: udpout:127.0.0.1:14540)")
     g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550")
     g.add_argument("--signing-key", type=Path, metavar="FILE",
                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
-    g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams [127.0.0.1:14600]")
+    g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams (default: 127.0.0.1:14600)")
     g.add_argument("--lidar-key", type=Path, metavar="FILE",
                    help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): authenticated datagrams (version 2)")
     g = ap.add_argument_group("timing")
     g.add_argument("--lockstep", action="store_true", default=None,
                    help="advance one decision only when its LiDAR frame is answered (setpoint time_boot_ms == "
                         "stamp_us // 1000) or after --lockstep-timeout-s")
-    g.add_argument("--lockstep-timeout-s", type=cli_args.finite_float, help="wall seconds to wait for the answer [0.5]")
-    g.add_argument("--speed", type=cli_args.finite_float, help="real-time factor without lockstep [1.0]")
+    g.add_argument("--lockstep-timeout-s", type=cli_args.finite_float, help="wall seconds to wait for the answer (default: 0.5)")
+    g.add_argument("--speed", type=cli_args.finite_float, help="real-time factor without lockstep (default: 1.0)")
     g = ap.add_argument_group("lidar faults (robustness: the env's lidar_noise_m / _dropout / _invalid)")
-    g.add_argument("--lidar-noise", type=cli_args.finite_float, metavar="SIGMA_M", help="Gaussian range noise on returns [0]")
-    g.add_argument("--lidar-dropout", type=cli_args.fraction, metavar="FRACTION", help="rays whose return is lost [0]")
-    g.add_argument("--lidar-invalid", type=cli_args.fraction, metavar="FRACTION", help="rays flagged invalid on the wire [0]")
+    g.add_argument("--lidar-noise", type=cli_args.finite_float, metavar="SIGMA_M", help="Gaussian range noise on returns (default: 0)")
+    g.add_argument("--lidar-dropout", type=cli_args.fraction, metavar="FRACTION", help="rays whose return is lost (default: 0)")
+    g.add_argument("--lidar-invalid", type=cli_args.fraction, metavar="FRACTION", help="rays flagged invalid on the wire (default: 0)")
     ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
                     help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
     ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
     ap.add_argument("--controller", choices=("cascaded", "dsl-pid"),
                     help="what tracks the autopilot's velocity: the cascaded PID or gym-pybullet-drones' "
-                         "DSLPIDControl (docs/vehicle.md) [cascaded]")
-    ap.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="[INFO]")
+                         "DSLPIDControl (docs/vehicle.md) (default: cascaded)")
+    ap.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="logging level (default: INFO)")
     return ap
 
 
