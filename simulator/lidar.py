@@ -163,7 +163,7 @@ def pybullet_scan(client_id: int, origin_enu_m: np.ndarray, yaw_enu_rad: float,
 
     Used only as a cross-check: PyBullet's cylinder test misreports some grazing rays.
     """
-    import pybullet as p
+    from simulator.pybullet_quiet import p
 
     o = np.asarray(origin_enu_m, dtype=np.float64)
     d = world_ray_directions(yaw_enu_rad, geometry)

@@ -14,13 +14,13 @@ from importlib import resources
 from typing import Literal
 
 import numpy as np
-import pybullet as p
 from numba import njit
 
 from companion.core import frames
 from companion.core.types import VehicleState
 from simulator.dsl_pid import DSLPID, DSLPIDGains, _dsl_step
 from simulator.obstacles import ObstacleField, _advance, _first_contact
+from simulator.pybullet_quiet import p
 from simulator.quad import CascadedPID, PIDGains, QuadParams, _pid_step
 from simulator.scenarios import ArenaConfig
 

@@ -15,8 +15,7 @@ Also prints the inertia PyBullet reports for the cascaded world's quad.
 
 from __future__ import annotations
 
-import pybullet as p
-
+from simulator.pybullet_quiet import p
 from simulator.response import format_table, measure
 from simulator.world import World
 

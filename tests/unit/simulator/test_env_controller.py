@@ -43,3 +43,12 @@ def test_default_controller_is_cascaded_and_bad_names_are_refused() -> None:
     env.close()
     with pytest.raises(ConfigError, match=r"env\.controller"):
         UAVNavEnv(scenario="empty", controller="pid")
+
+
+def test_building_a_world_prints_nothing_on_stderr() -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", "from simulator.env import UAVNavEnv; UAVNavEnv(scenario='a').close()"],
+                          capture_output=True, text=True, check=True)
+    assert "pybullet build time" not in proc.stderr + proc.stdout
