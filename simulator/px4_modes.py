@@ -41,6 +41,7 @@ __all__ = [
     "LandedState",
     "MainMode",
     "custom_mode",
+    "heartbeat_base_mode",
     "mode_from_set_mode",
     "mode_name",
     "split_custom_mode",
@@ -100,3 +101,22 @@ def mode_from_set_mode(base_mode: float, main_mode: float, sub_mode: float) -> i
     if sub == 0:
         return AUTO_MISSION
     return custom_mode(main, sub) if sub in _AUTO_SUB_MODES else None
+
+
+def heartbeat_base_mode(mode: int, armed: bool) -> int:
+    """HEARTBEAT.base_mode as PX4 fills it (``src/modules/mavlink/streams/HEARTBEAT.hpp``) from
+    the control-mode flags of each navigation state (``src/modules/commander/ModeUtil/control_mode.cpp``):
+    CUSTOM_MODE_ENABLED always, SAFETY_ARMED when armed; manual modes set MANUAL_INPUT, those that
+    control attitude STABILIZE, the AUTO modes AUTO | GUIDED | STABILIZE; OFFBOARD with velocity or
+    position setpoints (the only ones uav-sim accepts) controls attitude: STABILIZE."""
+    base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    main, _sub = split_custom_mode(mode)
+    if main in (MainMode.MANUAL, MainMode.STABILIZED, MainMode.ALTCTL, MainMode.POSCTL):
+        base |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+    elif main == MainMode.ACRO:
+        base |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    elif main == MainMode.AUTO:
+        base |= MAV_MODE_FLAG_AUTO_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+    elif main == MainMode.OFFBOARD:
+        base |= MAV_MODE_FLAG_STABILIZE_ENABLED
+    return base

@@ -15,7 +15,7 @@ import numpy as np
 from companion.core import frames
 from companion.mavlink import mavlink2
 from simulator.autopilot import Autopilot
-from simulator.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED
+from simulator.px4_modes import heartbeat_base_mode
 
 MSG = mavlink2
 # Sensors a healthy PX4 quad reports as present, enabled and healthy in SYS_STATUS.
@@ -159,8 +159,10 @@ class Telemetry:
     # -- builders -------------------------------------------------------------------
     def heartbeat(self, now_s: float = 0.0):
         ap = self.ap
-        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if ap.armed else 0)
-        status = MSG.MAV_STATE_ACTIVE if ap.armed else MSG.MAV_STATE_STANDBY
+        base = heartbeat_base_mode(ap.mode, ap.armed)
+        # HEARTBEAT.hpp: armed is ACTIVE, or CRITICAL while a failsafe acts; disarmed STANDBY
+        status = (MSG.MAV_STATE_CRITICAL if ap.failsafe_active else MSG.MAV_STATE_ACTIVE) if ap.armed \
+            else MSG.MAV_STATE_STANDBY
         return MSG.MAVLink_heartbeat_message(MSG.MAV_TYPE_QUADROTOR, MSG.MAV_AUTOPILOT_PX4, base,
                                              ap.mode, status, 3)
 

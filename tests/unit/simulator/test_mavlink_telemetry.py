@@ -27,13 +27,22 @@ def test_heartbeat_is_a_px4_quadrotor_with_custom_mode() -> None:
     ap, tel = make()
     hb = tel.heartbeat()
     assert (hb.type, hb.autopilot) == (mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4) == (2, 12)
-    assert hb.base_mode == 1 and hb.custom_mode == AUTO_LOITER == 0x03040000
+    # PX4's AUTO modes: CUSTOM_MODE | AUTO | GUIDED | STABILIZE (HEARTBEAT.hpp, control_mode.cpp)
+    assert hb.base_mode == 1 | 4 | 8 | 16 and hb.custom_mode == AUTO_LOITER == 0x03040000
     assert hb.system_status == mav.MAV_STATE_STANDBY
     ap.arm(0.0)
     ap.takeoff(0.0, None)
     hb = tel.heartbeat()
-    assert hb.base_mode == 129 and hb.custom_mode == AUTO_TAKEOFF == 0x02040000
+    assert hb.base_mode == 128 | 1 | 4 | 8 | 16 and hb.custom_mode == AUTO_TAKEOFF == 0x02040000
     assert hb.system_status == mav.MAV_STATE_ACTIVE
+
+
+def test_heartbeat_base_mode_follows_px4s_control_mode_flags() -> None:
+    from simulator.px4_modes import OFFBOARD, POSCTL, heartbeat_base_mode
+
+    assert heartbeat_base_mode(OFFBOARD, True) == 128 | 1 | 16      # velocity setpoints: attitude controlled
+    assert heartbeat_base_mode(POSCTL, False) == 1 | 64 | 16        # manual input, stabilised
+    assert heartbeat_base_mode(AUTO_TAKEOFF, False) == 1 | 4 | 8 | 16
 
 
 def test_sys_status_prearm_bit_follows_armability() -> None:
