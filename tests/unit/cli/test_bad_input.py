@@ -9,6 +9,8 @@ import pytest
 
 from policies import bench, episode, eval_cli, imitation, plots, ship, train
 
+from .refusal import assert_refused
+
 BINARY = b"\x00\x01\x02\xffnot text"
 
 
@@ -87,18 +89,7 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
 @pytest.mark.parametrize("name, entry, argv, flag", CASES, ids=[f"{c[0]} {' '.join(c[2])}" for c in CASES])
 def test_bad_input_exits_2_naming_the_flag(name: str, entry: Callable, argv: list[str], flag: str,
                                            files: dict[str, str], capsys: pytest.CaptureFixture[str]) -> None:
-    argv = [a.format(**files) for a in argv]
-    flag = flag.format(**files)
-    try:
-        rc = entry(argv)
-    except SystemExit as exc:  # argparse's own refusals
-        rc = exc.code
-    captured = capsys.readouterr()
-    assert rc == 2, captured.err
-    assert flag in captured.err, captured.err
-    assert "Traceback" not in captured.err + captured.out
-    lines = [line for line in captured.err.splitlines() if line.strip() and "pybullet build time" not in line]
-    assert len(lines) == 1, captured.err  # one line, not a usage block or a stack
+    assert_refused(entry, [a.format(**files) for a in argv], flag.format(**files), capsys)
 
 
 def test_the_matrix_is_large_enough() -> None:

@@ -13,6 +13,8 @@ import pytest
 from companion import cli as companion_cli
 from simulator import fly, sim_main
 
+from .refusal import assert_refused
+
 BINARY = b"\x00\x01\x02\xffnot text"
 #: nothing answers here: a case that got past its checks would wait on this link, not fly
 QUIET = ["--connect", "udpin:127.0.0.1:0", "--lidar", "udp:127.0.0.1:0"]
@@ -146,17 +148,7 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
 def test_bad_flight_input_exits_2_naming_the_flag(name: str, entry: Callable, argv: list[str], flag: str,
                                                   files: dict[str, str],
                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    argv = [a.format(**files) for a in argv]
-    try:
-        rc = entry(argv)
-    except SystemExit as exc:  # argparse's own refusals
-        rc = exc.code
-    captured = capsys.readouterr()
-    assert rc == 2, captured.err
-    assert flag in captured.err, captured.err
-    assert "Traceback" not in captured.err + captured.out
-    lines = [line for line in captured.err.splitlines() if line.strip() and "pybullet build time" not in line]
-    assert len(lines) == 1, captured.err  # one line, not a usage block or a stack
+    assert_refused(entry, [a.format(**files) for a in argv], flag, capsys)
 
 
 def test_the_matrix_is_large_enough() -> None:
