@@ -1,0 +1,42 @@
+"""A uav-train run as a markdown table: at each validation, the training episodes' outcomes
+(rolling, stochastic actions, beta as scheduled) beside the validation's (deterministic, beta 1).
+
+    .venv/bin/python tools/run_table.py runs/scratch-s1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from policies.plots import read_progress
+
+
+def table(run: Path) -> str:
+    evals = json.loads((run / "evaluations.json").read_text())
+    cols = read_progress(run / "logs" / "progress.csv")
+    steps = cols["time/total_timesteps"]
+    lines = ["| steps | stage | β | training: goal / collision / timeout % | return | "
+             "validation: goal / collision / timeout % |", "|---|---|---|---|---|---|"]
+    for e in evals:
+        k = int(abs(steps - e["steps"]).argmin())
+        stage = int(cols["curriculum/stage"][k])
+        label = ["1", "2a", "2b", "2c", "3"][stage] if 0 <= stage <= 4 else str(stage)
+        lines.append(
+            f"| {e['steps']:,} | {label} | {cols['curriculum/beta'][k]:.2f} | "
+            f"{100 * cols['episodes/success_rate'][k]:.0f} / {100 * cols['episodes/collision_rate'][k]:.0f} / "
+            f"{100 * cols['episodes/timeout_rate'][k]:.0f} | {cols['rollout/ep_rew_mean'][k]:.0f} | "
+            f"{100 * e['success_rate']:.1f} / {100 * e['collision_rate']:.1f} / {100 * e['timeout_rate']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", type=Path, help="a uav-train run directory")
+    print(table(ap.parse_args().run), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
