@@ -105,10 +105,15 @@ def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lo
     return FlightOutcome(sim_result, comp.returncode, line, time.monotonic() - t0)
 
 
+#: the scenarios uav-sim flies as an episode (start, goal, outcome); ``empty`` is its free flight
+EPISODE_SCENARIOS = sorted(name for name in PRESETS if name != "empty")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = cli_args.ArgumentParser(prog="uav-fly", description=__doc__)
-    ap.add_argument("--scenario", default="a", choices=sorted(PRESETS), metavar="SCENARIO",
-                    help=f"one of: {', '.join(sorted(PRESETS))} (uav-sim's)")
+    ap.add_argument("--scenario", default="a", choices=EPISODE_SCENARIOS, metavar="SCENARIO",
+                    help=f"one of: {', '.join(EPISODE_SCENARIOS)} (uav-sim's scenarios with an episode; "
+                         "its 'empty' is free flight, without one)")
     ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
     ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=7, help="start, goal, moving obstacles")
     ap.add_argument("--split", default="test", choices=["train", "validation", "test"], help="seed stream")
