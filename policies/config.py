@@ -115,6 +115,10 @@ class TrainConfig(_Frozen):
                                 "in the update, each started from the state the rollout recorded "
                                 "(policies/recurrent_buffer.py); unset: sb3-contrib's sequences (episode "
                                 "starts and minibatch edges only)")
+    response_spread: float = Field(
+        0.0, ge=0.0, le=1.0, description="the training envs' autopilot response randomisation "
+                                         "(UAVNav-v0 response_spread, docs/vehicle.md): 0 the nominal vehicle, "
+                                         "1 the full range; validation always flies the nominal vehicle")
     torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
     rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
     max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")

@@ -93,6 +93,7 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "frame_stack": cfg.frame_stack,
         "guidance_beta": cfg.curriculum.beta_start,
         "max_steps": cfg.max_episode_steps,
+        **({"response_spread": cfg.response_spread} if cfg.response_spread else {}),
     }
 
 

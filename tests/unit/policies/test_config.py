@@ -86,3 +86,12 @@ def test_curriculum_beta_held_through_stage_one() -> None:
     assert stage_at(c, 450_000, total).beta == pytest.approx(1.0)
     with pytest.raises(ConfigError, match=r"train\.curriculum: .*beta_ramp_begin must come before"):
         load_config(overrides=["curriculum.beta_ramp_begin=0.5", "curriculum.beta_ramp_fraction=0.4"])
+
+
+def test_response_spread_reaches_the_training_envs_only_when_set() -> None:
+    from policies.train import env_kwargs
+
+    assert "response_spread" not in env_kwargs(TrainConfig())  # the nominal vehicle: envs as before
+    assert env_kwargs(TrainConfig(response_spread=1.0))["response_spread"] == 1.0
+    with pytest.raises(ConfigError, match=r"train\.response_spread"):
+        load_config(overrides=["response_spread=1.5"])
