@@ -351,13 +351,14 @@ def main(argv: list[str] | None = None, out=None) -> int:
         print(f"companion doctor: {exc}", file=sys.stderr)
         return 2
     checks = run(args.connect, args.lidar, args.duration, args.heartbeat_timeout, key)
+    report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone
     for c in checks:
-        print(f"{c.status.upper():4s}  {c.name:24s} {c.detail}", file=out)
+        print(f"{c.status.upper():4s}  {c.name:24s} {c.detail}", file=report)
         if c.fix:
-            print(f"      {'':22s} -> {c.fix}", file=out)
+            print(f"      {'':22s} -> {c.fix}", file=report)
     failed = any(c.status == FAIL for c in checks)
     print(f"doctor: {'FAIL' if failed else 'all checks passed'} "
-          f"({sum(c.status == WARN for c in checks)} warnings)", file=out)
+          f"({sum(c.status == WARN for c in checks)} warnings)", file=report)
     if args.json:
         payload = json.dumps([asdict(c) for c in checks], indent=2)
         if args.json == "-":
