@@ -39,7 +39,7 @@ Timing = Literal["decision", "tick", "control-30hz"]
 TIMINGS: tuple[Timing, ...] = ("decision", "tick", "control-30hz")
 DECISION_TICKS = 8
 
-# The issue's side-by-side measurement of gym-pybullet-drones (commit 90b178a, HoverAviary,
+# A side-by-side measurement of gym-pybullet-drones, not run here (commit 90b178a, HoverAviary,
 # VEL action with SPEED_LIMIT 0.6 m/s, logged every tick): the controller at 240 Hz and at 30 Hz.
 GPD_REFERENCE: dict[str, dict[str, float]] = {
     "gpd-240hz": {"step_t50_s": 0.225, "step_t90_s": 0.338, "step_overshoot_pct": 18.2,
@@ -188,7 +188,7 @@ def measure_response(draw: ResponseDraw, spec: ResponseSpec = ResponseSpec()) ->
 
 
 def response_table(controllers: list[Controller], spec: ResponseSpec = ResponseSpec()) -> dict:
-    """Every timing of each controller, plus the issue's gym-pybullet-drones reference rows."""
+    """Every timing of each controller, plus gym-pybullet-drones' reference rows."""
     rows: dict[str, dict[str, float]] = {}
     for c in controllers:
         for timing in TIMINGS:
@@ -204,7 +204,7 @@ def format_table(result: dict) -> str:
             ("step_overshoot_pct", "over %", "{:.1f}"), ("reversal_forward_m", "fwd m", "{:.3f}"),
             ("reversal_min_velocity_m_s", "vmin m/s", "{:.2f}"), ("reversal_max_tilt_deg", "tilt deg", "{:.1f}"),
             ("vertical_t90_s", "z t90 s", "{:.3f}")]
-    named = [*result["rows"].items(), *((f"{k} (issue)", v) for k, v in result["reference"].items())]
+    named = [*result["rows"].items(), *((f"{k} (reference)", v) for k, v in result["reference"].items())]
     w = max([26, *(len(n) + 2 for n, _ in named)])
     lines = [f"{'row':{w}s}" + "".join(f"{h:>10s}" for _, h, _ in cols)]
     for name, figs in named:

@@ -55,7 +55,7 @@ def frames_rotate(v: np.ndarray, yaw: float) -> np.ndarray:
 
 
 def test_response_matches_gym_pybullet_drones_at_240hz() -> None:
-    """Within a tick or two, 2 % of speed and 1.5 degrees of the issue's measurement of
+    """Within a tick or two, 2 % of speed and 1.5 degrees of the reference measurement of
     DSLPIDControl (gym-pybullet-drones 90b178a, VEL action at 240 Hz)."""
     got = measure("dsl-pid", "tick")
     ref = GPD_REFERENCE["gpd-240hz"]
