@@ -110,6 +110,10 @@ class TrainConfig(_Frozen):
     warm_start_log_std: float | None = Field(
         None, description="set the policy log-std to this when training starts from a step-0 "
                           "warm start (a uav-pretrain resume directory); unset: keep its own")
+    init_log_std: float | None = Field(
+        None, ge=-5.0, le=2.0,
+        description="log-std of the Gaussian of a model built from random initialisation (no "
+                    "--resume); unset: SB3's 0, sigma = 1 on actions clipped to +-1")
     lstm_chunk_steps: int | None = Field(
         None, ge=1, description="cut each env's trajectory into LSTM sequences of at most this many steps "
                                 "in the update, each started from the state the rollout recorded "

@@ -278,6 +278,10 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         logger.info("resumed checkpoint=%s steps=%d", resume, model.num_timesteps)
     else:
         model = build_model(spec, venv, seed=cfg.seed, **ppo_kwargs(cfg))
+        if cfg.init_log_std is not None:
+            with torch.no_grad():
+                model.policy.log_std.fill_(cfg.init_log_std)
+            logger.info("fresh model: log_std set to %g", cfg.init_log_std)
         state = TrainState()
     use_chunked_buffer(model, cfg.lstm_chunk_steps)
     sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])

@@ -25,7 +25,7 @@ from companion.errors import PolicyLoadError
 from policies.config import WEIGHTS_DIR, TrainConfig, load_config, ppo_kwargs
 from policies.model import algorithm_class, build_model, observation_space, variant_spec
 from policies.runner import PolicyRunner
-from policies.train import ScaleReward, adapt_resumed, main, make_vec_env
+from policies.train import ScaleReward, adapt_resumed, main, make_vec_env, train
 from policies.train_state import (
     TrainState,
     load_train_state,
@@ -339,3 +339,22 @@ def test_a_warm_start_is_validated_first_and_stays_best_unless_beaten(tmp_path: 
         assert best["training_steps"] == state["best_steps"] == (64 if scores[1] > scores[0] else 0)
     else:
         assert best["training_steps"] == 64
+
+
+def test_init_log_std_sets_a_fresh_models_spread_and_leaves_a_resumed_one(tmp_path: Path) -> None:
+    seen: list[torch.Tensor] = []
+
+    def grab(model: Any) -> None:
+        seen.append(model.policy.log_std.detach().clone())
+
+    cfg = _cfg("total_timesteps=64", "init_log_std=-1.0")
+    train(cfg, tmp_path / "run", progress=False, on_model=grab)
+    assert torch.equal(seen[0], torch.full_like(seen[0], -1.0))  # before the first rollout
+    trained = read_train_state_meta(tmp_path / "run" / "resume")["num_timesteps"]
+    assert trained == 64
+    train(_cfg("total_timesteps=128", "init_log_std=0.5"), tmp_path / "run",
+          resume=tmp_path / "run" / "resume", progress=False, on_model=grab)
+    assert not torch.equal(seen[1], torch.full_like(seen[1], 0.5))  # a resumed model keeps its own
+    assert load_config(None, ["init_log_std=-1"]).init_log_std == -1.0
+    with pytest.raises(ConfigError, match="init_log_std"):
+        load_config(None, ["init_log_std=nan"])
