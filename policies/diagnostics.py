@@ -101,35 +101,46 @@ def gradient_report(cfg: TrainConfig, minibatches: int = 8, model: Any = None) -
 
 
 def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> list[dict[str, Any]]:
-    """What goal guidance alone achieves in stage 1: episodes of the stage-1 scenario flown with
-    the actions of an untrained policy (Gaussian, σ = 1, mean 0, clipped, as SB3 starts) at each
-    β, shield on. Returns per β the outcomes and the episode lengths."""
+    """What goal guidance achieves in stage 1 with an untrained policy's actions blended in:
+    episodes of the stage-1 scenario flown with Gaussian actions of mean 0 and the config's
+    initial spread (σ = exp(``init_log_std``), 1 when unset, as SB3 starts), clipped, at each β,
+    shield on. Returns per β the outcomes, the episode lengths and each reward term's mean per
+    step (raw units), so the share of the smoothness penalties is visible."""
+    import math
+
     import gymnasium as gym
     import numpy as np
 
     import simulator  # noqa: F401  (registers UAVNav-v0)
 
+    sigma = math.exp(cfg.init_log_std) if cfg.init_log_std is not None else 1.0
     out = []
     env = gym.make("UAVNav-v0", scenario=cfg.curriculum.stage1_scenario, instance=0, split="train",
-                   shield=cfg.shield, frame_stack=cfg.frame_stack, max_steps=cfg.max_episode_steps)
+                   shield=cfg.shield, frame_stack=cfg.frame_stack, max_steps=cfg.max_episode_steps,
+                   reward_terms_in_info=True)
     try:
         for beta in betas:
             env.unwrapped.set_guidance_beta(beta)
             outcomes, steps = [], []
+            terms: dict[str, float] = {}
             for seed in range(episodes):
                 env.reset(seed=seed)
                 rng = np.random.default_rng(seed)
                 n = 0
                 while True:
                     n += 1
-                    _, _, term, trunc, info = env.step(np.clip(rng.normal(0.0, 1.0, 3), -1.0, 1.0))
+                    _, _, term, trunc, info = env.step(np.clip(rng.normal(0.0, sigma, 3), -1.0, 1.0))
+                    for k, v in info["reward_terms"].items():
+                        terms[k] = terms.get(k, 0.0) + v
                     if term or trunc:
                         break
                 outcomes.append(str(info["outcome"]))
                 steps.append(n)
-            out.append({"beta": beta, "scenario": cfg.curriculum.stage1_scenario, "episodes": episodes,
-                        "success_rate": outcomes.count("goal") / episodes, "outcomes": outcomes,
-                        "steps": steps})
+            total = sum(steps)
+            out.append({"beta": beta, "sigma": sigma, "scenario": cfg.curriculum.stage1_scenario,
+                        "episodes": episodes, "success_rate": outcomes.count("goal") / episodes,
+                        "outcomes": outcomes, "steps": steps,
+                        "reward_per_step": {k: v / total for k, v in terms.items()}})
     finally:
         env.close()
     return out

@@ -37,6 +37,19 @@ def test_guidance_alone_carries_stage_one_only_at_low_beta() -> None:
     assert high["success_rate"] == 0.0 and high["outcomes"] == ["timeout", "timeout"]
 
 
+def test_guided_flight_uses_the_configs_initial_spread_and_reports_reward_terms() -> None:
+    from policies.diagnostics import guided_flight
+
+    wide = guided_flight(load_config(overrides=["max_episode_steps=60"]), [1.0], episodes=1)[0]
+    narrow = guided_flight(load_config(overrides=["max_episode_steps=60", "init_log_std=-1"]),
+                           [1.0], episodes=1)[0]
+    assert wide["sigma"] == 1.0 and narrow["sigma"] == pytest.approx(0.3679, abs=1e-4)
+    assert set(wide["reward_per_step"]) == {"progress", "obstacle", "stability", "shield", "action",
+                                            "time", "terminal"}
+    # the same noise scaled down: smaller action jumps, a smaller smoothness penalty
+    assert narrow["reward_per_step"]["action"] > wide["reward_per_step"]["action"]
+
+
 def test_diagnose_flags_refuse_bad_values(capsys: pytest.CaptureFixture[str]) -> None:
     from policies.train import main
 
