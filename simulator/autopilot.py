@@ -31,6 +31,7 @@ from simulator.px4_modes import (
     LandedState,
     mode_name,
 )
+from simulator.rtl import RtlNavigator
 from simulator.setpoints import Setpoint, SetpointStream
 
 log = logging.getLogger(__name__)
@@ -44,7 +45,6 @@ TOUCHDOWN_M = 0.05  # below this, slow and not climbing, it has landed
 TOUCHDOWN_HOLD_S = 0.2
 TAKEOFF_DONE_M = 0.10  # AUTO.TAKEOFF hands over to AUTO.LOITER this close to the target
 LAND_CRAWL_BELOW_M = 1.0
-RTL_ARRIVED_M = 0.2
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,8 @@ class Autopilot:
         self._landed_at_s = 0.0
         self._flew_since_arm = False
         self._touchdown_since_s: float | None = None
-        self._rtl_landing = False
+        self.rtl = RtlNavigator()  # AUTO.RTL's phases (simulator/rtl.py)
+        self.home_amsl_m = 0.0  # home's altitude above mean sea level (the loop sets the origin's)
         self._thrust_on = False
         self._last_update_s: float | None = None
         self.cruise_speed_m_s: float | None = None  # DO_CHANGE_SPEED; None: MPC_XY_CRUISE
@@ -139,9 +140,9 @@ class Autopilot:
             self.offboard_entries += 1
             self.yaw_ref_ned_rad = s.yaw_ned_rad  # held unless the setpoints carry yaw
             self.failsafe_active = False
-        if mode == AUTO_RTL:
-            self._rtl_landing = False
         self._say(SEV_INFO, f"Flight mode: {mode_name(mode)}")
+        if mode == AUTO_RTL:
+            self.rtl.begin(self, now_s)
         if mode == AUTO_MISSION and self.mission_runner is not None:
             self.mission_runner.begin(self)
 
@@ -294,13 +295,15 @@ class Autopilot:
                     log.info("event=landed t=%.3f", now_s)
                     if self.mode == AUTO_TAKEOFF:
                         self._enter(AUTO_LOITER, now_s, why="landed")
+                    elif self.mode == AUTO_RTL:
+                        self.rtl.landed(self, now_s)
                     return
             else:
                 self._touchdown_since_s = None
         if not self.on_ground:
             if self.mode == AUTO_TAKEOFF:
                 self.landed_state = LandedState.TAKEOFF
-            elif (self.mode == AUTO_LAND or (self.mode == AUTO_RTL and self._rtl_landing)
+            elif (self.mode == AUTO_LAND or (self.mode == AUTO_RTL and self.rtl.landing)
                   or (self.mode == AUTO_MISSION and self.mission_runner is not None and self.mission_runner.landing)):
                 self.landed_state = LandedState.LANDING
             else:
@@ -384,20 +387,18 @@ class Autopilot:
             target_pos = self.hold_ned_m
             v = self._toward(target_pos, s)
             up = min(up, p["MPC_TKO_SPEED"])
-        elif mode == AUTO_LAND or (mode == AUTO_RTL and self._rtl_landing):
+        elif mode == AUTO_LAND:
             target_pos = (self.hold_ned_m[0], self.hold_ned_m[1], nan)
             v = self._toward(target_pos, s)
             v[2] = p["MPC_LAND_SPEED"] if s.altitude_m > LAND_CRAWL_BELOW_M else p["MPC_LAND_CRWL"]
             down = max(down, v[2])
         elif mode == AUTO_RTL:
-            alt = max(s.altitude_m, p["RTL_RETURN_ALT"])
-            target_pos = (self.home_ned_m[0], self.home_ned_m[1], -alt)
+            target_pos = self.rtl.target(self._now(), self)
             v = self._toward(target_pos, s)
             xy_max = min(xy_max, self.cruise_speed())
-            if math.hypot(*(s.position_ned_m[:2] - self.home_ned_m[:2])) < RTL_ARRIVED_M:
-                self._rtl_landing = True
-                self._say(SEV_INFO, "RTL: land at destination")  # navigator rtl_direct.cpp, LAND state
-                self.hold_ned_m = np.array([self.home_ned_m[0], self.home_ned_m[1], 0.0])
+            if target_pos[2] != target_pos[2]:  # the land item at home: descend as AUTO.LAND does
+                v[2] = p["MPC_LAND_SPEED"] if s.altitude_m > LAND_CRAWL_BELOW_M else p["MPC_LAND_CRWL"]
+                down = max(down, v[2])
         else:  # AUTO.LOITER, POSCTL, and OFFBOARD before any setpoint
             target_pos = self.hold_ned_m
             v = self._toward(target_pos, s)

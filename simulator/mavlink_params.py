@@ -14,9 +14,10 @@ Imitates PX4-Autopilot ``src/modules/mavlink/mavlink_parameters.cpp``
   no answer; otherwise the value is stored (PX4 checks no bounds) and PARAM_VALUE goes to
   every link. Integers travel byte-wise.
 
-uav-sim refuses two values PX4 would store: non-finite floats and writes to the read-only
-identity and calibration parameters it cannot honour (MAV_SYS_ID, MAV_COMP_ID, MAV_TYPE,
-CAL_*_ID, SYS_HITL); it answers with the unchanged value and a STATUSTEXT.
+uav-sim refuses values PX4 would store: non-finite floats, writes to the read-only identity
+and calibration parameters it cannot honour (MAV_SYS_ID, MAV_COMP_ID, MAV_TYPE, CAL_*_ID,
+SYS_HITL), and values of a parameter it models only in part (RTL_TYPE other than 0); it
+answers with the unchanged value and a STATUSTEXT.
 """
 
 from __future__ import annotations

@@ -34,14 +34,16 @@ class ParamSpec:
     maximum: float
     description: str
     read_only: bool = False
+    modelled: tuple[float, ...] | None = None  # the only values uav-sim flies by; others are refused
 
 
 def _real(name: str, default: float, lo: float, hi: float, text: str) -> ParamSpec:
     return ParamSpec(name, MAV_PARAM_TYPE_REAL32, default, lo, hi, text)
 
 
-def _int(name: str, default: int, lo: int, hi: int, text: str, read_only: bool = False) -> ParamSpec:
-    return ParamSpec(name, MAV_PARAM_TYPE_INT32, default, lo, hi, text, read_only)
+def _int(name: str, default: int, lo: int, hi: int, text: str, read_only: bool = False,
+         modelled: tuple[float, ...] | None = None) -> ParamSpec:
+    return ParamSpec(name, MAV_PARAM_TYPE_INT32, default, lo, hi, text, read_only, modelled)
 
 
 PARAMS: tuple[ParamSpec, ...] = (
@@ -59,7 +61,15 @@ PARAMS: tuple[ParamSpec, ...] = (
     _real("MPC_LAND_CRWL", 0.3, 0.1, 1.0, "landing descent speed below 1 m, m/s"),
     _real("MPC_XY_P", 0.95, 0.0, 2.0, "horizontal position gain, 1/s"),
     _real("MPC_Z_P", 1.0, 0.0, 2.0, "vertical position gain, 1/s"),
-    _real("RTL_RETURN_ALT", 2.0, 0.0, 150.0, "minimum altitude for the return leg, m"),
+    # Return mode: PX4's names, types and defaults (src/modules/navigator/rtl_params.yaml,
+    # navigator_params.c); simulator/rtl.py flies by them
+    _real("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "return altitude above home, m (the cone lowers it near home)"),
+    _real("RTL_DESCEND_ALT", 30.0, 0.0, 100.0, "loiter altitude above home after the return, m"),
+    _real("RTL_LAND_DELAY", 0.0, -1.0, 300.0, "hold at RTL_DESCEND_ALT before landing, s (< 0: loiter, never land)"),
+    _real("RTL_MIN_DIST", 10.0, 0.5, 100.0, "within this distance of home the return altitude follows the cone, m"),
+    _int("RTL_CONE_ANG", 45, 0, 90, "half-angle of the return altitude cone over home, deg (0: always RTL_RETURN_ALT)"),
+    _int("RTL_TYPE", 0, 0, 6, "return type; uav-sim flies 0 (direct to home) only", modelled=(0,)),
+    _real("NAV_MC_ALT_RAD", 0.8, 0.05, 200.0, "multicopter altitude acceptance of the navigator's items, m (RTL)"),
     _int("SYS_HITL", 0, 0, 2, "hardware-in-the-loop flag (reported, not used)", read_only=True),
     _int("CAL_ACC0_ID", 1310988, 0, 2**31 - 1, "accelerometer device id (calibrated)", read_only=True),
     _int("CAL_GYRO0_ID", 1310988, 0, 2**31 - 1, "gyro device id (calibrated)", read_only=True),
@@ -149,6 +159,8 @@ class ParamStore:
             return "not finite"
         if spec.kind == MAV_PARAM_TYPE_INT32 and value != int(value):
             return "not an integer"
+        if spec.modelled is not None and value not in spec.modelled:
+            return f"only {', '.join(f'{v:g}' for v in spec.modelled)} modelled"
         if bounds and not spec.minimum <= value <= spec.maximum:
             return f"outside [{spec.minimum:g}, {spec.maximum:g}]"
         self._values[self._index[name]] = float(value)

@@ -80,6 +80,7 @@ class SimRunner:
         self.sample = self._sample()
         self.ap = Autopilot(self.params, self.sample)
         a = cfg.autopilot
+        self.ap.home_amsl_m = a.origin_alt_amsl_m
         self.origin = GeoOrigin(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_amsl_m)
         self.mission = MissionServer()
         if e.goal_mission:
@@ -160,6 +161,7 @@ class SimRunner:
             self.params.set("MIS_TAKEOFF_ALT", takeoff_alt, force=True)
         self.sample = self._sample()
         self.ap = Autopilot(self.params, self.sample)
+        self.ap.home_amsl_m = self.origin.alt_amsl_m
         self.ap.mission_runner = self.mission_runner
         self.mission.state = None
         self.handler.ap = self.telemetry.ap = self.ap
