@@ -38,6 +38,27 @@ def test_connect_parameter_exists_with_px4_type(vehicle, name: str) -> None:
     assert m.param_type == CONNECT_PARAMS[name]
 
 
+#: Return mode (src/modules/navigator/rtl_params.yaml, navigator_params.c): type, PX4's default
+RTL_PARAMS = {
+    "RTL_RETURN_ALT": (mav.MAV_PARAM_TYPE_REAL32, 60.0), "RTL_DESCEND_ALT": (mav.MAV_PARAM_TYPE_REAL32, 30.0),
+    "RTL_LAND_DELAY": (mav.MAV_PARAM_TYPE_REAL32, 0.0), "RTL_MIN_DIST": (mav.MAV_PARAM_TYPE_REAL32, 10.0),
+    "RTL_CONE_ANG": (mav.MAV_PARAM_TYPE_INT32, 45), "RTL_TYPE": (mav.MAV_PARAM_TYPE_INT32, 0),
+    "NAV_MC_ALT_RAD": (mav.MAV_PARAM_TYPE_REAL32, 0.8),
+}
+
+
+@pytest.mark.parametrize("name", sorted(RTL_PARAMS))
+def test_return_mode_parameter_has_px4_type_and_default(vehicle, name: str) -> None:
+    m = _read(vehicle.client, name)
+    assert m is not None and m.get_type() == "PARAM_VALUE", m
+    kind, default = RTL_PARAMS[name]
+    assert m.param_type == kind
+    if not vehicle.external:  # an airframe may change a real PX4's defaults
+        value = struct.unpack("<i", struct.pack("<f", m.param_value))[0] if kind == mav.MAV_PARAM_TYPE_INT32 \
+            else m.param_value
+        assert value == pytest.approx(default)
+
+
 def test_int32_values_are_bytewise(vehicle) -> None:
     m = _read(vehicle.client, "MAV_SYS_ID")
     assert struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 1  # the bytes, not the float 1.0
