@@ -41,7 +41,7 @@ from pathlib import Path
 from companion.config import CompanionConfig
 from companion.core import cli_args
 from companion.core.errors import CompanionError, ConfigError
-from policies.backends import BACKENDS, DEFAULT_BACKEND
+from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
 
 log = logging.getLogger("companion")
 
@@ -72,7 +72,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
     ap.add_argument("--backend", choices=list(BACKENDS),
-                    help=f"inference engine (default {DEFAULT_BACKEND}; see policies.runner)")
+                    help=f"inference engine (default {DEFAULT_BACKEND}; see policies.runtime.runner)")
     ap.add_argument("--takeoff", action="store_true", help="arm, take off, then start offboard")
     ap.add_argument("--takeoff-alt", type=cli_args.finite_float, help="takeoff altitude, m (default: MIS_TAKEOFF_ALT)")
     ap.add_argument("--on-goal", choices=["hold", "land"], help="what to do at the goal (default hold)")
@@ -130,7 +130,7 @@ def _preflight(cfg: CompanionConfig, args: argparse.Namespace) -> tuple[bytes | 
 
     if cfg.policy.weights is not None:
         weights = cli_args.input_file(cfg.policy.weights, "--weights")
-        from policies.netspec import metadata_path
+        from policies.net.netspec import metadata_path
 
         cli_args.input_file(metadata_path(weights), "--weights (its metadata)")
     if cfg.log.log_dir is not None:

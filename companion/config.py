@@ -19,7 +19,7 @@ from companion.core.config_file import load_config
 from companion.core.errors import ConfigError
 from companion.core.mission import Geofence
 from companion.lidar_guard import parse_source, parse_udp_url
-from policies.backends import BACKENDS, DEFAULT_BACKEND
+from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
 
 
 class _Frozen(BaseModel):
@@ -173,7 +173,7 @@ class PolicyConfig(_Frozen):
     name: Literal["proposed", "goal-shield"] = "proposed"
     weights: Path | None = Field(None, description="weights file; None = the shipped policy")
     backend: str = Field(
-        DEFAULT_BACKEND, description="inference engine (one of policies.backends.BACKENDS): sparse-int16 = "
+        DEFAULT_BACKEND, description="inference engine (one of policies.runtime.backends.BACKENDS): sparse-int16 = "
                               "onnxruntime convolutions + numba for the rest, skipping zero activations, int16 "
                               "weights after the first fused layer (~1e-5 action error, the fastest); sparse = "
                               "the same in exact fp32; onnx = fp32 onnxruntime; onnx-int8 "

@@ -8,7 +8,7 @@ from typing import Protocol
 import numpy as np
 
 from companion.errors import PolicyLoadError
-from policies.backends import DEFAULT_BACKEND
+from policies.runtime.backends import DEFAULT_BACKEND
 
 
 class Policy(Protocol):
@@ -31,7 +31,7 @@ def load_policy(name: str, weights: Path | None = None, backend: str = DEFAULT_B
 
         return GoalShieldPolicy()
     if name == "proposed":
-        from policies.runner import DEFAULT_WEIGHTS, PolicyRunner, limit_torch_threads
+        from policies.runtime.runner import DEFAULT_WEIGHTS, PolicyRunner, limit_torch_threads
 
         runner = PolicyRunner.load(weights if weights is not None else DEFAULT_WEIGHTS, backend=backend,
                                    threads=threads)

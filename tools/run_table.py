@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from policies.plots import read_progress
+from policies.evaluation.plots import read_progress
 
 
 def table(run: Path) -> str:

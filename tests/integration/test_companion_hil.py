@@ -170,7 +170,7 @@ def test_an_ablation_flies_over_mavlink_as_it_does_in_process() -> None:
     under CPU load: it is checked for what it must show instead, below.)"""
     import io
 
-    from policies.eval_cli import main
+    from policies.commands.uav_eval import main
 
     out = io.StringIO()
     rc = main(["--methods", "no-stack", "--transport", "inprocess,mavlink", "--scenarios", "a",
@@ -187,8 +187,8 @@ def test_an_ablation_flies_over_mavlink_as_it_does_in_process() -> None:
 def test_the_no_shield_ablation_flies_over_mavlink_without_the_shield(tmp_path: Path) -> None:
     """uav-eval's mavlink transport hands the no-shield weights to the companion with
     --no-shield: every decision it logs is the policy's velocity, uncorrected."""
-    from policies.config import WEIGHTS_DIR
-    from policies.eval_cli import _companion_args
+    from policies.evaluation.runs import _companion_args
+    from policies.runtime.runner import WEIGHTS_DIR
 
     policy, weights, extra = _companion_args("no-shield", None)
     assert weights == str(WEIGHTS_DIR / "no-shield.safetensors") and extra == ["--no-shield"]

@@ -110,7 +110,8 @@ def test_bad_perturbation_names_the_field() -> None:
 
 
 def test_uav_eval_refuses_a_control_delay_over_mavlink(capsys: pytest.CaptureFixture[str]) -> None:
-    from policies.eval_cli import _SIM_FAULT_FLAGS, main
+    from policies.commands.uav_eval import main
+    from policies.evaluation.runs import _SIM_FAULT_FLAGS
 
     assert main(["--methods", "goal-shield", "--transport", "mavlink", "--control-delay-ms", "50"],
                 out=io.StringIO()) == 2
@@ -179,7 +180,7 @@ def test_bad_faults_are_refused(kw: dict) -> None:
 def test_policy_time_is_per_call_when_scans_are_hovered_through() -> None:
     import time
 
-    from policies.rollout import run_episode
+    from policies.evaluation.rollout import run_episode
 
     class Slow:
         name = "slow"

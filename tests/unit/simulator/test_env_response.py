@@ -123,7 +123,7 @@ def test_the_full_ranges_extremes_bracket_both_controllers() -> None:
 ])
 def test_uav_eval_refuses_a_bad_spread_naming_the_flag(argv: list[str], needle: str,
                                                        capsys: pytest.CaptureFixture[str]) -> None:
-    from policies.eval_cli import main
+    from policies.commands.uav_eval import main
 
     try:
         rc = main(["--methods", "goal-shield", "--scenarios", "a", "--episodes", "1", *argv], out=io.StringIO())

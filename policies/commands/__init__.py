@@ -1,0 +1,1 @@
+"""The policies' commands: argument parsing and one call into the library each."""

@@ -1,0 +1,37 @@
+"""``uav-ship``: make a fine-tuning run's best actor the shipped ``policies/weights/<variant>.*``
+(:mod:`policies.training.ship`; its module doc is the command's ``--help``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from companion.errors import PolicyLoadError
+from policies.training import ship as ship_mod
+from policies.training.ship import ship
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="uav-ship", description=ship_mod.__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=ship_mod.__doc__)
+    p.add_argument("--run", type=Path, required=True, help="uav-train run directory (its best.safetensors)")
+    p.add_argument("--to", type=Path, help="default: policies/weights/<the run's variant>.safetensors")
+    p.add_argument("--warm-start", type=Path, help="the uav-pretrain directory the run resumed (its rounds.json)")
+    p.add_argument("--command", dest="commands", action="append", default=[],
+                   help="a command that reproduces the weights, in order; repeatable")
+    p.add_argument("--method", default="warm start fine-tuned by PPO with the shield and its reward in the "
+                                        "loop (uav-train); best of the run by the validation set")
+    args = p.parse_args(argv)
+    try:
+        to, meta = ship(args.run, args.to, args.warm_start, args.commands, args.method)
+    except PolicyLoadError as exc:
+        print(f"uav-ship: {exc}", file=sys.stderr)
+        return 2
+    print(f"shipped {to} variant={meta['variant']} ppo_steps={meta['training']['ppo_steps']} "
+          f"validation={meta['evaluation'].get('success_rate')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

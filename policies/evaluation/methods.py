@@ -1,0 +1,54 @@
+"""A method by name — a shipped learned variant (its weights on the companion's default engine)
+or a baseline — as a policy for the in-process env (``uav-episode``, ``uav-eval``, ``uav-plot``,
+``uav-pretrain``'s experts)."""
+
+from __future__ import annotations
+
+import logging
+
+from companion.core.errors import CompanionError
+from companion.errors import PolicyLoadError
+from policies.evaluation.rollout import Policy
+from policies.runtime.backends import DEFAULT_BACKEND
+
+log = logging.getLogger(__name__)
+
+
+def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BACKEND) -> Policy:
+    """Build a policy by name: a baseline, or ``proposed`` (the shipped weights, or ``weights``)
+    on the companion's default inference ``backend`` (see policies.runtime.backends)."""
+    if name == "goal-shield":
+        from policies.baselines.goal_shield import GoalShieldPolicy
+
+        return GoalShieldPolicy()
+    if name == "apf":
+        from policies.baselines.apf import AdaptiveApfPolicy
+
+        return AdaptiveApfPolicy()
+    if name == "rrt-dwa":
+        from policies.baselines.rrt_dwa import RrtDwaPolicy
+
+        return RrtDwaPolicy()
+    if name == "ego-planner":
+        from policies.baselines.ego import EgoPlannerPolicy
+
+        return EgoPlannerPolicy()
+    if name == "cost-to-go":  # privileged: sees the true obstacle field (a teacher, not a baseline)
+        from policies.baselines.cost_to_go import CostToGoExpert
+
+        return CostToGoExpert()
+    from policies.net.netspec import VARIANTS
+
+    if name in VARIANTS:  # the shipped policy, its ablations and the PPO baseline
+        from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner
+
+        path = weights or WEIGHTS_DIR / f"{name}.safetensors"
+        hint = "" if weights or name == "proposed" else (
+            f" (train it: uav-pretrain --config policies/configs/pretrain.toml --set 'variant=\"{name}\"', "
+            f"then pass --weights <out>/pretrain.safetensors)")
+        try:
+            return PolicyRunner.load(path, expected_variant=name, backend=backend)
+        except PolicyLoadError as exc:
+            raise PolicyLoadError(f"{exc}{hint}") from exc
+    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, cost-to-go, "
+                         f"{', '.join(VARIANTS)}")

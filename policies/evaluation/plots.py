@@ -1,0 +1,397 @@
+"""``uav-plot``: the paper's figures from our env, logs and evaluation results (PNG).
+
+    uav-plot lidar --scenario d --instance 0 --seed 3 --step 90 --out docs/figures/lidar.png
+    uav-plot trajectories --scenario d --instance 0 --seed 3 \\
+        --methods proposed,goal-shield,apf,rrt-dwa --out docs/figures/trajectories-d.png
+    uav-plot training --logs runs/proposed/logs/progress.csv --out docs/figures/training.png
+    uav-plot bars --summary docs/results/summary.json --out docs/figures/success.png
+    uav-plot robustness --summary clean/summary.json --summary noise-0.05/summary.json \
+        --summary delay-100/summary.json --out docs/figures/robustness.png
+
+``lidar`` is paper Fig. 1 (the two stacked pooled frames as heatmaps, layers × sectors);
+``trajectories`` Fig. 11 (top view of one episode flown by each method, static cylinders
+filled, moving ones drawn along their paths, collisions marked with a cross); ``training``
+Figs. 5–8 (success, collision and timeout rates, shield activations and correction,
+episode length and return against env steps, from the ``progress.csv`` that ``uav-train``
+writes beside its TensorBoard files); ``bars`` the success rate per method and scenario
+with the std over instances, from ``uav-eval --out``'s ``summary.json``; ``robustness``
+success against LiDAR noise, lost returns and control delay (one ``uav-eval`` run per level,
+a panel per perturbation) and the same numbers as a markdown table.
+Needs matplotlib (``pip install -e ".[plot]"``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.core.errors import CompanionError
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise CompanionError('needs matplotlib: pip install -e ".[plot]" (or tools/install.sh test)') from exc
+    return plt
+
+
+@dataclass
+class Trace:
+    """One flown episode: vehicle path, obstacle centres per step, outcome."""
+
+    method: str
+    outcome: str
+    positions_enu_m: np.ndarray             # (T+1, 3)
+    obstacle_centres_m: np.ndarray          # (T+1, N, 2)
+    radii_m: np.ndarray                     # (N,)
+    dynamic: np.ndarray                     # (N,) bool
+    start_enu_m: np.ndarray
+    goal_enu_m: np.ndarray
+    observations: list[dict[str, np.ndarray]] = field(default_factory=list)
+
+
+def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: str = "test",
+               weights: str | None = None, keep_observations: bool = False) -> Trace:
+    """Fly one fixed episode in-process with ``method``, recording what the figures need."""
+    from policies.evaluation.methods import make_policy
+    from simulator.env import UAVNavEnv
+
+    policy = make_policy(method, weights)
+    env = UAVNavEnv(scenario=scenario, split=split, frame_stack=getattr(policy, "frames", 2) == 2)
+    try:
+        obs, _ = env.reset(options={"instance": instance, "episode_seed": seed})
+        policy.reset()
+        begin = getattr(policy, "begin_episode", None)
+        if begin is not None:
+            begin(env.episode)
+        ep = env.episode
+        pos = [env.position_enu_m]
+        cen = [env.world.obstacles.centres_m.copy()]
+        kept = [obs] if keep_observations else []
+        while True:
+            obs, _r, terminated, truncated, info = env.step(policy.act(obs))
+            pos.append(env.position_enu_m)
+            cen.append(env.world.obstacles.centres_m.copy())
+            if keep_observations:
+                kept.append(obs)
+            if terminated or truncated:
+                break
+        return Trace(policy.name, str(info["outcome"]), np.array(pos), np.array(cen),
+                     ep.obstacles.radii_m.copy(), ep.obstacles.dynamic.copy(),
+                     np.asarray(ep.start_enu_m), np.asarray(ep.goal_enu_m), kept)
+    finally:
+        env.close()
+
+
+def plot_lidar(obs: dict[str, np.ndarray], out: Path, title: str = "") -> Path:
+    """Paper Fig. 1: L_t and L_{t-1} (layers × sectors, range / max range)."""
+    from companion.core.spec import LIDAR
+
+    plt = _pyplot()
+    lidar = np.asarray(obs["lidar"])
+    fig, axes = plt.subplots(len(lidar), 1, figsize=(9, 1.6 + 1.5 * len(lidar)), squeeze=False,
+                             constrained_layout=True)
+    names = ["current frame $L_t$", "previous frame $L_{t-1}$"]
+    im = None
+    for k, ax in enumerate(axes[:, 0]):
+        im = ax.imshow(lidar[k], aspect="auto", cmap="viridis_r", vmin=0.0, vmax=1.0,
+                       extent=(0.0, 360.0, LIDAR.n_layers - 0.5, -0.5))
+        ax.set_yticks(range(LIDAR.n_layers), [f"{p:+.1f}°" for p in LIDAR.layer_pitch_deg])
+        ax.set_ylabel("layer pitch")
+        ax.set_title(names[k] if k < len(names) else f"frame {k}", fontsize=9)
+    axes[-1, 0].set_xlabel("sector azimuth (deg, CCW from forward)")
+    fig.colorbar(im, ax=axes[:, 0].tolist(), label="range / 5 m")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, out)
+
+
+def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "") -> Path:
+    """Paper Fig. 11: top view, one line per method, collisions marked."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8.6, 6.4))
+    t0 = traces[0]
+    for i, r in enumerate(t0.radii_m):
+        if t0.dynamic[i]:
+            path = t0.obstacle_centres_m[:, i, :]
+            ax.plot(path[:, 0], path[:, 1], color="0.6", lw=0.8, ls=":")
+            ax.add_patch(plt.Circle(tuple(path[0]), r, fill=False, ec="0.4", ls="--"))
+        else:
+            ax.add_patch(plt.Circle(tuple(t0.obstacle_centres_m[0, i]), r, color="0.55"))
+    for tr in traces:
+        (line,) = ax.plot(tr.positions_enu_m[:, 0], tr.positions_enu_m[:, 1], lw=1.6,
+                          label=f"{tr.method} ({tr.outcome})")
+        if tr.outcome == "collision":
+            end = tr.positions_enu_m[-1]
+            ax.plot(end[0], end[1], marker="x", ms=11, mew=2.5, color=line.get_color())
+    ax.plot(*t0.start_enu_m[:2], marker="o", color="k", ms=7, label="start")
+    ax.plot(*t0.goal_enu_m[:2], marker="*", color="gold", mec="k", ms=14, label="goal")
+    # what the obstacle marks mean (proxies: the patches themselves carry no legend entry)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Patch(color="0.55", label="static obstacle"),
+                Patch(fill=False, ec="0.4", ls="--", label="moving obstacle, at the start"),
+                Line2D([], [], color="0.6", lw=0.8, ls=":", label="moving obstacle's path"),
+                Line2D([], [], color="0.3", marker="x", ms=9, mew=2, ls="none", label="collision")]
+    ax.set_xlim(-5, 5)
+    ax.set_ylim(-5, 5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    if title:
+        ax.set_title(title, fontsize=10)
+    return _save(fig, out)
+
+
+def read_progress(path: Path) -> dict[str, np.ndarray]:
+    """SB3's ``progress.csv`` as columns (blank cells → NaN)."""
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CompanionError(f"cannot read {path}: {exc}") from exc
+    if not rows:
+        raise CompanionError(f"{path} holds no rows")
+
+    def num(v: str | None) -> float:
+        try:
+            return float(v) if v not in (None, "") else math.nan
+        except ValueError:
+            return math.nan
+
+    return {k: np.array([num(r.get(k)) for r in rows]) for k in rows[0]}
+
+
+TRAINING_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("episode outcomes (rolling)", ("episodes/success_rate", "episodes/collision_rate", "episodes/timeout_rate")),
+    ("validation (deterministic)", ("eval/success_rate", "eval/collision_rate", "eval/timeout_rate")),
+    ("shield activations per episode", ("episodes/shield_activations",)),
+    ("shield correction per episode (m/s)", ("episodes/shield_correction",)),
+    ("episode length (steps)", ("episodes/episode_length",)),
+    ("episode return", ("rollout/ep_rew_mean",)),
+)
+
+
+def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None = None) -> Path:
+    """Figs. 5–8 from one or more runs' ``progress.csv`` (x: env steps)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    for n, path in enumerate(logs):
+        cols = read_progress(Path(path))
+        x = cols.get("time/total_timesteps")
+        if x is None:
+            raise CompanionError(f"{path} has no time/total_timesteps column")
+        tag = labels[n] if labels else Path(path).parent.parent.name
+        for ax, (title, keys) in zip(axes.flat, TRAINING_PANELS, strict=True):
+            for key in keys:
+                y = cols.get(key)
+                if y is None:
+                    continue
+                ok = np.isfinite(y)
+                if ok.any():
+                    ax.plot(x[ok], y[ok], lw=1.2, marker="." if ok.sum() < 40 else None,
+                            label=f"{tag}: {key.split('/')[1]}")
+            ax.set_title(title, fontsize=9)
+            ax.grid(alpha=0.3)
+    for ax in axes.flat:
+        if ax.lines:
+            ax.legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("env steps")
+    return _save(fig, out)
+
+
+def plot_checkpoints(results: Sequence[Any], out: Path, title: str = "") -> Path:
+    """Figs. 6–8: success, shield activations and shield-correction reward per checkpoint."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    labels = [f"{r.steps / 1e3:.0f}k" for r in results]
+    x = np.arange(len(results))
+    panels = (("test success rate (%)", [100 * r.success_rate for r in results]),
+              ("shield activations per episode", [r.shield_activations_mean for r in results]),
+              ("shield-correction reward per episode", [r.shield_correction_reward_mean for r in results]))
+    for ax, (name, values) in zip(axes, panels, strict=True):
+        ax.bar(x, values, color="#4c72b0")
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_xlabel("checkpoint (env steps)")
+        ax.set_title(name, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    n = results[0].episodes if results else 0
+    fig.suptitle(title or f"saved checkpoints on {n} test episodes each", fontsize=11)
+    return _save(fig, out)
+
+
+def plot_bars(summary: Sequence[dict[str, Any]], out: Path, title: str = "") -> Path:
+    """Success rate per (method, scenario) of the in-process rows; error bars: the std over
+    instances (drawn where there are two or more); each group's episode count under its label."""
+    plt = _pyplot()
+    rows = [s for s in summary if s.get("transport", "inprocess") == "inprocess"] or list(summary)
+    methods = list(dict.fromkeys(s["method"] for s in rows))
+    scenarios = sorted({s["scenario"] for s in rows})
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(3.2 + 1.6 * len(scenarios), 4.4))
+    # one distinct colour per method: the default cycle repeats after 10
+    cmap = plt.get_cmap("tab10" if len(methods) <= 10 else "tab20")
+    for k, m in enumerate(methods):
+        by = {s["scenario"]: s for s in rows if s["method"] == m}
+        xs = np.arange(len(scenarios)) + (k - (len(methods) - 1) / 2) * width
+        ys = [100 * by[s]["success_rate"] if s in by else np.nan for s in scenarios]
+        es = [100 * by[s].get("success_std", 0.0) if s in by and by[s].get("instances", 1) > 1 else 0.0
+              for s in scenarios]
+        ax.bar(xs, ys, width, label=m, color=cmap(k % cmap.N))
+        if any(es):
+            ax.errorbar(xs, ys, yerr=es, fmt="none", ecolor="black", elinewidth=1.0, capsize=3)
+    counts = []
+    for sc in scenarios:
+        ns = {s["episodes"] for s in rows if s["scenario"] == sc and "episodes" in s}
+        counts.append(f"{sc}\n({'/'.join(str(n) for n in sorted(ns))} episodes)" if ns else sc)
+    ax.set_xticks(range(len(scenarios)), counts, fontsize=9)
+    ax.set_xlabel("scenario (test episodes per method)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the bars, not over them
+    inst = sorted({s.get("instances", 1) for s in rows})
+    spread = "error bars: std over instances" if max(inst) > 1 else "one instance: no spread to show"
+    ax.set_title(title or f"success rate per scenario ({spread})", fontsize=10)
+    return _save(fig, out)
+
+
+ROBUSTNESS_AXES = {"lidar_noise_m": "LiDAR range noise σ (m)", "lidar_dropout": "lost returns (fraction)",
+                   "lidar_invalid": "rays flagged invalid (fraction)", "control_delay_ms": "control delay (ms)",
+                   "response_spread": "autopilot response spread S (0 nominal, 1 full ranges)"}
+
+
+@dataclass(frozen=True)
+class RobustnessPoint:
+    """One method under one perturbation level: success averaged over the run's scenarios."""
+
+    method: str
+    condition: tuple[float, ...]  # one value per ROBUSTNESS_AXES key, in its order
+    success: float
+    std: float  # mean over the scenarios of the std over instances
+    episodes: int
+
+
+def robustness_points(summaries: Sequence[Sequence[dict[str, Any]]]) -> list[RobustnessPoint]:
+    """Flatten ``uav-eval`` summary rows (one run per perturbation level) into points."""
+    points = []
+    for rows in summaries:
+        by: dict[tuple[str, tuple[float, ...]], list[dict[str, Any]]] = {}
+        for r in rows:
+            cond = tuple(float(r.get(a, 0.0)) for a in ROBUSTNESS_AXES)
+            by.setdefault((r["method"], cond), []).append(r)  # type: ignore[arg-type]
+        for (method, cond), rs in by.items():
+            points.append(RobustnessPoint(
+                method, cond, float(np.mean([r["success_rate"] for r in rs])),  # type: ignore[arg-type]
+                float(np.mean([r.get("success_std", 0.0) for r in rs])),
+                int(sum(r.get("instances", 1) * r.get("episodes", 0) for r in rs))))
+    return points
+
+
+def _perturbed(cond: tuple[float, ...]) -> list[str]:
+    """The axes a condition perturbs (none for the clean run)."""
+    return [a for a, v in zip(ROBUSTNESS_AXES, cond, strict=True) if v != 0.0]
+
+
+def _axis_of(cond: tuple[float, ...]) -> str | None:
+    """The one perturbed axis of a condition (None for the clean run); two at once is refused."""
+    hot = _perturbed(cond)
+    if len(hot) > 1:
+        raise CompanionError(f"robustness: a run perturbs {' and '.join(hot)} at once; "
+                             "give one perturbation per run (or a single --axis)")
+    return hot[0] if hot else None
+
+
+def plot_robustness(points: Sequence[RobustnessPoint], out: Path, axis: str = "all") -> Path:
+    """Success rate against each perturbation, a line per method (mean over the run's scenarios,
+    error bars the std over instances), from :func:`robustness_points`. ``axis="all"``: one
+    panel per perturbed axis, each run placed by the one perturbation it applies, the clean run
+    at 0 in every panel."""
+    plt = _pyplot()
+    if axis != "all" and axis not in ROBUSTNESS_AXES:
+        raise CompanionError(f"robustness: --axis must be 'all' or one of {', '.join(ROBUSTNESS_AXES)}")
+    if not points:
+        raise CompanionError("robustness: the summaries hold no rows")
+    k = list(ROBUSTNESS_AXES)
+    if axis == "all":
+        axes = [a for a in k if any(_axis_of(p.condition) == a for p in points)] or k[:1]
+        panels = {a: [p for p in points if _axis_of(p.condition) in (a, None)] for a in axes}
+    else:
+        panels = {axis: points}
+    fig, subplots = plt.subplots(1, len(panels), figsize=(5.0 * len(panels), 3.8), squeeze=False)
+    for ax, (name, pts) in zip(subplots[0], panels.items(), strict=True):
+        series: dict[str, list[tuple[float, float, float]]] = {}
+        for p in pts:
+            series.setdefault(p.method, []).append((p.condition[k.index(name)], p.success, p.std))
+        for method, ser in series.items():
+            ser.sort()
+            xs, ys, es = zip(*ser, strict=True)
+            ax.errorbar(xs, [100 * y for y in ys], yerr=[100 * e for e in es], marker="o", capsize=3, label=method)
+        ax.set_xlabel(ROBUSTNESS_AXES[name])
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(0, 105)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out)
+
+
+def robustness_table(points: Sequence[RobustnessPoint]) -> str:
+    """Markdown from :func:`robustness_points`: a row per condition (clean first, then by axis
+    and level), a column per method, success % ± std over instances."""
+    methods = list(dict.fromkeys(p.method for p in points))
+    names = list(ROBUSTNESS_AXES)
+    label = {"lidar_noise_m": "range noise σ = {:g} m", "lidar_dropout": "{:.0%} of returns lost",
+             "lidar_invalid": "{:.0%} of rays flagged invalid", "control_delay_ms": "{:g} ms control delay",
+             "response_spread": "response spread S = {:g}"}
+    by = {(p.condition, p.method): p for p in points}
+
+    def order(c: tuple[float, ...]) -> tuple[int, list[int], tuple[float, ...]]:
+        hot = _perturbed(c)
+        return len(hot), [names.index(a) for a in hot], c
+
+    lines = ["| condition | " + " | ".join(methods) + " |", "|---" * (len(methods) + 1) + "|"]
+    for c in sorted({p.condition for p in points}, key=order):
+        name = ", ".join(label[a].format(c[names.index(a)]) for a in _perturbed(c)) or "clean"
+        cells = []
+        for m in methods:
+            p = by.get((c, m))
+            cells.append("—" if p is None else f"{100 * p.success:.1f} ± {100 * p.std:.1f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def read_summary(path: Path) -> list[dict[str, Any]]:
+    """The summary rows of a ``uav-eval --out`` ``summary.json`` (or a bare list of rows)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CompanionError(f"cannot read {path}: {exc}") from exc
+    rows = data.get("summary") if isinstance(data, dict) else data
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise CompanionError(f"{path} is not a uav-eval summary.json (no list of summary rows)")
+    return rows
+
+
+def _save(fig: Any, out: Path) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
+    _pyplot().close(fig)
+    return out

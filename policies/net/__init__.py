@@ -1,0 +1,2 @@
+"""The network: its torch-free description (:mod:`.netspec`), the torch modules (:mod:`.network`)
+and the Stable-Baselines3 glue (:mod:`.model`)."""

@@ -1,0 +1,229 @@
+"""The ``uav-train`` configuration: one frozen pydantic root model, loadable from TOML.
+
+Defaults are the paper's Table 2 (SPEC §10) plus what it leaves open (``n_epochs``,
+the curriculum boundaries, the evaluation set), chosen as noted on each field.
+``--set section.key=value`` overrides parse the value as JSON when they can (numbers,
+booleans, lists) and as a string otherwise. Unknown keys or out-of-bounds values raise
+:class:`companion.core.errors.ConfigError` naming the field, e.g.
+``train.curriculum.beta_start: Input should be less than or equal to 1``.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from companion.core.errors import ConfigError
+from policies.net.netspec import SINGLE_FRAME, Variant
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class CurriculumConfig(_Frozen):
+    """Stages as fractions of ``total_timesteps``; β (goal-guidance blend) ramps linearly."""
+
+    stage1_scenario: str = Field("curriculum-1", description="fixed static layout")
+    stage2_scenarios: tuple[str, ...] = Field(
+        ("curriculum-2a", "curriculum-2b", "curriculum-2c"),
+        description="randomised layouts (instance=None), obstacle counts growing")
+    stage3_scenario: str = Field("curriculum-3", description="mixture of a-d, beta = 1")
+    stage_ends: tuple[float, ...] = Field(
+        (0.10, 0.20, 0.30, 0.45),
+        description="end fraction of stage 1 and of each stage-2 scenario; stage 3 runs to 1.0")
+    beta_start: float = Field(0.3, ge=0.0, le=1.0, description="beta at step 0")
+    beta_ramp_begin: float = Field(
+        0.0, ge=0.0, lt=1.0,
+        description="fraction of training until which beta stays at beta_start (e.g. the end of stage 1)")
+    beta_ramp_fraction: float = Field(0.4, gt=0.0, le=1.0,
+                                      description="fraction of training at which beta reaches 1")
+
+    @model_validator(mode="after")
+    def _check_stages(self) -> CurriculumConfig:
+        if len(self.stage_ends) != 1 + len(self.stage2_scenarios):
+            raise ValueError("stage_ends needs one entry for stage 1 plus one per stage-2 scenario")
+        prev = 0.0
+        for f in self.stage_ends:
+            if not prev <= f <= 1.0:
+                raise ValueError("stage_ends must be non-decreasing fractions in [0, 1]")
+            prev = f
+        if self.beta_ramp_begin >= self.beta_ramp_fraction:
+            raise ValueError("beta_ramp_begin must come before beta_ramp_fraction")
+        return self
+
+
+class EvalConfig(_Frozen):
+    """Fixed validation set: every (scenario, instance, episode seed), deterministic actions."""
+
+    every_updates: int = Field(4, ge=1, description="evaluate after every N PPO updates")
+    scenarios: tuple[str, ...] = ("a", "b", "c", "d")
+    instances: tuple[int, ...] = (0, 1)
+    episode_seeds: tuple[int, ...] = (0, 1, 2)
+    max_steps: int = Field(1000, gt=0, description="decision steps per evaluation episode")
+    keep_actors: bool = Field(
+        False, description="also keep every evaluated actor as actors/actor_<steps>.safetensors in the run "
+                           "dir (8.6 MB each; uav-plot checkpoints evaluates a selection of them)")
+    warm_start: bool = Field(
+        True, description="a run that starts from a warm start (a uav-pretrain resume directory at step 0) "
+                          "validates it before the first update, so the run's best can be the warm start "
+                          "itself when PPO does not improve on it")
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.scenarios) * len(self.instances) * len(self.episode_seeds)
+
+
+class TrainConfig(_Frozen):
+    """Root config of ``uav-train``; every field can be set from TOML or ``--set``."""
+
+    variant: Variant = Field("proposed", description="proposed | no-stack | no-lstm | no-shield | ppo "
+                                                     "(feedforward, one frame: the PPO baseline)")
+    total_timesteps: int = Field(1_500_000, gt=0, description="env steps (decisions) in total")
+    seed: int = Field(0, ge=0)
+    n_envs: int = Field(16, ge=1, le=64, description="envs stepped per policy call")
+    vec_env: Literal["dummy", "subproc"] = Field(
+        "dummy", description="DummyVecEnv measured faster than SubprocVecEnv on 2 cores")
+    rollout_steps: int = Field(19_200, gt=0, description="n_steps * n_envs per update (Table 2)")
+    n_epochs: int = Field(
+        3, ge=1, le=50, description="not in the paper; 3 fits 1 M steps in 75 min on 2 cores")
+    batch_size: int = Field(256, gt=1)
+    learning_rate: float = Field(2.5e-4, gt=0.0, lt=1.0)
+    gamma: float = Field(0.99, gt=0.0, le=1.0)
+    gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
+    clip_range: float = Field(0.2, gt=0.0, lt=1.0)
+    ent_coef: float = Field(0.015, ge=0.0)
+    vf_coef: float = Field(0.5, ge=0.0)
+    max_grad_norm: float = Field(0.5, gt=0.0)
+    target_kl: float | None = Field(
+        None, gt=0.0, description="stop an update's epochs once the approx. KL passes this "
+                                  "(SB3 target_kl); unset: always run n_epochs")
+    reward_scale: float = Field(
+        1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
+                                 "under a different scale rescales the critic's value head")
+    warm_start_log_std: float | None = Field(
+        None, description="set the policy log-std to this when training starts from a step-0 "
+                          "warm start (a uav-pretrain resume directory); unset: keep its own")
+    init_log_std: float | None = Field(
+        None, ge=-5.0, le=2.0,
+        description="log-std of the Gaussian of a model built from random initialisation (no "
+                    "--resume); unset: SB3's 0, sigma = 1 on actions clipped to +-1")
+    lstm_chunk_steps: int | None = Field(
+        None, ge=1, description="cut each env's trajectory into LSTM sequences of at most this many steps "
+                                "in the update, each started from the state the rollout recorded "
+                                "(policies/training/recurrent_buffer.py); unset: sb3-contrib's sequences (episode "
+                                "starts and minibatch edges only)")
+    response_spread: float = Field(
+        0.0, ge=0.0, le=1.0, description="the training envs' autopilot response randomisation "
+                                         "(UAVNav-v0 response_spread, docs/vehicle.md): 0 the nominal vehicle, "
+                                         "1 the full range; validation always flies the nominal vehicle")
+    torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
+    rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
+    max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")
+    checkpoint_every_updates: int = Field(1, ge=1)
+    keep_checkpoints: int = Field(3, ge=1, description="rolling checkpoints kept besides best")
+    export_path: Path | None = Field(
+        None, description="safetensors path for the best policy; default <run dir>/best.safetensors "
+                          "(a run never replaces the shipped policies/weights/ unless told to here)")
+    curriculum: CurriculumConfig = CurriculumConfig()
+    evaluation: EvalConfig = EvalConfig()
+
+    @model_validator(mode="after")
+    def _check_rollout(self) -> TrainConfig:
+        if self.rollout_steps % self.n_envs:
+            raise ValueError(f"rollout_steps ({self.rollout_steps}) must be divisible by n_envs")
+        return self
+
+    @property
+    def n_steps(self) -> int:
+        return self.rollout_steps // self.n_envs
+
+    @property
+    def shield(self) -> bool:
+        return self.variant != "no-shield"
+
+    @property
+    def frame_stack(self) -> bool:
+        return self.variant not in SINGLE_FRAME
+
+    def resolved_export_path(self, run_dir: Path) -> Path:
+        return self.export_path or Path(run_dir) / "best.safetensors"
+
+
+def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The PPO / RecurrentPPO constructor arguments ``cfg`` sets."""
+    return {
+        "n_steps": cfg.n_steps, "batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs,
+        "learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
+        "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
+        "max_grad_norm": cfg.max_grad_norm, "target_kl": cfg.target_kl,
+    }
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``a.b=value`` strings to a nested dict (a copy); malformed ones raise ConfigError."""
+    out = json.loads(json.dumps(data, default=str))
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"train: --set expects key=value, got {item!r}")
+        parts = key.strip().split(".")
+        node = out
+        for p in parts[:-1]:
+            nxt = node.setdefault(p, {})
+            if not isinstance(nxt, dict):
+                raise ConfigError(f"train.{key}: {p!r} is not a section")
+            node = nxt
+        node[parts[-1]] = _parse_value(value)
+    return out
+
+
+def load_config(path: Path | None = None, overrides: list[str] | None = None,
+                base: dict[str, Any] | None = None) -> TrainConfig:
+    """TOML file (optional) + ``--set`` overrides -> validated :class:`TrainConfig`."""
+    data: dict[str, Any] = dict(base or {})
+    if path is not None:
+        try:
+            data.update(tomllib.loads(Path(path).read_text()))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise ConfigError(f"train: cannot read config {path}: {exc}") from exc
+    data = apply_overrides(data, overrides or [])
+    try:
+        return TrainConfig(**data)
+    except ValidationError as exc:
+        raise ConfigError.from_validation(exc, "train") from exc
+
+
+def config_to_toml(cfg: TrainConfig) -> str:
+    """A TOML rendering of the resolved config (``None`` fields omitted)."""
+    def scalar(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(scalar(x) for x in v) + "]"
+        return json.dumps(str(v))
+
+    data = cfg.model_dump(mode="json")
+    lines: list[str] = []
+    tables: list[tuple[str, dict[str, Any]]] = []
+    for k, v in data.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif v is not None:
+            lines.append(f"{k} = {scalar(v)}")
+    for name, table in tables:
+        lines += ["", f"[{name}]"] + [f"{k} = {scalar(v)}" for k, v in table.items() if v is not None]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,133 @@
+"""What uav-eval shows a reader: --json - alone on stdout, summary.md per transport, real defaults."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import subprocess
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import pytest
+
+from policies.commands.uav_eval import main
+from policies.evaluation.report import markdown_table, mcnemar_line, mcnemar_rows, summarize
+from policies.evaluation.runs import Row
+
+
+def _rows() -> list[Row]:
+    out = []
+    for transport in ("inprocess", "mavlink"):
+        for seed, outcome in enumerate(["goal", "goal", "collision", "goal"]):
+            out.append(Row("m", transport, "a", 0, seed, outcome, 8.0, 300, 2, 0.5))
+        out.append(Row("m", transport, "b", 0, 0, "timeout" if transport == "mavlink" else "goal", 9.0, 1000, 0, 0.5))
+    return out
+
+
+def test_summary_md_has_a_transport_column_and_an_average_per_transport() -> None:
+    md = markdown_table(summarize(_rows()))
+    header = md.splitlines()[0]
+    assert header.startswith("| scenario | method | transport | episodes |")
+    averages = [line for line in md.splitlines() if line.startswith("| **average**")]
+    assert len(averages) == 2  # one per (method, transport), never mixed
+    assert any("| inprocess |" in a and "**87.50**" in a for a in averages)  # (75 + 100) / 2
+    assert any("| mavlink |" in a and "**37.50**" in a for a in averages)  # (75 + 0) / 2
+    assert "±" not in md  # one instance: no spread to show
+
+
+def test_average_of_no_successes_has_no_warning() -> None:
+    rows = [Row("m", "inprocess", "a", 0, 0, "collision", 3.0, 100, 0, 0.5)]
+    with warnings_as_errors():
+        md = markdown_table(summarize(rows))
+    assert "| nan |" in md
+
+
+class warnings_as_errors:  # noqa: N801 - a context manager named for what it does
+    def __enter__(self) -> None:
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.simplefilter("error")
+
+    def __exit__(self, *exc: object) -> None:
+        self._ctx.__exit__(*exc)
+
+
+def test_mcnemar_line_says_what_the_counts_are() -> None:
+    rows = [Row("x", "inprocess", "a", 0, s, "goal", 8.0, 1, 0, 0.1) for s in range(5)]
+    rows += [Row("y", "inprocess", "a", 0, s, "goal" if s else "collision", 8.0, 1, 0, 0.1) for s in range(5)]
+    (t,) = mcnemar_rows(rows)
+    line = mcnemar_line(t)
+    assert "of 5 matched episodes only x reached the goal in 1, only y in 0" in line
+
+
+def test_json_to_stdout_is_one_document_and_nothing_else(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    csv_path = tmp_path / "episodes.csv"
+    rows = _rows()
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()))
+        w.writeheader()
+        for r in rows:
+            w.writerow(asdict(r))
+    out = io.StringIO()
+    assert main(["--from-csv", str(csv_path), "--json", "-", "--no-progress"], out=out) == 0
+    doc = json.loads(out.getvalue())  # the whole of stdout parses
+    assert {r["transport"] for r in doc["summary"]} == {"inprocess", "mavlink"} and doc["agreement"]
+    err = capsys.readouterr().err
+    assert "agreement m a" in err and "transport" in err  # the tables went to stderr
+
+
+def test_help_shows_real_defaults() -> None:
+    text = subprocess.run([sys.executable, "-m", "policies.commands.uav_eval", "--help"], capture_output=True,
+                          text=True, check=True).stdout
+    flat = " ".join(text.split())
+    assert "(default: a,b,c,d)" in flat and "(default: 100)" in flat and "(default: 3)" in flat
+    assert "(default: None)" not in flat
+
+
+def test_uav_episode_json_to_stdout_is_one_document(capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.commands.uav_episode import main as episode_main
+
+    out = io.StringIO()
+    assert episode_main(["--scenario", "empty", "--episode-seed", "0", "--json", "-"], out=out) == 0
+    doc = json.loads(out.getvalue())
+    assert doc["episodes"][0]["outcome"] == "goal"
+    assert "outcome=goal" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        episode_main(["--log-level", "LOUD"])
+    assert exc.value.code == 2 and "--log-level" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_controller_option_labels_the_rows_and_reaches_the_env(tmp_path: Path) -> None:
+    out = io.StringIO()
+    args = ["--methods", "goal-shield", "--scenarios", "a", "--instances", "1", "--episodes", "2",
+            "--workers", "1", "--no-progress", "--json", "-"]
+    assert main([*args, "--controller", "dsl-pid"], out=out) == 0
+    (dsl,) = json.loads(out.getvalue())
+    assert dsl["method"] == "goal-shield@dsl-pid" and dsl["controller"] == "dsl-pid"
+    out = io.StringIO()
+    assert main(args, out=out) == 0
+    (cas,) = json.loads(out.getvalue())
+    assert cas["method"] == "goal-shield" and cas["controller"] == "cascaded"
+    assert dsl["path_length_m"] != cas["path_length_m"]  # another vehicle flew the same episodes
+
+
+@pytest.mark.parametrize("module", ["simulator.sim_main", "companion.cli", "policies.commands.uav_eval"])
+def test_help_never_prints_a_none_default(module: str) -> None:
+    text = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True,
+                          check=True).stdout
+    assert "(default: None)" not in text and "(default: False)" not in text
+
+
+def test_doctor_help_states_its_description_once_and_companion_help_names_doctor() -> None:
+    doctor = subprocess.run([sys.executable, "-m", "companion.cli", "doctor", "--help"], capture_output=True,
+                            text=True, check=True).stdout
+    assert doctor.count("is this autopilot link") == 1
+    comp = subprocess.run([sys.executable, "-m", "companion.cli", "--help"], capture_output=True, text=True,
+                          check=True).stdout
+    assert "companion doctor" in comp

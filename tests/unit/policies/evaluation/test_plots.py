@@ -1,0 +1,113 @@
+"""``uav-plot``: every figure is written from real episodes and logs; bad input is refused."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from policies.commands.uav_plot import main
+from policies.evaluation.plots import fly_traced
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _is_png(path: Path) -> bool:
+    return path.is_file() and path.read_bytes()[:8] == PNG and path.stat().st_size > 5000
+
+
+def test_traced_episode_records_path_and_moving_obstacles() -> None:
+    tr = fly_traced("goal-shield", "b", 0, 1)
+    assert tr.outcome in ("goal", "collision", "timeout")
+    assert tr.positions_enu_m.shape[1] == 3
+    assert tr.obstacle_centres_m.shape[0] == tr.positions_enu_m.shape[0]
+    moved = np.abs(tr.obstacle_centres_m[-1] - tr.obstacle_centres_m[0]).max(axis=1)
+    assert np.all(moved[~tr.dynamic] == 0.0) and np.any(moved[tr.dynamic] > 0.0)
+    np.testing.assert_allclose(tr.positions_enu_m[0, :2], tr.start_enu_m[:2], atol=0.02)
+
+
+def test_every_figure_is_written(tmp_path: Path) -> None:
+    assert main(["trajectories", "--scenario", "empty", "--methods", "goal-shield,apf",
+                 "--out", str(tmp_path / "t.png")]) == 0
+    assert main(["lidar", "--method", "goal-shield", "--scenario", "a", "--step", "30",
+                 "--out", str(tmp_path / "l.png")]) == 0
+    csv = tmp_path / "progress.csv"
+    csv.write_text("time/total_timesteps,episodes/success_rate,eval/success_rate,episodes/shield_activations\n"
+                   "19200,0.1,,30\n38400,0.2,0.25,25\n57600,0.4,,20\n")
+    assert main(["training", "--logs", str(csv), "--out", str(tmp_path / "c.png")]) == 0
+    summary = tmp_path / "summary.json"
+    summary.write_text(json.dumps({"summary": [
+        {"method": m, "transport": "inprocess", "scenario": s, "success_rate": r, "success_std": 0.02}
+        for m, r in (("proposed", 0.9), ("apf", 0.5)) for s in "abcd"]}))
+    assert main(["bars", "--summary", str(summary), "--out", str(tmp_path / "b.png")]) == 0
+    for name in ("t", "l", "c", "b"):
+        assert _is_png(tmp_path / f"{name}.png"), name
+
+
+@pytest.mark.parametrize("content", ["", "{not json"])
+def test_unreadable_inputs_exit_2_with_a_message(tmp_path: Path, content: str,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad"
+    bad.write_text(content)
+    cmd = ["training", "--logs"] if not content else ["bars", "--summary"]
+    assert main([*cmd, str(bad), "--out", str(tmp_path / "x.png")]) == 2
+    assert "uav-plot:" in capsys.readouterr().err
+
+
+def test_uav_eval_figures_writes_bars_and_trajectories(tmp_path: Path) -> None:
+    import io
+
+    from policies.commands.uav_eval import main as eval_main
+
+    assert eval_main(["--methods", "goal-shield", "--scenarios", "empty", "--instances", "1", "--episodes", "1",
+                      "--workers", "1", "--no-progress", "--figures", str(tmp_path)], out=io.StringIO()) == 0
+    assert _is_png(tmp_path / "success.png") and _is_png(tmp_path / "trajectories-empty.png")
+
+
+def _robust_run(path: Path, noise: float = 0.0, dropout: float = 0.0, delay: float = 0.0,
+                invalid: float = 0.0) -> Path:
+    cond = {"lidar_noise_m": noise, "lidar_dropout": dropout, "lidar_invalid": invalid, "control_delay_ms": delay}
+    rows = [{"method": m, "transport": "inprocess", "scenario": s, "instances": 3, "episodes": 25,
+             "success_rate": base - noise - dropout / 4 - invalid / 2 - delay / 1000 + (0.02 if s == "a" else 0.0),
+             "success_std": 0.01, **cond}
+            for m, base in (("proposed", 0.9), ("rrt-dwa", 0.8)) for s in "ad"]
+    path.write_text(json.dumps({"summary": rows, "condition": cond}))
+    return path
+
+
+def test_robustness_figure_has_a_panel_per_perturbation_and_a_table(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from policies.evaluation.plots import robustness_points
+
+    runs = [_robust_run(tmp_path / "clean.json"), _robust_run(tmp_path / "n.json", noise=0.1),
+            _robust_run(tmp_path / "x.json", dropout=0.4), _robust_run(tmp_path / "d.json", delay=100.0),
+            _robust_run(tmp_path / "i.json", invalid=0.2)]
+    args = [a for r in runs for a in ("--summary", str(r))]
+    assert main(["robustness", *args, "--out", str(tmp_path / "r.png"), "--table", str(tmp_path / "r.md")]) == 0
+    assert _is_png(tmp_path / "r.png")
+    table = (tmp_path / "r.md").read_text()
+    assert capsys.readouterr().out.startswith(table)
+    lines = table.splitlines()
+    assert lines[0] == "| condition | proposed | rrt-dwa |"
+    # clean first, then one row per level in axis order; success averaged over a and d (base + 0.01)
+    assert lines[2] == "| clean | 91.0 ± 1.0 | 81.0 ± 1.0 |"
+    assert lines[3].startswith("| range noise σ = 0.1 m | 81.0 ± 1.0 |")
+    assert lines[4].startswith("| 40% of returns lost | 81.0 ± 1.0 |")
+    assert lines[5].startswith("| 20% of rays flagged invalid | 81.0 ± 1.0 |")
+    assert lines[6].startswith("| 100 ms control delay | 81.0 ± 1.0 |")
+    pts = robustness_points([json.loads(r.read_text())["summary"] for r in runs])
+    assert {p.episodes for p in pts} == {150}  # 2 scenarios x 3 instances x 25
+    # one axis only: the old single-panel form still works
+    assert main(["robustness", *args[:4], "--axis", "lidar_noise_m", "--out", str(tmp_path / "n.png")]) == 0
+
+
+def test_robustness_refuses_a_run_with_two_perturbations(tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    both = _robust_run(tmp_path / "both.json", noise=0.05, delay=50.0)
+    assert main(["robustness", "--summary", str(both), "--out", str(tmp_path / "r.png")]) == 2
+    assert "lidar_noise_m and control_delay_ms at once" in capsys.readouterr().err
+    # as the message says, one --axis takes it (the table names both perturbations)
+    assert main(["robustness", "--summary", str(both), "--axis", "lidar_noise_m", "--out", str(tmp_path / "r.png")]) == 0
+    assert "| range noise σ = 0.05 m, 50 ms control delay | " in capsys.readouterr().out

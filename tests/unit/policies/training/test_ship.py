@@ -1,0 +1,63 @@
+"""``uav-ship``: a run's best actor becomes a shipped weights file that keeps its provenance."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from policies.commands.uav_ship import main
+from policies.net.network import ActorNet, NetworkSpec
+from policies.runtime.runner import PolicyRunner
+from policies.training.export import export_actor
+
+
+def _run(tmp: Path, variant: str = "ppo", steps: int = 307200) -> Path:
+    run = tmp / "run"
+    torch.manual_seed(0)
+    export_actor(ActorNet(NetworkSpec.for_variant(variant)), run / "best.safetensors", training_steps=steps,
+                 evaluation={"success_rate": 0.8125, "steps": steps}, extra={"config": {"lr": 3e-5}, "run_dir": str(run)})
+    (run / "evaluations.json").write_text(json.dumps([{"steps": 153600, "success_rate": 0.79},
+                                                      {"steps": steps, "success_rate": 0.8125}]))
+    return run
+
+
+def test_the_shipped_file_loads_and_carries_the_warm_start_and_the_run(tmp_path: Path) -> None:
+    run = _run(tmp_path)
+    to = tmp_path / "weights" / "ppo.safetensors"
+    torch.manual_seed(1)
+    export_actor(ActorNet(NetworkSpec.for_variant("ppo")), to, extra={
+        "pretrain": {"expert": "goal-shield", "rounds": 3}, "training": {"method": "DAgger clone"}})
+    cf = tmp_path / "cf"
+    cf.mkdir()
+    (cf / "config.json").write_text(json.dumps({"fit": "critic"}))
+    (cf / "rounds.json").write_text(json.dumps([{"round": 0, "validation": {"success_rate": 0.76}}]))
+    assert main(["--run", str(run), "--to", str(to), "--warm-start", str(cf), "--command", "uav-train ..."]) == 0
+    runner = PolicyRunner.load(to, expected_variant="ppo")
+    for k, v in PolicyRunner.load(run / "best.safetensors").actor.state_dict().items():
+        assert torch.equal(runner.actor.state_dict()[k], v), k
+    meta = runner.metadata
+    assert meta["pretrain"] == {"expert": "goal-shield", "rounds": 3}
+    t = meta["training"]
+    assert t["warm_start"] == {"method": "DAgger clone"} and t["warm_start_validation"] == 0.76
+    assert t["ppo_steps"] == 307200 and t["ppo_config"] == {"lr": 3e-5}
+    assert t["ppo_validation"] == [{"steps": 153600, "success_rate": 0.79}, {"steps": 307200, "success_rate": 0.8125}]
+    assert t["commands"] == ["uav-train ..."] and t["critic_fit"]["config"] == {"fit": "critic"}
+    assert "config" not in meta and "run_dir" not in meta
+
+
+def test_a_run_of_another_variant_or_an_altered_actor_is_refused(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    run = _run(tmp_path)
+    other = tmp_path / "no-lstm.safetensors"
+    export_actor(ActorNet(NetworkSpec.for_variant("no-lstm")), other)
+    assert main(["--run", str(run), "--to", str(other)]) == 2
+    assert "'ppo'" in capsys.readouterr().err
+    data = bytearray((run / "best.safetensors").read_bytes())
+    data[-1] ^= 1
+    (run / "best.safetensors").write_bytes(bytes(data))
+    assert main(["--run", str(run), "--to", str(tmp_path / "new.safetensors")]) == 2
+    assert "SHA-256" in capsys.readouterr().err
+    assert not (tmp_path / "new.safetensors").exists()
