@@ -1,4 +1,5 @@
-"""The flight-companion service and its pure shared core (:mod:`companion.core`)."""
+"""The flight companion: the contract shared with the simulator and training (:mod:`companion.core`),
+the service (:mod:`companion.service`) and the ``companion`` command (:mod:`companion.commands`)."""
 
 from __future__ import annotations
 

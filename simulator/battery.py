@@ -12,7 +12,7 @@ charge state from the warning level.
 
 from __future__ import annotations
 
-from companion.mavlink import mavlink2
+from companion.core.mavlink import mavlink2
 from simulator.params import ParamStore
 
 MSG = mavlink2

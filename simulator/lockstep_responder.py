@@ -31,7 +31,7 @@ import numpy as np
 
 os.environ["MAVLINK20"] = "1"
 from companion.core import px4, wire
-from companion.mavlink import mavlink2, mavutil
+from companion.core.mavlink import mavlink2, mavutil
 
 log = logging.getLogger(__name__)
 MASK_VELOCITY_YAW = px4.TYPE_MASK_VELOCITY_YAW  # 0x9C7

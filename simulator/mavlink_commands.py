@@ -35,7 +35,7 @@ import logging
 import math
 from collections.abc import Callable
 
-from companion.mavlink import mavlink2
+from companion.core.mavlink import mavlink2
 from simulator.autopilot import (
     ACCEPTED,
     DENIED,

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 from companion.core.errors import ConfigError
 from companion.core.logcount import worth_logging
+from companion.core.mavlink import mavlink2
 from companion.core.signing import enable_signing, is_signature_reject
-from companion.mavlink import mavlink2
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_forward import Forwarder
 from simulator.mavlink_types import Outgoing, Source

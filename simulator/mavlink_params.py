@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import struct
 
-from companion.mavlink import mavlink2
+from companion.core.mavlink import mavlink2
 from simulator.mavlink_types import Outgoing, Source
 from simulator.params import ParamStore, decode_value, encode_value
 from simulator.px4_modes import AUTOPILOT_COMPID, AUTOPILOT_SYSID

@@ -22,8 +22,8 @@ import logging
 import math
 from dataclasses import dataclass, replace
 
+from companion.core.mavlink import mavlink2
 from companion.core.mission import MissionItem
-from companion.mavlink import mavlink2
 from simulator.mavlink_types import Outgoing, Source
 
 log = logging.getLogger(__name__)

@@ -29,8 +29,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from companion.core.mavlink import mavlink2
 from companion.core.mission import NAV_RETURN_TO_LAUNCH, Home, Waypoint, waypoints
-from companion.mavlink import mavlink2
 from simulator.mavlink_types import Outgoing
 from simulator.mission import MissionServer
 

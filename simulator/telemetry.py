@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core import frames
-from companion.mavlink import mavlink2
+from companion.core.mavlink import mavlink2
 from simulator.autopilot import Autopilot
 from simulator.px4_modes import heartbeat_base_mode
 

@@ -1,4 +1,4 @@
-"""The root errors, shared by every package (pure Python, no dependencies)."""
+"""The error hierarchy of every package (pure Python, no dependencies)."""
 
 from __future__ import annotations
 
@@ -28,3 +28,15 @@ class ConfigError(CompanionError, ValueError):
                 msg = "unknown key"
             lines.append(f"{where}: {msg}{origin(loc_parts) if origin else ''}")
         return cls("; ".join(lines) or f"{root}: invalid configuration")
+
+
+class LinkError(CompanionError):
+    """The MAVLink link failed or the autopilot does not answer."""
+
+
+class PolicyLoadError(CompanionError):
+    """Weights are missing, malformed, or do not match the observation spec."""
+
+
+class SensorError(CompanionError):
+    """A sensor frame is malformed or inconsistent with the expected geometry."""

@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 
 from companion.core import cli_args
-from companion.core.errors import ConfigError
-from companion.errors import PolicyLoadError
+from companion.core.errors import ConfigError, PolicyLoadError
 from policies.training import imitation
 from policies.training.imitation import pretrain
 from policies.training.pretrain_config import FINETUNE_CONFIG, finetune_config, load_pretrain_config

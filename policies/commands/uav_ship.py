@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from companion.errors import PolicyLoadError
+from companion.core.errors import PolicyLoadError
 from policies.training import ship as ship_mod
 from policies.training.ship import ship
 

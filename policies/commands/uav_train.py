@@ -10,8 +10,7 @@ import sys
 from pathlib import Path
 
 from companion.core import cli_args
-from companion.core.errors import ConfigError
-from companion.errors import PolicyLoadError
+from companion.core.errors import ConfigError, PolicyLoadError
 from policies.net.model import describe, variant_spec
 from policies.net.netspec import VARIANTS
 from policies.training import train as train_mod

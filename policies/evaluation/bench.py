@@ -92,9 +92,9 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     """Time each stage of one decision as the companion runs it, on recorded frames."""
     from companion.core import wire
     from companion.core.lidar import fill_invalid
+    from companion.core.mavlink import mavlink2
     from companion.core.pipeline import DecisionCore
-    from companion.mavlink import mavlink2
-    from companion.setpoint_wire import SetpointPacker
+    from companion.core.setpoint_wire import SetpointPacker
     from policies.runtime.runner import PolicyRunner, limit_torch_threads
 
     if weights == "untrained":  # torch's initialisation (the sparse engine's speed depends on the zeros)
@@ -106,7 +106,7 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
     limit_torch_threads(1)
     recorded = _record_frames(scenario, n + 50, seed)
     core = DecisionCore(frame_stack=runner.frames == 2)
-    gc.collect()  # as the companion does once loaded (companion.cli)
+    gc.collect()  # as the companion does once loaded (companion.commands.companion)
     gc.freeze()
     packer = SetpointPacker(SimpleNamespace(mav=mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)))
     goal = recorded[-1][1].position_ned_m + 3.0

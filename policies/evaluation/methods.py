@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import logging
 
-from companion.core.errors import CompanionError
-from companion.errors import PolicyLoadError
+from companion.core.errors import CompanionError, PolicyLoadError
 from policies.evaluation.rollout import Policy
 from policies.runtime.backends import DEFAULT_BACKEND
 

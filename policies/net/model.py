@@ -22,8 +22,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from companion.core.errors import PolicyLoadError
 from companion.core.spec import LIDAR, OBSERVATION
-from companion.errors import PolicyLoadError
 from policies.net.network import (
     SB3_ACTOR_PREFIXES,
     ActorNet,

@@ -6,7 +6,7 @@ format; ``obs_version`` equals :data:`companion.core.spec.OBSERVATION.version`; 
 is the expected one; the weights' SHA-256 matches the metadata (a truncated or altered file
 fails here); every tensor the network the metadata describes needs is there, with its shape,
 floating point and finite, and nothing else is. Any failure raises
-:class:`companion.errors.PolicyLoadError` saying which check failed.
+:class:`companion.core.errors.PolicyLoadError` saying which check failed.
 
 Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
 p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, ``uav-bench latency
@@ -61,8 +61,8 @@ import numpy as np
 from safetensors import SafetensorError
 from safetensors.numpy import load_file
 
+from companion.core.errors import PolicyLoadError
 from companion.core.spec import OBSERVATION
-from companion.errors import PolicyLoadError
 from policies.net.netspec import FORMAT, VARIANTS, ActorWeights, NetworkSpec, metadata_path, sha256_file
 from policies.runtime.backends import AUTO_ORDER, BACKENDS
 from policies.runtime.reference import ReferenceActor

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from companion.errors import PolicyLoadError
+from companion.core.errors import PolicyLoadError
 from policies.net.netspec import metadata_path
 from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner, read_metadata
 

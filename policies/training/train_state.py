@@ -19,7 +19,7 @@ the config, reads the tensors with ``safetensors.torch.load_file`` (nothing is u
 and checks, in order: the JSON parses and names our format; ``obs_version`` equals
 :data:`companion.core.spec.OBSERVATION.version`; the variant is the expected one; both
 tensor files exist and their SHA-256 match; the tensors fit the rebuilt network and
-optimizer. File problems raise :class:`companion.errors.PolicyLoadError`, config
+optimizer. File problems raise :class:`companion.core.errors.PolicyLoadError`, config
 mismatches :class:`companion.core.errors.ConfigError`; either says which check failed.
 
 :func:`save_train_state` is atomic: it writes a sibling temporary directory, then swaps it
@@ -45,9 +45,8 @@ from safetensors.torch import load_file, save_file
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
-from companion.core.errors import ConfigError
+from companion.core.errors import ConfigError, PolicyLoadError
 from companion.core.spec import OBSERVATION
-from companion.errors import PolicyLoadError
 from policies.net.model import algorithm_class, build_model, variant_spec
 from policies.training.config import TrainConfig, load_config, ppo_kwargs
 from policies.training.curriculum import stage_at

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.doctor import _Seen, diagnose
+from companion.service.doctor import _Seen, diagnose
 from simulator.fly import free_udp_port
 
 from .hil import BIN, spawn, stop
@@ -61,8 +61,8 @@ def test_doctor_sees_a_signing_autopilot_without_our_key(tmp_path: Path) -> None
 
 
 def test_crc_check_warns_on_the_pure_python_crc(monkeypatch: pytest.MonkeyPatch) -> None:
-    from companion.doctor import crc_check
-    from companion.mavlink import mavlink2
+    from companion.core.mavlink import mavlink2
+    from companion.service.doctor import crc_check
 
     assert crc_check().status == "ok"
     monkeypatch.setattr(mavlink2, "x25crc", mavlink2._x25crc_slow)

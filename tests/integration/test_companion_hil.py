@@ -90,7 +90,7 @@ def test_sim_killed_companion_stops_and_exits(tmp_path: Path) -> None:
         # detected (and commanding stopped) within 3 s of the kill, by the companion's own log
         # clock; then it asks a dead autopilot for Hold for up to command_timeout_s x retries
         log = (h["tmp"] / "companion.log").read_text()
-        (stamp,) = re.findall(r"^(\S+ \S+) INFO companion.control event=stopping outcome=", log, re.M)
+        (stamp,) = re.findall(r"^(\S+ \S+) INFO companion.service.control event=stopping outcome=", log, re.M)
         detected = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S,%f").timestamp() - t_kill
         assert 0.9 <= detected <= 3.0, detected
         assert exited <= detected + 3.0 + 2.0, (exited, detected)

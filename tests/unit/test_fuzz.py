@@ -22,8 +22,8 @@ os.environ.setdefault("MAVLINK20", "1")
 import contextlib
 
 from companion.core import wire
+from companion.core.mavlink import mavlink2 as mav
 from companion.core.signing import enable_signing
-from companion.mavlink import mavlink2 as mav
 from simulator.autopilot import Autopilot, VehicleSample
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_commands import MessageHandler
@@ -135,7 +135,7 @@ def test_nothing_unsigned_or_forged_passes_a_signing_parser(data, kind, f, i) ->
 
 @pytest.fixture(scope="module")
 def link():
-    from companion.link import MavlinkLink
+    from companion.service.link import MavlinkLink
 
     lk = MavlinkLink("udpout:127.0.0.1:9")  # never started: _handle is called directly
     yield lk
@@ -176,7 +176,7 @@ def test_companion_handler_survives_and_ignores_strangers(link, kind, f, i, src)
 
 @pytest.fixture(scope="module")
 def signed_link():
-    from companion.link import MavlinkLink
+    from companion.service.link import MavlinkLink
 
     lk = MavlinkLink("udpout:127.0.0.1:9", signing_key=bytes(range(32)))  # never started
     yield lk

@@ -99,7 +99,7 @@ def test_world_readable_key_stops_both_processes_at_start(tmp_path: Path) -> Non
 
     key = _key_file(tmp_path)
     os.chmod(key, 0o644)
-    for module in ("simulator.sim_main", "companion.cli"):
+    for module in ("simulator.sim_main", "companion.commands.companion"):
         r = subprocess.run([sys.executable, "-m", module, "--signing-key", str(key)], capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 2, (module, r.stderr)

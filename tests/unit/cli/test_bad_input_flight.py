@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from companion import cli as companion_cli
+from companion.commands import companion as companion_cli
 from simulator import fly, sim_main
 
 from .refusal import assert_refused

@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from companion.mavlink import mavlink2 as mav
+from companion.core.mavlink import mavlink2 as mav
 from simulator.autopilot import Autopilot, VehicleSample
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_commands import MessageHandler, Source

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from companion.mavlink import mavlink2 as mav
+from companion.core.mavlink import mavlink2 as mav
 from simulator.mavlink_forward import Forwarder
 from simulator.params import ParamStore
 

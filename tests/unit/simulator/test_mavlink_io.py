@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.core.errors import ConfigError
-from companion.mavlink import mavlink2 as mav
+from companion.core.mavlink import mavlink2 as mav
 from simulator.fly import free_udp_port
 from simulator.input_rejects import RejectLog
 from simulator.mavlink_commands import Outgoing

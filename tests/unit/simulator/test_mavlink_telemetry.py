@@ -9,7 +9,7 @@ import pybullet as p
 import pytest
 
 from companion.core import frames
-from companion.mavlink import mavlink2 as mav
+from companion.core.mavlink import mavlink2 as mav
 from simulator.autopilot import Autopilot, VehicleSample
 from simulator.params import ParamStore
 from simulator.px4_modes import AUTO_LOITER, AUTO_TAKEOFF

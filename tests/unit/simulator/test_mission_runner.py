@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import math
 
+from companion.core.mavlink import mavlink2 as mav
 from companion.core.mission import MissionItem
-from companion.mavlink import mavlink2 as mav
 from simulator.autopilot import ACCEPTED, TEMPORARILY_REJECTED
 from simulator.mission import MissionServer
 from simulator.mission_runner import MissionRunner

@@ -101,7 +101,7 @@ def test_unreachable_ray_cluster_is_a_clear_error(capsys: pytest.CaptureFixture[
 
 def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
-    from companion.errors import PolicyLoadError
+    from companion.core.errors import PolicyLoadError
     from policies.evaluation.methods import make_policy
     from policies.net.network import ActorNet, NetworkSpec
     from policies.runtime.runner import WEIGHTS_DIR

@@ -117,7 +117,7 @@ def test_controller_option_labels_the_rows_and_reaches_the_env(tmp_path: Path) -
     assert dsl["path_length_m"] != cas["path_length_m"]  # another vehicle flew the same episodes
 
 
-@pytest.mark.parametrize("module", ["simulator.sim_main", "companion.cli", "policies.commands.uav_eval"])
+@pytest.mark.parametrize("module", ["simulator.sim_main", "companion.commands.companion", "policies.commands.uav_eval"])
 def test_help_never_prints_a_none_default(module: str) -> None:
     text = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True,
                           check=True).stdout
@@ -125,9 +125,9 @@ def test_help_never_prints_a_none_default(module: str) -> None:
 
 
 def test_doctor_help_states_its_description_once_and_companion_help_names_doctor() -> None:
-    doctor = subprocess.run([sys.executable, "-m", "companion.cli", "doctor", "--help"], capture_output=True,
+    doctor = subprocess.run([sys.executable, "-m", "companion.commands.companion", "doctor", "--help"], capture_output=True,
                             text=True, check=True).stdout
     assert doctor.count("is this autopilot link") == 1
-    comp = subprocess.run([sys.executable, "-m", "companion.cli", "--help"], capture_output=True, text=True,
+    comp = subprocess.run([sys.executable, "-m", "companion.commands.companion", "--help"], capture_output=True, text=True,
                           check=True).stdout
     assert "companion doctor" in comp

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from companion.errors import PolicyLoadError
+from companion.core.errors import PolicyLoadError
 from policies.commands import uav_bench
 from policies.net.network import ActorNet, NetworkSpec
 from policies.runtime import runner as runner_mod

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from companion.errors import PolicyLoadError
+from companion.core.errors import PolicyLoadError
 from policies.net.model import actor_from_policy, build_policy, variant_spec
 from policies.net.network import ActorNet, NetworkSpec
 from policies.runtime.runner import PolicyRunner

@@ -23,7 +23,7 @@ sys.meta_path.insert(0, _Blocked())
 """
 
 FLIGHT = BLOCK + """
-from companion.policy import load_policy
+from companion.service.policy import load_policy
 from policies.evaluation.bench import bench_latency
 from policies.evaluation.runs import _inprocess_chunk, load_methods
 
@@ -38,7 +38,7 @@ print(runner.backend, rows[0].outcome, lat["backend"], lat["threads"], heavy)
 """
 
 REFUSALS = BLOCK + """
-from companion.errors import PolicyLoadError
+from companion.core.errors import PolicyLoadError
 from policies.commands.cli_guard import pretrain, train
 from policies.runtime.runner import PolicyRunner
 

@@ -304,7 +304,7 @@ def test_prev_action_noise_perturbs_only_the_observed_previous_action(monkeypatc
 
 @pytest.mark.parametrize("variant", ["proposed", "ppo"])
 def test_an_exported_actor_loads_onto_the_policy_and_leaves_the_critic(variant: str) -> None:
-    from companion.errors import PolicyLoadError
+    from companion.core.errors import PolicyLoadError
     from policies.net.model import actor_from_policy, actor_state_dict, load_actor_into_policy
 
     spec = variant_spec(variant)

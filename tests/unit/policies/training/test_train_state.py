@@ -20,8 +20,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import policies.training.train_state as ts
-from companion.core.errors import ConfigError
-from companion.errors import PolicyLoadError
+from companion.core.errors import ConfigError, PolicyLoadError
 from policies.commands.uav_train import main
 from policies.net.model import algorithm_class, build_model, observation_space, variant_spec
 from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner

@@ -26,7 +26,7 @@ the geofence) ends the flight in any phase before OFFBOARD with outcome ``refuse
 so a vehicle on the ground never arms for it.
 
 Every command is re-sent at ``pace_s`` (the link's ``command_timeout_s``), ``max_tries`` times
-without an answer, never every tick (:class:`~companion.pacing.CommandTries`).
+without an answer, never every tick (:class:`~companion.service.pacing.CommandTries`).
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-from companion.config import MissionConfig
 from companion.core import px4
-from companion.pacing import CommandTries, Verdict
+from companion.service.config import MissionConfig
+from companion.service.pacing import CommandTries, Verdict
 
 log = logging.getLogger(__name__)
 

@@ -16,10 +16,10 @@ from pymavlink.dialects.v10 import common as mav1
 from pymavlink.dialects.v20 import common as mav2
 
 from companion.core import px4
+from companion.core.setpoint_wire import SetpointPacker
 from companion.core.signing import KEY_BYTES, enable_signing
-from companion.link import MavlinkLink
-from companion.setpoint_wire import SetpointPacker
-from companion.tlog import TlogWriter
+from companion.service.link import MavlinkLink
+from companion.service.tlog import TlogWriter
 
 
 class _Conn:

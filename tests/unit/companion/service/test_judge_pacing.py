@@ -8,11 +8,11 @@ import struct
 import numpy as np
 import pytest
 
-from companion.config import WatchdogConfig
 from companion.core import px4
-from companion.judge import TakeoverJudge, link_lost, staleness
-from companion.pacing import CommandTries, RateSchedule, Verdict
-from companion.params import decode_param_value, encode_param_value
+from companion.service.config import WatchdogConfig
+from companion.service.judge import TakeoverJudge, link_lost, staleness
+from companion.service.pacing import CommandTries, RateSchedule, Verdict
+from companion.service.params import decode_param_value, encode_param_value
 
 WD = WatchdogConfig()
 

@@ -1,7 +1,7 @@
 """Who may feed the companion LiDAR frames, and which frames belong to the stream.
 
 Pure logic (addresses, sequence numbers, stamps and a clock in, a verdict out), used by
-:class:`companion.lidar_source.UdpLidarSource`; ``docs/protocol.md`` ("LiDAR link security")
+:class:`companion.service.lidar_source.UdpLidarSource`; ``docs/protocol.md`` ("LiDAR link security")
 states the rules.
 
 * :class:`SourcePin` — one sensor at a time: a configured address (``HOST:PORT``), or the

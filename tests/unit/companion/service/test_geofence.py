@@ -9,8 +9,6 @@ import time
 import numpy as np
 import pytest
 
-from companion.config import CompanionConfig, MissionConfig
-from companion.control import EXIT_CODES, Companion
 from companion.core import px4
 from companion.core.errors import ConfigError
 from companion.core.mission import (
@@ -23,9 +21,11 @@ from companion.core.mission import (
     refusal,
     waypoints,
 )
-from companion.link import AutopilotState
-from companion.mission import MissionClient, MissionSnapshot
-from companion.setup import (
+from companion.service.config import CompanionConfig, MissionConfig
+from companion.service.control import EXIT_CODES, Companion
+from companion.service.link import AutopilotState
+from companion.service.mission import MissionClient, MissionSnapshot
+from companion.service.setup import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     Finish,

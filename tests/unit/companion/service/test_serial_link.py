@@ -16,8 +16,8 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mav
 
 from companion.core import px4
-from companion.errors import LinkError
-from companion.link import MavlinkLink
+from companion.core.errors import LinkError
+from companion.service.link import MavlinkLink
 
 
 def test_pyserial_is_importable_as_pymavlink_needs_it() -> None:

@@ -34,11 +34,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.config import WatchdogConfig
 from companion.core import cli_args
 from companion.core.errors import ConfigError
-from companion.mavlink import mavlink2, mavutil
-from companion.params import decode_param_value
+from companion.core.mavlink import mavlink2, mavutil
+from companion.service.config import WatchdogConfig
+from companion.service.params import decode_param_value
 
 OK, WARN, FAIL = "ok", "warn", "fail"
 #: two samples per state watchdog window: one late sample must not zero the velocity
@@ -142,7 +142,7 @@ def _listen(conn, seen: _Seen, duration_s: float, heartbeat_timeout_s: float) ->
 
 
 def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: threading.Event) -> None:
-    from companion.lidar_source import UdpLidarSource
+    from companion.service.lidar_source import UdpLidarSource
 
     try:
         src = UdpLidarSource(url)
@@ -306,7 +306,7 @@ def run(url: str, lidar_url: str | None, duration_s: float, heartbeat_timeout_s:
 
 def crc_check() -> Check:
     """Whether pymavlink computes the MAVLink CRC-16 in C (fastcrc) or byte by byte in Python."""
-    from companion.mavlink import mavlink2
+    from companion.core.mavlink import mavlink2
 
     if "fast" in mavlink2.x25crc.__name__:
         return Check("mavlink crc", OK, "fastcrc (C)")
@@ -328,7 +328,7 @@ def main(argv: list[str] | None = None, out=None) -> int:
     ap.add_argument("--json", metavar="PATH", help="also write the checks as JSON ('-' = stdout)")
     args = ap.parse_args(argv)
     try:
-        from companion.lidar_guard import parse_udp_url
+        from companion.service.lidar_guard import parse_udp_url
 
         cli_args.mavlink_url(args.connect, "--connect")
         if args.lidar is not None:

@@ -12,8 +12,8 @@ import pytest
 
 from companion.core import wire
 from companion.core.errors import ConfigError
-from companion.lidar_guard import RESTART_GAP, parse_source
-from companion.lidar_source import UdpLidarSource, parse_udp_url
+from companion.service.lidar_guard import RESTART_GAP, parse_source
+from companion.service.lidar_source import UdpLidarSource, parse_udp_url
 
 KEY = bytes(range(32))
 PERIOD_US = 33_333
@@ -304,7 +304,7 @@ def test_without_a_key_an_authenticated_frame_is_refused_with_its_reason(source:
 
 # -- configuration ----------------------------------------------------------------------------
 def test_lidar_config_defaults_and_bounds() -> None:
-    from companion.config import CompanionConfig
+    from companion.service.config import CompanionConfig
 
     cfg = CompanionConfig.load()
     assert cfg.lidar.url == "udp:127.0.0.1:14600" and cfg.lidar.source is None and cfg.lidar.key is None
@@ -315,7 +315,7 @@ def test_lidar_config_defaults_and_bounds() -> None:
 
 
 def test_bad_lidar_flags_exit_2_naming_them(tmp_path, capsys) -> None:
-    from companion.cli import main
+    from companion.commands.companion import main
 
     assert main(["--lidar-source", "lidar.local", "--goal", "1,1,-2"]) == 2
     assert "lidar.source" in capsys.readouterr().err

@@ -19,15 +19,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core import px4
+from companion.core.errors import LinkError
 from companion.core.logcount import worth_logging
+from companion.core.mavlink import mavlink2, mavutil
 from companion.core.obstacle_distance import ObstacleDistance
+from companion.core.setpoint_wire import SetpointPacker
 from companion.core.signing import enable_signing, is_signature_reject
-from companion.errors import LinkError
-from companion.mavlink import mavlink2, mavutil
-from companion.params import decode_param_value
-from companion.setpoint_wire import SetpointPacker
-from companion.tlog import TlogWriter
-from companion.udp_peer import UdpPeer
+from companion.service.params import decode_param_value
+from companion.service.tlog import TlogWriter
+from companion.service.udp_peer import UdpPeer
 
 log = logging.getLogger(__name__)
 
@@ -98,13 +98,13 @@ class MavlinkLink:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.rx_errors = 0
-        #: mission-protocol replies for :class:`companion.mission.MissionClient` (bounded)
+        #: mission-protocol replies for :class:`companion.service.mission.MissionClient` (bounded)
         self.mission_inbox: queue.Queue = queue.Queue(maxsize=1000)
         self.signature_rejects = 0
         #: with signing on: autopilot-looking heartbeats that came unsigned (anyone can send one)
         self.unsigned_heartbeats = 0
         self.signing = signing_key is not None
-        #: on a listening UDP link: answer the autopilot's address only (companion/udp_peer.py)
+        #: on a listening UDP link: answer the autopilot's address only (companion/service/udp_peer.py)
         self.udp_peer = UdpPeer.install_if_listening(self.conn)
         if signing_key is not None:
             enable_signing(self.conn.mav, signing_key, sign_outgoing=True)

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from companion.cli import main
-from companion.config import CompanionConfig
+from companion.commands.companion import main
 from companion.core.errors import ConfigError
+from companion.service.config import CompanionConfig
 
 
 def test_defaults_are_px4_conventions() -> None:

@@ -32,7 +32,7 @@ import time
 from collections import OrderedDict
 
 from companion.core.logcount import worth_logging
-from companion.mavlink import mavlink2, mavutil
+from companion.core.mavlink import mavlink2, mavutil
 
 log = logging.getLogger(__name__)
 

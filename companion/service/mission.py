@@ -22,7 +22,7 @@ import time
 from dataclasses import dataclass, field
 
 from companion.core.mission import Geofence, Home, MissionItem, Waypoint, refusal, waypoints
-from companion.link import MavlinkLink
+from companion.service.link import MavlinkLink
 
 log = logging.getLogger(__name__)
 MISSION = 0

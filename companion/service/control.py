@@ -2,7 +2,7 @@
 
 One thread, driven by LiDAR frames (every frame is answered, in every phase, so a
 lockstep simulator never waits on us), with commands issued without blocking. Phases
-(run by :class:`companion.setup.SetupSequencer`, which judges the vehicle's state as a PX4
+(run by :class:`companion.service.setup.SetupSequencer`, which judges the vehicle's state as a PX4
 client must: from 1 Hz heartbeats received after the command, ACKs, EXTENDED_SYS_STATE and
 position):
 
@@ -11,8 +11,8 @@ position):
 (``wait_disarmed`` starts the second and later of back-to-back flights, ``mission.flights``:
 the vehicle must be disarmed — landed, or reset by ``uav-sim --episodes`` — before arming again.)
 
-Graded watchdogs while in offboard (thresholds in :class:`~companion.config.WatchdogConfig`,
-verdicts in :mod:`companion.judge`): LiDAR or state older than 100 ms → zero-velocity
+Graded watchdogs while in offboard (thresholds in :class:`~companion.service.config.WatchdogConfig`,
+verdicts in :mod:`companion.service.judge`): LiDAR or state older than 100 ms → zero-velocity
 setpoints and a warning; older than 1 s → ask for Hold and stop commanding; no autopilot
 HEARTBEAT for 3 s (with the autopilot silent for 1 s, or for 6 s whatever else arrives) → stop
 streaming and exit; a heartbeat showing that someone else switched the vehicle out of
@@ -28,22 +28,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.config import CompanionConfig
 from companion.core import px4
 from companion.core.lidar import condition_scan, pool_sectors
+from companion.core.mavlink import mavlink2
 from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
 from companion.core.types import VehicleState
-from companion.decision_log import DecisionLog
-from companion.judge import TakeoverJudge, link_lost, staleness
-from companion.lidar_source import LidarSource, ReceivedFrame
-from companion.link import AutopilotState, MavlinkLink
-from companion.mavlink import mavlink2
-from companion.mission import MissionClient
-from companion.pacing import RateSchedule
-from companion.policy import Policy
-from companion.setup import Finish, Observation, Phase, ReadParam, SendCommand, SetupSequencer, StartOffboard
+from companion.service.config import CompanionConfig
+from companion.service.decision_log import DecisionLog
+from companion.service.judge import TakeoverJudge, link_lost, staleness
+from companion.service.lidar_source import LidarSource, ReceivedFrame
+from companion.service.link import AutopilotState, MavlinkLink
+from companion.service.mission import MissionClient
+from companion.service.pacing import RateSchedule
+from companion.service.policy import Policy
+from companion.service.setup import (
+    Finish,
+    Observation,
+    Phase,
+    ReadParam,
+    SendCommand,
+    SetupSequencer,
+    StartOffboard,
+)
 
 log = logging.getLogger(__name__)
 
@@ -251,7 +259,7 @@ class Companion:
                            mission_refused=refused, mission_checked=checked)
 
     def _tick_setup(self, st: AutopilotState, now: float) -> FlightResult | None:
-        """Carry out what the setup sequencer asks for (companion/setup.py)."""
+        """Carry out what the setup sequencer asks for (companion/service/setup.py)."""
         for action in self.setup.step(self._observe(st, now)):
             if isinstance(action, SendCommand):
                 self.counters["commands_sent"] += 1
@@ -280,7 +288,7 @@ class Companion:
         m = self.cfg.mission
         if self._pending is not None:
             self._poll_pending()
-        # judged on heartbeats that cannot predate the switch (companion/judge.py): the first
+        # judged on heartbeats that cannot predate the switch (companion/service/judge.py): the first
         # one showing another mode ends the commanding on this tick
         if self._takeover.left_offboard(st.heartbeat_time, st.custom_mode):
             return self._finish("yielded", f"vehicle left OFFBOARD (now {st.mode}); not commanding")

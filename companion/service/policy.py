@@ -7,7 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-from companion.errors import PolicyLoadError
+from companion.core.errors import PolicyLoadError
 from policies.runtime.backends import DEFAULT_BACKEND
 
 

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from companion.core import px4
 from companion.core.signing import KEY_BYTES, enable_signing
-from companion.link import MavlinkLink
+from companion.service.link import MavlinkLink
 
 KEY = bytes(range(KEY_BYTES))
 
@@ -64,7 +64,7 @@ def test_without_signing_an_unsigned_autopilot_heartbeat_is_the_autopilot() -> N
 
 
 def test_waiting_for_an_unsigned_autopilot_says_why(signed_link: MavlinkLink) -> None:
-    from companion.errors import LinkError
+    from companion.core.errors import LinkError
 
     _feed(signed_link, _heartbeat(px4.POSCTL, None))
     with pytest.raises(LinkError, match=r"1 unsigned autopilot heartbeats ignored.*signing with this --signing-key"):

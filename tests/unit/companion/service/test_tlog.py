@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from companion.mavlink import mavlink2, mavutil
-from companion.tlog import TlogWriter
+from companion.core.mavlink import mavlink2, mavutil
+from companion.service.tlog import TlogWriter
 
 
 def test_tlog_round_trip_with_pymavlink(tmp_path: Path) -> None:

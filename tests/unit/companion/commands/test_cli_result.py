@@ -7,8 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from companion import cli, control, lidar_source, link, policy
+from companion.commands import companion as cli
 from companion.core import warmup
+from companion.service import control, lidar_source, link, policy
 
 
 class _Closable:

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.config import WatchdogConfig
 from companion.core import px4
+from companion.service.config import WatchdogConfig
 
 #: a non-OFFBOARD heartbeat received this soon after the switch may have been sent before it
 SWITCH_MARGIN_S = 0.25

@@ -8,7 +8,7 @@ writes the same bytes directly: the payload through one precompiled ``struct.Str
 10-byte header with the connection's sequence number and ids, and the CRC-16/MCRF4XX with the
 message's ``crc_extra`` (fastcrc's C routine, the one pymavlink itself uses). MAVLink 2 cuts a
 payload's trailing zero bytes; this one ends in ``coordinate_frame`` = LOCAL_NED (1), so it
-always goes out whole (53 bytes). ``tests/unit/companion/test_setpoint_wire.py`` checks the
+always goes out whole (53 bytes). ``tests/unit/companion/core/test_setpoint_wire.py`` checks the
 frames byte for byte against pymavlink's.
 
 Signing and MAVLink 1 stay pymavlink's: when the connection's ``mav`` signs outgoing frames or
@@ -22,7 +22,7 @@ import struct
 from typing import Any
 
 from companion.core import px4
-from companion.mavlink import mavlink2
+from companion.core.mavlink import mavlink2
 
 try:
     from fastcrc.crc16 import mcrf4xx as _crc16

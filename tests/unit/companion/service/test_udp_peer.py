@@ -16,9 +16,9 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from companion.core import px4
-from companion.link import MavlinkLink
-from companion.mavlink import mavutil
-from companion.udp_peer import UdpPeer
+from companion.core.mavlink import mavutil
+from companion.service.link import MavlinkLink
+from companion.service.udp_peer import UdpPeer
 from simulator.fly import free_udp_port
 
 

@@ -8,7 +8,7 @@ import socket
 
 import pytest
 
-from companion.doctor import main
+from companion.service.doctor import main
 
 
 def _free_port() -> int:

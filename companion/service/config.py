@@ -18,7 +18,7 @@ from companion.core.cli_args import LOG_LEVELS, mavlink_url
 from companion.core.config_file import load_config
 from companion.core.errors import ConfigError
 from companion.core.mission import Geofence
-from companion.lidar_guard import parse_source, parse_udp_url
+from companion.service.lidar_guard import parse_source, parse_udp_url
 from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
 
 

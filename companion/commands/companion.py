@@ -38,9 +38,9 @@ import sys
 import time
 from pathlib import Path
 
-from companion.config import CompanionConfig
 from companion.core import cli_args
 from companion.core.errors import CompanionError, ConfigError
+from companion.service.config import CompanionConfig
 from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
 
 log = logging.getLogger("companion")
@@ -163,7 +163,7 @@ def _overrides(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["doctor"]:
-        from companion.doctor import main as doctor_main
+        from companion.service.doctor import main as doctor_main
 
         return doctor_main(argv[1:])
     args = _parser().parse_args(argv)
@@ -177,14 +177,14 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=cfg.log.level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s")
     log.info("event=config resolved=%s", cfg.model_dump_json())
     # Imported here so `companion --help` and config errors stay fast.
-    from companion.control import EPISODE_OUTCOMES, Companion
-    from companion.decision_log import DecisionLog
-    from companion.errors import PolicyLoadError
-    from companion.lidar_guard import parse_source
-    from companion.lidar_source import UdpLidarSource
-    from companion.link import MavlinkLink
-    from companion.policy import load_policy
-    from companion.tlog import TlogWriter
+    from companion.core.errors import PolicyLoadError
+    from companion.service.control import EPISODE_OUTCOMES, Companion
+    from companion.service.decision_log import DecisionLog
+    from companion.service.lidar_guard import parse_source
+    from companion.service.lidar_source import UdpLidarSource
+    from companion.service.link import MavlinkLink
+    from companion.service.policy import load_policy
+    from companion.service.tlog import TlogWriter
 
     tlog = decisions = link = lidar = None
     results: list = []

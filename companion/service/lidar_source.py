@@ -17,7 +17,7 @@ from typing import Protocol
 from companion.core import wire
 from companion.core.errors import ConfigError
 from companion.core.spec import LIDAR, LidarGeometry
-from companion.lidar_guard import RESTART_GAP, SourcePin, StreamFollower, parse_udp_url
+from companion.service.lidar_guard import RESTART_GAP, SourcePin, StreamFollower, parse_udp_url
 
 __all__ = ["LidarSource", "LidarStats", "ReceivedFrame", "UdpLidarSource", "parse_udp_url"]
 
@@ -82,7 +82,7 @@ class UdpLidarSource:
 
     ``source``: the sensor's address (``HOST`` or ``HOST:PORT``), None for the first one
     heard; ``key``: the 32-byte LiDAR key (version-2 frames only); the rest: the rules of
-    :mod:`companion.lidar_guard` and :class:`companion.core.wire.ReplayWindow`."""
+    :mod:`companion.service.lidar_guard` and :class:`companion.core.wire.ReplayWindow`."""
 
     def __init__(self, url: str, geometry: LidarGeometry = LIDAR, *, source: tuple[str, int | None] | None = None,
                  key: bytes | None = None, repin_silent_s: float = 0.5, replay_window_s: float = wire.REPLAY_WINDOW_S,

@@ -5,9 +5,9 @@ from __future__ import annotations
 import itertools
 import math
 
-from companion.config import MissionConfig
 from companion.core import px4
-from companion.setup import (
+from companion.service.config import MissionConfig
+from companion.service.setup import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_DO_SET_MODE,
     MAV_CMD_NAV_TAKEOFF,
@@ -187,7 +187,7 @@ def test_offboard_refused_is_retried_at_the_pace_then_reported() -> None:
 
 
 def test_takeoff_alt_waits_a_bounded_time_for_the_home_position() -> None:
-    from companion.setup import HOME_WAIT_S
+    from companion.service.setup import HOME_WAIT_S
 
     seq = _seq(takeoff_altitude_m=3.0)
     seq.step(_obs(0.0))
