@@ -36,7 +36,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from companion.core import px4, wire
-from simulator.fly import episode_goal_ned
+from simulator.flight import episode_goal_ned
 from tests.integration.hil import hil
 
 

@@ -4,11 +4,11 @@
     .venv/bin/python tools/response_ranges.py
     .venv/bin/python tools/response_ranges.py --breakdown EPISODES_CSV --spread S
 
-Rows (``simulator.response``, decision timing, docs/vehicle.md): the two controllers; the
+Rows (``simulator.world.response``, decision timing, docs/vehicle.md): the two controllers; the
 cascaded controller with PX4's default velocity-loop gains (MPC_XY_VEL_P_ACC 1.8,
 MPC_XY_VEL_I_ACC 0.4, MPC_Z_VEL_P_ACC 4, MPC_Z_VEL_I_ACC 2, no delay); and at each spread S the
 slowest corner (lowest gains, longest delay) and the most aggressive (highest gains, no delay) of
-:class:`simulator.perturb.ResponsePerturbation`. Prints a markdown table.
+:class:`simulator.world.perturb.ResponsePerturbation`. Prints a markdown table.
 
 ``--breakdown`` reads a ``uav-eval --response-spread S`` run's episodes.csv, redraws each
 episode's parameters from its (seed, instance) as the env did, and prints each method's success
@@ -22,8 +22,8 @@ import csv
 import math
 from pathlib import Path
 
-from simulator.perturb import ResponseDraw, ResponsePerturbation
-from simulator.response import measure, measure_response
+from simulator.world.perturb import ResponseDraw, ResponsePerturbation
+from simulator.world.response import measure, measure_response
 
 COLS = [("step_t50_s", "{:.3f}"), ("step_t90_s", "{:.3f}"), ("step_overshoot_pct", "{:.1f} %"),
         ("reversal_forward_m", "{:.3f} m"), ("reversal_min_velocity_m_s", "{:.2f} m/s"),

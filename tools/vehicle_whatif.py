@@ -3,7 +3,7 @@
 
     .venv/bin/python tools/vehicle_whatif.py
 
-Rows (``simulator.response.measure`` under each timing, docs/vehicle.md):
+Rows (``simulator.world.response.measure`` under each timing, docs/vehicle.md):
 
 * ``cylinder-inertia``: the inertia PyBullet derives from the collision cylinder (what the
   cascaded world flies) instead of the cf2x's;
@@ -15,9 +15,9 @@ Also prints the inertia PyBullet reports for the cascaded world's quad.
 
 from __future__ import annotations
 
-from simulator.pybullet_quiet import p
-from simulator.response import format_table, measure
-from simulator.world import World
+from simulator.world.pybullet_quiet import p
+from simulator.world.response import format_table, measure
+from simulator.world.world import World
 
 
 def cylinder_inertia(world: World) -> None:

@@ -53,8 +53,8 @@ def _train(args: argparse.Namespace, out: TextIO) -> int:
 
 
 def _response(args: argparse.Namespace, out: TextIO) -> int:
-    from simulator.response import format_table, response_table
-    from simulator.world import CONTROLLERS
+    from simulator.world.response import format_table, response_table
+    from simulator.world.world import CONTROLLERS
 
     names = [c.strip() for c in args.controller.split(",") if c.strip()]
     bad = [c for c in names if c not in CONTROLLERS]
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     tr.add_argument("--no-stock", action="store_true", help="skip the stock RecurrentPPO run")
     tr.add_argument("--json", metavar="PATH")
     rs = sub.add_parser("response", help="velocity step, reversal and climb response per controller "
-                                         "(simulator.response; docs/vehicle.md)")
+                                         "(simulator.world.response; docs/vehicle.md)")
     rs.add_argument("--controller", default="cascaded,dsl-pid",
                     help="comma-separated controllers: cascaded, dsl-pid")
     rs.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout, the table to stderr)")
@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         if getattr(args, "json", None) not in (None, "-"):
             cli_args.output_file(args.json, "--json")
         if args.what == "env":
-            from simulator.scenarios import scenario_names
+            from simulator.world.scenarios import scenario_names
 
             if args.scenario not in scenario_names():
                 raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; known: "

@@ -16,8 +16,8 @@ from companion.core import cli_args
 from companion.core.errors import CompanionError
 from policies.evaluation.methods import make_policy
 from policies.evaluation.rollout import episode_seeds, run_episode, summarize
-from simulator.env import UAVNavEnv
-from simulator.scenarios import scenario_names
+from simulator.world.env import UAVNavEnv
+from simulator.world.scenarios import scenario_names
 
 
 def _parser() -> argparse.ArgumentParser:

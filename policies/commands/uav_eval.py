@@ -38,7 +38,7 @@ from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
 def check_scenarios(scenarios: list[str]) -> None:
     """Every name a known scenario, or a CompanionError naming ``--scenarios``."""
     from companion.core.errors import CompanionError
-    from simulator.scenarios import scenario_names
+    from simulator.world.scenarios import scenario_names
 
     known = scenario_names()
     bad = [s for s in scenarios if s not in known]
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                    help="setpoint transport delay (physics-tick resolution, 4.2 ms; in-process only)")
     g.add_argument("--response-spread", type=cli_args.fraction, default=0.0, metavar="S",
                    help="the autopilot's response drawn per episode from its seeds within S x the ranges of "
-                        "simulator.perturb.RESPONSE_RANGES (velocity-loop gains, command delay; 0 = the "
+                        "simulator.world.perturb.RESPONSE_RANGES (velocity-loop gains, command delay; 0 = the "
                         "nominal vehicle, 1 = the full ranges; docs/vehicle.md); cascaded controller, "
                         "in-process only")
     ap.add_argument("--controller", choices=["cascaded", "dsl-pid"], default="cascaded",
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
               "(it sets the cascaded controller's velocity-loop gains in the env)", file=sys.stderr)
         return 2
     try:
-        from simulator.env import EnvConfig
+        from simulator.world.env import EnvConfig
 
         EnvConfig(**perturb)
     except Exception as exc:  # pydantic names the bad value

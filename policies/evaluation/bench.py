@@ -29,7 +29,7 @@ def pin_one_core() -> int | None:
 
 def bench_env(scenario: str, steps: int, seed: int, warmup: int = 200) -> dict:
     """Step ``UAVNav-v0`` with uniform random actions; time every step."""
-    from simulator.env import UAVNavEnv
+    from simulator.world.env import UAVNavEnv
 
     env = UAVNavEnv(scenario=scenario, timing=True)
     rng = np.random.default_rng(seed)
@@ -69,7 +69,7 @@ def _record_frames(scenario: str, n: int, seed: int) -> list[tuple[bytes, object
     """Fly the goal-shield baseline in-process and keep (LiDAR datagram, vehicle state)."""
     from companion.core import wire
     from policies.baselines.goal_shield import GoalShieldPolicy
-    from simulator.env import UAVNavEnv
+    from simulator.world.env import UAVNavEnv
 
     env = UAVNavEnv(scenario=scenario, split="test")
     pilot = GoalShieldPolicy()
@@ -232,7 +232,7 @@ from policies.evaluation.methods import make_policy
 t1 = time.perf_counter()
 policy = make_policy(sys.argv[1], None if sys.argv[2] == "-" else sys.argv[2], sys.argv[3])
 t2 = time.perf_counter()
-from simulator.env import UAVNavEnv
+from simulator.world.env import UAVNavEnv
 env = UAVNavEnv(scenario="a", split="test", frame_stack=getattr(policy, "frames", 2) == 2)
 env.reset(seed=0)
 t3 = time.perf_counter()

@@ -65,7 +65,7 @@ def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: s
                weights: str | None = None, keep_observations: bool = False) -> Trace:
     """Fly one fixed episode in-process with ``method``, recording what the figures need."""
     from policies.evaluation.methods import make_policy
-    from simulator.env import UAVNavEnv
+    from simulator.world.env import UAVNavEnv
 
     policy = make_policy(method, weights)
     env = UAVNavEnv(scenario=scenario, split=split, frame_stack=getattr(policy, "frames", 2) == 2)

@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from simulator.env import UAVNavEnv
+from simulator.world.env import UAVNavEnv
 
 
 class Policy(Protocol):
@@ -25,7 +25,7 @@ class Policy(Protocol):
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray: ...
 
 
-# A policy may also define ``begin_episode(episode: simulator.scenarios.Episode)``, called
+# A policy may also define ``begin_episode(episode: simulator.world.scenarios.Episode)``, called
 # after reset with the episode's start, goal and obstacles (planners use the static map).
 
 

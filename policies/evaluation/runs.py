@@ -68,7 +68,7 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     from policies.evaluation.methods import make_policy
     from policies.evaluation.rollout import run_episode
     from policies.runtime.runner import limit_torch_threads
-    from simulator.env import UAVNavEnv
+    from simulator.world.env import UAVNavEnv
 
     policy = _cached(("policy", method, weights, backend), lambda: make_policy(method, weights, backend))
     limit_torch_threads(1)  # only the torch backend imports torch
@@ -108,14 +108,14 @@ def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, 
     return "proposed", path, ["--no-shield"] if method == "no-shield" else []
 
 
-#: uav-eval's LiDAR perturbations as uav-sim flags (the same faults, simulator.perturb)
+#: uav-eval's LiDAR perturbations as uav-sim flags (the same faults, simulator.world.perturb)
 _SIM_FAULT_FLAGS = {"lidar_noise_m": "--lidar-noise", "lidar_dropout": "--lidar-dropout",
                     "lidar_invalid": "--lidar-invalid"}
 
 
 def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None,
                    perturb: dict | None = None, backend: str = DEFAULT_BACKEND) -> list[Row]:
-    from simulator.fly import fly
+    from simulator.flight import fly
 
     rows = []
     policy, weights, extra = _companion_args(method, weights)

@@ -3,7 +3,7 @@
     .venv/bin/python -m pytest tests/benchmarks -s      # ~4 minutes on 2 cores, nothing else running
 
 Not part of the default test run (``testpaths``). Each benchmark runs the documented command
-(``uav-bench``, or ``simulator.fly`` for the two real processes) in its own process, a few
+(``uav-bench``, or ``simulator.flight`` for the two real processes) in its own process, a few
 times: speed and latency take the best round (noise on a shared VM only ever slows a run
 down), worker scaling the median of alternated 1-worker / 2-worker pairs. With ``-s`` the
 numbers are printed, to be read against docs/benchmarks.md.
@@ -58,7 +58,7 @@ def test_startup_loads_the_policy_without_torch() -> None:
 def test_hil_end_to_end_latency() -> None:
     """Issue 5: LiDAR datagram sent by uav-sim -> the answering setpoint received, p99 <= 3 ms
     (lockstep, the real uav-sim and companion processes on loopback)."""
-    from simulator.fly import fly
+    from simulator.flight import fly
 
     p99 = []
     for seed in (2, 7):

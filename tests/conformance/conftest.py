@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from simulator.fly import free_udp_port
+from simulator.flight import free_udp_port
 
 from ..integration.uav_sim.conftest import START_TIMEOUT_S, Client, SimProcess
 

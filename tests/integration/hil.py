@@ -19,7 +19,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil
 
-from simulator.fly import free_udp_port as free_port
+from simulator.flight import free_udp_port as free_port
 
 BIN = Path(sys.executable).parent
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from companion.service.doctor import _Seen, diagnose
-from simulator.fly import free_udp_port
+from simulator.flight import free_udp_port
 
 from .hil import BIN, spawn, stop
 

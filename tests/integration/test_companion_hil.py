@@ -15,7 +15,7 @@ import pytest
 
 from companion.core import px4, wire
 from companion.core.spec import LIDAR
-from simulator.fly import fly
+from simulator.flight import fly
 
 from .hil import hil
 
@@ -202,7 +202,7 @@ def test_the_no_shield_ablation_flies_over_mavlink_without_the_shield(tmp_path: 
 
 def test_a_degraded_lidar_over_the_wire(tmp_path: Path) -> None:
     """uav-sim --lidar-invalid/--lidar-noise corrupts the streamed scans as the env does
-    (simulator.perturb): invalid rays reach the companion as the wire's invalid code, it counts
+    (simulator.world.perturb): invalid rays reach the companion as the wire's invalid code, it counts
     and holds them (a scan over 20 % invalid would be hovered through), and flies on them."""
     out = fly("a", 0, 7, log_dir=tmp_path, extra_sim=["--lidar-invalid", "0.1", "--lidar-noise", "0.02"])
     assert out.sim["lidar_faults"] == {"noise_m": 0.02, "dropout": 0.0, "invalid": 0.1}, out

@@ -17,8 +17,8 @@ from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync  # n
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
 
 from companion.core.frames import ned_to_geodetic  # noqa: E402
-from simulator.fly import free_udp_port  # noqa: E402
-from simulator.sim_config import AutopilotConfig  # noqa: E402
+from simulator.flight import free_udp_port  # noqa: E402
+from simulator.px4.sim_config import AutopilotConfig  # noqa: E402
 
 from .hil import spawn, stop, until  # noqa: E402
 

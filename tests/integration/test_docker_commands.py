@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from simulator.fly import free_udp_port
+from simulator.flight import free_udp_port
 
 from .hil import finish, spawn
 

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from companion.core import wire
-from simulator.fly import episode_goal_ned
+from simulator.flight import episode_goal_ned
 
 from .hil import hil
 

@@ -8,12 +8,13 @@ import sys
 
 import pytest
 
-from simulator.fly import EPISODE_SCENARIOS, fly, main
-from simulator.scenarios import MIXTURES, PRESETS
+from simulator.commands.uav_fly import main
+from simulator.flight import EPISODE_SCENARIOS, fly
+from simulator.world.scenarios import MIXTURES, PRESETS
 
 
 def _offered() -> list[str]:
-    text = subprocess.run([sys.executable, "-m", "simulator.fly", "--help"], capture_output=True, text=True,
+    text = subprocess.run([sys.executable, "-m", "simulator.commands.uav_fly", "--help"], capture_output=True, text=True,
                           check=True).stdout
     flat = " ".join(text.split())
     (names,) = re.findall(r"--scenario SCENARIO one of: ([a-z0-9, -]+?) \(uav", flat)

@@ -24,13 +24,13 @@ import contextlib
 from companion.core import wire
 from companion.core.mavlink import mavlink2 as mav
 from companion.core.signing import enable_signing
-from simulator.autopilot import Autopilot, VehicleSample
-from simulator.input_rejects import RejectLog
-from simulator.mavlink_commands import MessageHandler
-from simulator.mavlink_io import new_parser, parse_datagram
-from simulator.mavlink_types import Source
-from simulator.params import ParamStore
-from simulator.telemetry import Telemetry
+from simulator.px4.autopilot import Autopilot, VehicleSample
+from simulator.px4.commands import MessageHandler
+from simulator.px4.input_rejects import RejectLog
+from simulator.px4.mavlink_io import new_parser, parse_datagram
+from simulator.px4.mavlink_types import Source
+from simulator.px4.params import ParamStore
+from simulator.px4.telemetry import Telemetry
 
 N = int(os.environ.get("FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=N, deadline=None, suppress_health_check=[HealthCheck.too_slow,

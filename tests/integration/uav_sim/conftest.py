@@ -24,12 +24,12 @@ START_TIMEOUT_S = 30.0  # first start compiles nothing (numba cache) but imports
 
 
 class SimProcess:
-    """A running ``uav-sim`` (``python -m simulator.sim_main``); ``stop`` always ends it."""
+    """A running ``uav-sim`` (``python -m simulator.commands.uav_sim``); ``stop`` always ends it."""
 
     def __init__(self, args: list[str], log_path: Path) -> None:
         self.log_path = log_path
         self._log = open(log_path, "w")  # noqa: SIM115 - closed in stop()
-        self.proc = subprocess.Popen([sys.executable, "-m", "simulator.sim_main", *args], cwd=REPO,
+        self.proc = subprocess.Popen([sys.executable, "-m", "simulator.commands.uav_sim", *args], cwd=REPO,
                                      stdout=subprocess.DEVNULL, stderr=self._log)
 
     def alive(self) -> bool:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from simulator.fly import free_udp_port  # the launcher's helper: one definition
+from simulator.flight import free_udp_port  # the launcher's helper: one definition
 
 pytestmark = pytest.mark.slow
 OFFBOARD = 0x00060000

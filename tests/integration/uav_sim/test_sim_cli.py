@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[3]
 
 
 def run_sim(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "simulator.sim_main", *args], cwd=REPO, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "simulator.commands.uav_sim", *args], cwd=REPO, capture_output=True,
                           text=True, timeout=timeout_s)
 
 
@@ -53,7 +53,7 @@ def test_sigint_writes_an_aborted_outcome(tmp_path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         mav_port = s.getsockname()[1]
-    p = subprocess.Popen([sys.executable, "-m", "simulator.sim_main", "--scenario", "b", "--episode-seed", "3",
+    p = subprocess.Popen([sys.executable, "-m", "simulator.commands.uav_sim", "--scenario", "b", "--episode-seed", "3",
                           "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--lidar-out",
                           f"127.0.0.1:{lidar.getsockname()[1]}", "--outcome-json", str(outcome)], cwd=REPO,
                          stderr=subprocess.PIPE, text=True)

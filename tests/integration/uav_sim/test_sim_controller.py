@@ -5,14 +5,14 @@ from __future__ import annotations
 import pytest
 
 from companion.core.errors import ConfigError
-from simulator import sim_main
-from simulator.sim_config import SimConfig
-from simulator.sim_loop import SimRunner
+from simulator.commands import uav_sim
+from simulator.px4.sim_config import SimConfig
+from simulator.px4.sim_loop import SimRunner
 
 
 def test_bad_controller_flag_exits_2_naming_it(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
-        sim_main.main(["--controller", "pid"])
+        uav_sim.main(["--controller", "pid"])
     assert exc.value.code == 2
     assert "--controller" in capsys.readouterr().err
 
@@ -23,9 +23,9 @@ def test_bad_controller_in_config_names_the_field() -> None:
 
 
 def test_controller_flag_reaches_the_world() -> None:
-    args = sim_main.build_parser().parse_args(["--controller", "dsl-pid", "--mavlink", "udpout:127.0.0.1:9",
+    args = uav_sim.build_parser().parse_args(["--controller", "dsl-pid", "--mavlink", "udpout:127.0.0.1:9",
                                                "--lidar-out", "127.0.0.1:9"])
-    cfg = SimConfig.load(None, sim_main.overrides_from_args(args))
+    cfg = SimConfig.load(None, uav_sim.overrides_from_args(args))
     assert cfg.controller == "dsl-pid"
     assert SimConfig.load(None, {}).controller == "cascaded"
     runner = SimRunner(cfg)

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from simulator.env import UAVNavEnv
-from simulator.scenarios import resolve, sample_episode, sample_layout
-from simulator.sim_config import SimConfig
-from simulator.sim_loop import SimRunner
-from simulator.world import World
+from simulator.px4.sim_config import SimConfig
+from simulator.px4.sim_loop import SimRunner
+from simulator.world.env import UAVNavEnv
+from simulator.world.scenarios import resolve, sample_episode, sample_layout
+from simulator.world.world import World
 
 
 def test_uav_sim_builds_the_envs_episode() -> None:

@@ -15,8 +15,8 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from companion.core import frames, wire
-from simulator.fly import free_udp_port  # the launcher's helper: one definition
-from simulator.scenarios import resolve, sample_episode, sample_layout
+from simulator.flight import free_udp_port  # the launcher's helper: one definition
+from simulator.world.scenarios import resolve, sample_episode, sample_layout
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[3]
@@ -30,7 +30,7 @@ def lockstep_episode(start_sim, tmp_path: Path, tag: str, scenario: str = "a", s
     goal = frames.enu_to_ned(ep.goal_enu_m)
     ready = tmp_path / f"{tag}.ready"
     responder = subprocess.Popen(
-        [sys.executable, "-m", "simulator.lockstep_responder", "--mode", "fly", "--goal-ned", *map(str, goal),
+        [sys.executable, "-m", "simulator.px4.lockstep_responder", "--mode", "fly", "--goal-ned", *map(str, goal),
          "--lidar", f"127.0.0.1:{lidar}", "--mavlink", f"udpin:127.0.0.1:{mav}", "--duration-s", "90",
          "--ready-file", str(ready)], cwd=REPO, stderr=subprocess.DEVNULL)
     try:

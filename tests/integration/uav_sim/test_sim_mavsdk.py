@@ -13,7 +13,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync  # noqa: E402
 
-from simulator.fly import free_udp_port  # noqa: E402 - the launcher's helper: one definition
+from simulator.flight import free_udp_port  # noqa: E402 - the launcher's helper: one definition
 
 from ..hil import until  # noqa: E402
 

@@ -10,7 +10,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-from simulator.fly import free_udp_port  # the launcher's helper: one definition
+from simulator.flight import free_udp_port  # the launcher's helper: one definition
 
 OFFBOARD, LOITER, TAKEOFF, LAND = 0x00060000, 0x03040000, 0x02040000, 0x06040000
 pytestmark = pytest.mark.slow

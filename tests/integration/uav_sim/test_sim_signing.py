@@ -10,7 +10,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mav
 
 from companion.core.signing import enable_signing
-from simulator.fly import fly, free_udp_port
+from simulator.flight import fly, free_udp_port
 
 from .conftest import read_json
 
@@ -99,7 +99,7 @@ def test_world_readable_key_stops_both_processes_at_start(tmp_path: Path) -> Non
 
     key = _key_file(tmp_path)
     os.chmod(key, 0o644)
-    for module in ("simulator.sim_main", "companion.commands.companion"):
+    for module in ("simulator.commands.uav_sim", "companion.commands.companion"):
         r = subprocess.run([sys.executable, "-m", module, "--signing-key", str(key)], capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 2, (module, r.stderr)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from companion.commands import companion as companion_cli
-from simulator import fly, sim_main
+from simulator.commands import uav_fly, uav_sim
 
 from .refusal import assert_refused
 
@@ -45,7 +45,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     return out
 
 
-C, S, F = companion_cli.main, sim_main.main, fly.main
+C, S, F = companion_cli.main, uav_sim.main, uav_fly.main
 
 #: (command, its main, argv with {placeholders}, the flag the message must name)
 CASES: list[tuple[str, Callable, list[str], str]] = [
@@ -156,11 +156,11 @@ def test_the_matrix_is_large_enough() -> None:
 
 
 def test_sim_outcome_json_on_a_directory_leaves_no_tmp(files: dict[str, str], tmp_path: Path) -> None:
-    from simulator.episode import write_outcome
+    from simulator.world.episode import write_outcome
 
     target = tmp_path / "out.json"
     target.mkdir()
-    assert sim_main.main(["--outcome-json", str(target)]) == 2
+    assert uav_sim.main(["--outcome-json", str(target)]) == 2
     with pytest.raises(OSError):  # the write itself, should the directory appear after the start
         write_outcome(target, {"outcome": "goal"})
     assert sorted(os.listdir(tmp_path)) == ["out.json"]

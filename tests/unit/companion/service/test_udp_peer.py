@@ -19,7 +19,7 @@ from companion.core import px4
 from companion.core.mavlink import mavutil
 from companion.service.link import MavlinkLink
 from companion.service.udp_peer import UdpPeer
-from simulator.fly import free_udp_port
+from simulator.flight import free_udp_port
 
 
 def _encoder(sysid: int = 1, compid: int = 1) -> mav.MAVLink:

@@ -14,7 +14,7 @@ from policies.baselines.common import SECTOR_XY, obstacle_points_xy, planar_rang
 from policies.baselines.rrt_dwa import RrtDwaPolicy, _segment_clear, rrt_path
 from policies.evaluation.methods import make_policy
 from policies.evaluation.rollout import run_episode
-from simulator.env import UAVNavEnv
+from simulator.world.env import UAVNavEnv
 
 
 def _obs(goal_rel_m=(3.0, 0.0, 0.0), ranges_m: np.ndarray | None = None, v=(0.0, 0.0, 0.0)) -> dict:
@@ -190,8 +190,8 @@ def test_cost_to_go_stops_early_without_changing_the_cells_a_descent_visits() ->
 
 
 def _episode_with(centres, velocities, radii, start=(-3.5, 0.0), goal=(3.5, 0.0)):
-    from simulator.obstacles import ObstacleField
-    from simulator.scenarios import Episode
+    from simulator.world.obstacles import ObstacleField
+    from simulator.world.scenarios import Episode
 
     n = len(radii)
     field = ObstacleField(np.asarray(centres, float).reshape(n, 2), np.asarray(velocities, float).reshape(n, 2),

@@ -117,7 +117,7 @@ def test_controller_option_labels_the_rows_and_reaches_the_env(tmp_path: Path) -
     assert dsl["path_length_m"] != cas["path_length_m"]  # another vehicle flew the same episodes
 
 
-@pytest.mark.parametrize("module", ["simulator.sim_main", "companion.commands.companion", "policies.commands.uav_eval"])
+@pytest.mark.parametrize("module", ["simulator.commands.uav_sim", "companion.commands.companion", "policies.commands.uav_eval"])
 def test_help_never_prints_a_none_default(module: str) -> None:
     text = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True,
                           check=True).stdout

@@ -290,7 +290,7 @@ def test_sparse_backend_skips_zero_inputs_without_changing_the_answer() -> None:
 def test_the_shipped_policy_flies_on_mostly_zero_cnn_features() -> None:
     """What the sparse backend's speed rests on (policies.runtime.sparse_actor): on a real flight of
     the shipped weights almost all of the big layer's 5,760 inputs are exactly zero."""
-    from simulator.env import UAVNavEnv
+    from simulator.world.env import UAVNavEnv
 
     runner = PolicyRunner.load()
     env = UAVNavEnv(scenario="d", split="test")

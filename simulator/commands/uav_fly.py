@@ -1,0 +1,66 @@
+"""``uav-fly``: a simulated flight as two processes, ``uav-sim`` and ``companion``, over
+MAVLink UDP on loopback — the hardware-in-the-loop layout, with the simulator standing in
+for PX4 — and print the outcome.
+
+    uav-fly --scenario a --instance 0 --episode-seed 7
+
+The goal handed to the companion (local NED) is the scenario episode's goal; the
+companion arms, takes off, streams setpoints, switches to OFFBOARD and flies there.
+Bad flags end it with exit 2 and one line naming the flag before either process starts.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from companion.core import cli_args
+from companion.core.errors import ConfigError
+from simulator.flight import EPISODE_SCENARIOS, fly
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = cli_args.ArgumentParser(prog="uav-fly", description=__doc__)
+    ap.add_argument("--scenario", default="a", choices=EPISODE_SCENARIOS, metavar="SCENARIO",
+                    help=f"one of: {', '.join(EPISODE_SCENARIOS)} (uav-sim's scenarios with an episode; "
+                         "its 'empty' is free flight, without one)")
+    ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=7, help="start, goal, moving obstacles")
+    ap.add_argument("--split", default="test", choices=["train", "validation", "test"], help="seed stream")
+    ap.add_argument("--policy", default="proposed", choices=["proposed", "goal-shield"], help="which policy flies")
+    ap.add_argument("--weights", default=None, help="weights of the proposed policy (default: the shipped ones)")
+    ap.add_argument("--realtime", action="store_true", help="pace the sim to the wall clock (default lockstep)")
+    ap.add_argument("--log-dir", type=Path, help="companion logs (flight.tlog, decisions.jsonl)")
+    ap.add_argument("--timeout-s", type=cli_args.finite_float, default=300.0, help="give up after this long")
+    args = ap.parse_args(argv)
+    try:
+        if args.weights is not None:
+            if args.policy != "proposed":
+                raise ConfigError(f"--weights: does nothing for --policy {args.policy} (it has no network)")
+            cli_args.input_file(args.weights, "--weights")
+        if args.log_dir is not None:
+            cli_args.output_dir(args.log_dir, "--log-dir")
+        if not 1.0 <= args.timeout_s <= 86_400:
+            raise ConfigError(f"--timeout-s: must lie within 1-86400 s, got {args.timeout_s:g}")
+    except ConfigError as exc:
+        print(f"uav-fly: {exc}", file=sys.stderr)
+        return 2
+    try:
+        out = fly(args.scenario, args.instance, args.episode_seed, args.split, not args.realtime,
+                  args.policy, args.weights, args.log_dir, args.timeout_s)
+    except FileNotFoundError as exc:
+        print(f"uav-fly: {exc}", file=sys.stderr)
+        return 2
+    sim = out.sim
+    print(f"simulator: outcome={sim.get('outcome')} path_m={sim.get('path_length_m', float('nan')):.2f} "
+          f"policy_sim_s={sim.get('episode_time_s', float('nan')):.1f}  (simulated seconds the policy flew)")
+    print(f"companion: {out.companion_line} (exit {out.companion_rc}; flight_s: its wall-clock seconds in OFFBOARD"
+          f"{', lockstep runs faster than real time' if not args.realtime else ''})")
+    print(f"logs: {args.log_dir}" if args.log_dir is not None else
+          "logs: not kept (the run's temporary folder is deleted; --log-dir DIR keeps flight.tlog and decisions.jsonl)")
+    print(f"wall-clock: {out.wall_s:.1f} s for takeoff, flight and shutdown")
+    return 0 if sim.get("outcome") == "goal" else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

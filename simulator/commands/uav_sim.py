@@ -1,0 +1,167 @@
+"""``uav-sim``: a PX4-compatible autopilot over MAVLink UDP, flying the PyBullet quad, with
+a LiDAR UDP stream. See ``docs/protocol.md`` for the wire contract.
+
+Examples::
+
+    uav-sim --scenario a --instance 0 --episode-seed 7
+    uav-sim --scenario empty                      # open arena, spawn at the centre
+    uav-sim --scenario c --lockstep --outcome-json out.json --exit-after-episode
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from companion.core import cli_args
+from companion.core.errors import CompanionError, ConfigError
+from simulator.world.scenarios import PRESETS
+
+log = logging.getLogger(__name__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = cli_args.ArgumentParser(
+        prog="uav-sim",
+        description="Simulated PX4 quadrotor on MAVLink UDP (sysid 1, compid 1) with a 5x216 LiDAR stream. "
+                    "The vehicle spawns landed below the scenario start; the episode starts when it is first "
+                    "in OFFBOARD in the air. Flags override the --config file; a flag left out keeps the "
+                    "file's value or the default shown.")
+    ap.add_argument("--config", type=Path, help="TOML file (sections links, timing, episode, autopilot); "
+                                                "flags given here override it")
+    g = ap.add_argument_group("episode")
+    g.add_argument("--scenario", choices=sorted(PRESETS), help="obstacle configuration (default: a); empty = free flight")
+    g.add_argument("--instance", type=int, help="static layout seed (default: 0)")
+    g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles (default: 0)")
+    g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream (default: test)")
+    g.add_argument("--goal-mission", action="store_true", default=None,
+                   help="preload the episode's goal as a one-waypoint mission (companion --goal mission)")
+    g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM)")
+    g.add_argument("--exit-after-episode", action="store_true", default=None,
+                   help="exit 0 once the outcome (of the last episode) is written")
+    g.add_argument("--episodes", type=int, help="back-to-back episodes (seeds episode-seed, episode-seed+1, ...); "
+                                                "0: until stopped; the vehicle is reset, landed and disarmed, "
+                                                "after each outcome (default: 1)")
+    g = ap.add_argument_group("links")
+    g.add_argument("--mavlink", help="offboard link (default: udpout:127.0.0.1:14540)")
+    g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550")
+    g.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
+    g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams (default: 127.0.0.1:14600)")
+    g.add_argument("--lidar-key", type=Path, metavar="FILE",
+                   help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): authenticated datagrams (version 2)")
+    g = ap.add_argument_group("timing")
+    g.add_argument("--lockstep", action="store_true", default=None,
+                   help="advance one decision only when its LiDAR frame is answered (setpoint time_boot_ms == "
+                        "stamp_us // 1000) or after --lockstep-timeout-s")
+    g.add_argument("--lockstep-timeout-s", type=cli_args.finite_float, help="wall seconds to wait for the answer (default: 0.5)")
+    g.add_argument("--speed", type=cli_args.finite_float, help="real-time factor without lockstep (default: 1.0)")
+    g = ap.add_argument_group("lidar faults (robustness: the env's lidar_noise_m / _dropout / _invalid)")
+    g.add_argument("--lidar-noise", type=cli_args.finite_float, metavar="SIGMA_M", help="Gaussian range noise on returns (default: 0)")
+    g.add_argument("--lidar-dropout", type=cli_args.fraction, metavar="FRACTION", help="rays whose return is lost (default: 0)")
+    g.add_argument("--lidar-invalid", type=cli_args.fraction, metavar="FRACTION", help="rays flagged invalid on the wire (default: 0)")
+    ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
+                    help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
+    ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
+    ap.add_argument("--controller", choices=("cascaded", "dsl-pid"),
+                    help="what tracks the autopilot's velocity: the cascaded PID or gym-pybullet-drones' "
+                         "DSLPIDControl (docs/vehicle.md) (default: cascaded)")
+    ap.add_argument("--log-level", choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="logging level (default: INFO)")
+    return ap
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Only the flags actually given, nested the way :class:`SimConfig` is."""
+    sections = {
+        "episode": {"scenario": args.scenario, "instance": args.instance, "episode_seed": args.episode_seed,
+                    "split": args.split, "outcome_json": args.outcome_json,
+                    "exit_after_episode": args.exit_after_episode, "goal_mission": args.goal_mission,
+                    "episodes": args.episodes},
+        "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
+                  "lidar_key": args.lidar_key, "signing_key": args.signing_key},
+        "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
+        "lidar_faults": {"noise_m": args.lidar_noise, "dropout": args.lidar_dropout, "invalid": args.lidar_invalid},
+    }
+    out: dict[str, Any] = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in sections.items()}
+    if args.stream_rate:
+        rates: dict[str, Any] = {}
+        for item in args.stream_rate:
+            name, sep, hz = item.partition("=")
+            try:
+                rates[name.strip()] = float(hz) if sep else hz
+            except ValueError:
+                rates[name.strip()] = hz  # pydantic names the bad value
+        out["autopilot"] = {"stream_rates_hz": rates}
+    if args.gui is not None:
+        out["gui"] = args.gui
+    if args.controller is not None:
+        out["controller"] = args.controller
+    if args.log_level is not None:
+        out["log_level"] = args.log_level
+    return out
+
+
+#: (section, field) → the flag that sets it, named in a config error's message
+FIELD_FLAGS = {("episode", "scenario"): "--scenario", ("episode", "instance"): "--instance",
+               ("episode", "episode_seed"): "--episode-seed", ("episode", "episodes"): "--episodes",
+               ("episode", "outcome_json"): "--outcome-json", ("links", "mavlink"): "--mavlink",
+               ("links", "gcs"): "--gcs", ("links", "lidar_out"): "--lidar-out", ("links", "lidar_key"): "--lidar-key",
+               ("links", "signing_key"): "--signing-key", ("timing", "lockstep_timeout_s"): "--lockstep-timeout-s",
+               ("timing", "speed"): "--speed", ("lidar_faults", "noise_m"): "--lidar-noise",
+               ("lidar_faults", "dropout"): "--lidar-dropout", ("lidar_faults", "invalid"): "--lidar-invalid",
+               ("autopilot", "stream_rates_hz"): "--stream-rate"}
+
+
+def preflight(cfg: Any) -> None:
+    """The paths and keys, checked before the world is built: ConfigError naming the flag."""
+    from companion.core.signing import load_signing_key
+
+    if cfg.episode.outcome_json is not None:
+        cli_args.output_file(cfg.episode.outcome_json, "--outcome-json")
+    for path, flag in ((cfg.links.signing_key, "--signing-key"), (cfg.links.lidar_key, "--lidar-key")):
+        if path is not None:
+            load_signing_key(path, flag)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from simulator.px4.sim_config import SimConfig  # after argparse: --help stays fast
+
+    try:
+        overrides = overrides_from_args(args)
+        cfg = SimConfig.load(args.config, overrides)
+        preflight(cfg)
+    except ConfigError as exc:
+        given = {(section, field): flag for (section, field), flag in FIELD_FLAGS.items()
+                 if field in overrides.get(section, {})}
+        print(f"uav-sim: {cli_args.config_error_names_flags(str(exc), 'sim', given)}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=cfg.log_level, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s %(message)s")
+    log.info("event=config %s", cfg.model_dump_json())
+    from simulator.px4.sim_loop import SimRunner
+
+    try:
+        runner = SimRunner(cfg)
+    except CompanionError as exc:
+        log.error("event=start_failed error=%s", exc)
+        return 2
+
+    def on_signal(signum: int, _frame) -> None:
+        runner.stop_reason = f"signal {signal.Signals(signum).name}"
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        return runner.run()
+    except Exception:
+        log.exception("event=crashed")
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
