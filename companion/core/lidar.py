@@ -73,7 +73,7 @@ def fill_invalid(ranges_m: np.ndarray, previous_m: np.ndarray | None,
 
 #: a scan with more invalid (sensor-flagged) rays than this fraction is not flown on: the
 #: companion answers it with zero velocity and does not run the policy on it; the env's
-#: ``lidar_invalid`` perturbation does the same (``simulator.env``)
+#: ``lidar_invalid`` perturbation does the same (``simulator.world.env``)
 MAX_INVALID_FRACTION = 0.2
 
 
