@@ -34,6 +34,7 @@ from companion.core.mavlink import mavlink2
 from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
+from companion.core.policy import Policy
 from companion.core.types import VehicleState
 from companion.service.config import CompanionConfig
 from companion.service.decision_log import DecisionLog
@@ -42,7 +43,6 @@ from companion.service.lidar_source import LidarSource, ReceivedFrame
 from companion.service.link import AutopilotState, MavlinkLink
 from companion.service.mission import MissionClient
 from companion.service.pacing import RateSchedule
-from companion.service.policy import Policy
 from companion.service.setup import (
     Finish,
     Observation,
@@ -117,7 +117,7 @@ class Companion:
         self.policy = policy
         self.decisions = decisions
         # a policy trained without frame stacking (the ablation) says so with frames == 1
-        self.core = DecisionCore(frame_stack=getattr(policy, "frames", 2) == 2, shield=config.policy.shield)
+        self.core = DecisionCore(frame_stack=policy.frames == 2, shield=config.policy.shield)
         goal = config.mission.goal_ned_m
         self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)
         self.t0 = time.monotonic() if t0 is None else t0

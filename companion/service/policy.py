@@ -1,26 +1,12 @@
-"""The policy slot of the control loop: anything with ``reset()`` and ``act(obs)``."""
+"""The policy slot of the control loop: a :class:`companion.core.policy.Policy` by name."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Protocol
-
-import numpy as np
 
 from companion.core.errors import PolicyLoadError
+from companion.core.policy import Policy
 from policies.runtime.backends import DEFAULT_BACKEND
-
-
-class Policy(Protocol):
-    name: str
-
-    def reset(self) -> None:
-        """Clear recurrent state (called when offboard starts)."""
-        ...
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """Deterministic action in [-1, 1]^3 for one observation."""
-        ...
 
 
 def load_policy(name: str, weights: Path | None = None, backend: str = DEFAULT_BACKEND,

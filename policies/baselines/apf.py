@@ -29,6 +29,7 @@ from policies.baselines.common import (
 
 class AdaptiveApfPolicy:
     name = "apf"
+    frames = 2  # it reads the current frame; the env stacks two as for the shipped policy
 
     def __init__(self, influence_m: float = 1.2, k_rep: float = 0.35, slow_radius_m: float = 0.6,
                  stall_fraction: float = 0.3, vortex_gain: float = 1.0, altitude_gain_s: float = 1.5,

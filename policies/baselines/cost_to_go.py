@@ -175,6 +175,7 @@ class CostToGoExpert:
     """See the module doc. Needs the episode (``begin_episode``): in-process only."""
 
     name = "cost-to-go"
+    frames = 2  # it reads the current frame; the env stacks two as for the shipped policy
 
     def __init__(self, cell_m: float = 0.1, soft_m: float = 0.7, soft_cost: float = 6.0,
                  blocked_m: float = 0.22, blocked_cost: float = 60.0, horizon_s: float = 1.5,

@@ -134,6 +134,7 @@ class EgoPlannerPolicy:
     were tuned on 8 training-free episodes of a and d (test seeds 0-7, instance 0)."""
 
     name = "ego-planner"
+    frames = 2  # it reads the current frame; the env stacks two as for the shipped policy
 
     def __init__(self, n_points: int = 9, dt_s: float = 0.35, clearance_m: float = 0.45,
                  sense_m: float = 3.0, iterations: int = 40, step: float = 0.02, max_move_m: float = 0.08,

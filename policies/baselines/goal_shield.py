@@ -23,6 +23,7 @@ class GoalShieldPolicy:
     """
 
     name = "goal-shield"
+    frames = 2  # it reads the current frame; the env stacks two as for the shipped policy
 
     def __init__(self, slow_radius_m: float = 0.6, altitude_gain_s: float = 1.5) -> None:
         self.slow_radius_m = slow_radius_m

@@ -91,6 +91,7 @@ def _shortcut(path: list[np.ndarray], centres: np.ndarray, radii: np.ndarray) ->
 
 class RrtDwaPolicy:
     name = "rrt-dwa"
+    frames = 2  # it reads the current frame; the env stacks two as for the shipped policy
 
     def __init__(self, inflation_m: float = 0.35, waypoint_radius_m: float = 0.4, accel_m_s2: float = 1.5,
                  window_s: float = 0.2, horizon_s: float = 1.0, samples: int = 9, safety_m: float = 0.2,

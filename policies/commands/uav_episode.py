@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         if args.json not in (None, "-"):
             cli_args.output_file(args.json, "--json")
         policy = make_policy(args.policy, args.weights)
-        frame_stack = getattr(policy, "frames", 2) == 2
+        frame_stack = policy.frames == 2
         env = UAVNavEnv(scenario=args.scenario, split=args.split, shield=not args.no_shield,
                         gui=args.gui, frame_stack=frame_stack)
     except CompanionError as exc:

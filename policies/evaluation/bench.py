@@ -233,7 +233,7 @@ t1 = time.perf_counter()
 policy = make_policy(sys.argv[1], None if sys.argv[2] == "-" else sys.argv[2], sys.argv[3])
 t2 = time.perf_counter()
 from simulator.world.env import UAVNavEnv
-env = UAVNavEnv(scenario="a", split="test", frame_stack=getattr(policy, "frames", 2) == 2)
+env = UAVNavEnv(scenario="a", split="test", frame_stack=policy.frames == 2)
 env.reset(seed=0)
 t3 = time.perf_counter()
 from policies.commands.cli_guard import TRAINING_PACKAGES

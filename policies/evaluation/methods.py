@@ -7,7 +7,7 @@ from __future__ import annotations
 import logging
 
 from companion.core.errors import CompanionError, PolicyLoadError
-from policies.evaluation.rollout import Policy
+from companion.core.policy import Policy
 from policies.runtime.backends import DEFAULT_BACKEND
 
 log = logging.getLogger(__name__)

@@ -68,7 +68,7 @@ def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: s
     from simulator.world.env import UAVNavEnv
 
     policy = make_policy(method, weights)
-    env = UAVNavEnv(scenario=scenario, split=split, frame_stack=getattr(policy, "frames", 2) == 2)
+    env = UAVNavEnv(scenario=scenario, split=split, frame_stack=policy.frames == 2)
     try:
         obs, _ = env.reset(options={"instance": instance, "episode_seed": seed})
         policy.reset()

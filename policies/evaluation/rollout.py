@@ -1,8 +1,8 @@
 """Running policies on the in-process env: one episode, or a fixed seed set.
 
-A *policy* here is anything with ``reset()`` and ``act(obs) -> action (3,)``: the learned
-runner, the scripted baselines. Every method evaluated on a (split, scenario, instance,
-episode seed) sees the same start, goal and obstacle motion.
+A *policy* is :class:`companion.core.policy.Policy`: the learned runner, the scripted
+baselines. Every method evaluated on a (split, scenario, instance, episode seed) sees the
+same start, goal and obstacle motion.
 """
 
 from __future__ import annotations
@@ -10,23 +10,11 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
-from typing import Protocol
 
 import numpy as np
 
+from companion.core.policy import Policy
 from simulator.world.env import UAVNavEnv
-
-
-class Policy(Protocol):
-    name: str
-
-    def reset(self) -> None: ...
-
-    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray: ...
-
-
-# A policy may also define ``begin_episode(episode: simulator.world.scenarios.Episode)``, called
-# after reset with the episode's start, goal and obstacles (planners use the static map).
 
 
 @dataclass(frozen=True)

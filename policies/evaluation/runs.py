@@ -72,7 +72,7 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
 
     policy = _cached(("policy", method, weights, backend), lambda: make_policy(method, weights, backend))
     limit_torch_threads(1)  # only the torch backend imports torch
-    frame_stack = getattr(policy, "frames", 2) == 2
+    frame_stack = policy.frames == 2
     spec = getattr(policy, "spec", None)
     shield = spec is None or spec.variant != "no-shield"  # the ablation flies (and trained) without it
     extra = perturb or {}

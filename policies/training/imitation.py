@@ -76,9 +76,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core import action as action_mod
 from companion.core.errors import ConfigError
+from companion.core.policy import Policy
 from companion.core.shield import Shield
 from companion.core.spec import ACTION
-from policies.evaluation.rollout import Policy
 from policies.net.model import actor_from_policy, build_model, load_actor_into_policy, variant_spec
 from policies.net.network import SB3_ACTOR_PREFIXES
 from policies.runtime.runner import PolicyRunner
@@ -139,7 +139,8 @@ class ShieldedExpert:
 
     def __init__(self, inner: Policy) -> None:
         self.inner = inner
-        self.name = f"{getattr(inner, 'name', 'expert')}+shield"
+        self.name = f"{inner.name}+shield"
+        self.frames = inner.frames
         self._shield = Shield()
         self._max_range = self._shield.geometry.max_range_m
 
