@@ -208,11 +208,11 @@ def test_signing_companion_ignores_unsigned_and_forged_frames_from_the_autopilot
         return
     st_ = lk.state
     before = (st_.position_ned_m.copy(), st_.yaw_ned_rad, st_.custom_mode, st_.heartbeat_time,
-              st_.attitude_time, st_.position_time, st_.mission_current, dict(lk._acks))
+              st_.attitude_time, st_.position_time, st_.mission_current, lk.acks())
     for m in lk.conn.mav.parse_buffer(buf) or []:
         lk._handle(m)
     after = (st_.position_ned_m, st_.yaw_ned_rad, st_.custom_mode, st_.heartbeat_time,
-             st_.attitude_time, st_.position_time, st_.mission_current, dict(lk._acks))
+             st_.attitude_time, st_.position_time, st_.mission_current, lk.acks())
     assert np.array_equal(before[0], after[0]) and before[1:] == after[1:], kind
 
 
