@@ -29,7 +29,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LEG_GOAL", "LegGoal", "LegGoalParams"]
+__all__ = ["LEG_GOAL", "MIN_VERTICAL_ACCEPT_M", "NAV_ACC_RAD_M", "LegGoal", "LegGoalParams", "item_reached", "yaw_toward"]
+
+#: uav-sim's NAV_ACC_RAD: PX4's mission acceptance radius (10 m in PX4) scaled to the arena (docs/px4.md)
+NAV_ACC_RAD_M = 0.3
+#: uav-sim's floor under the vertical acceptance, which otherwise equals the horizontal one
+MIN_VERTICAL_ACCEPT_M = 0.15
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,28 @@ def _vec(name: str, v: np.ndarray | tuple[float, float, float] | list[float]) ->
     if a.shape != (3,) or not np.all(np.isfinite(a)):
         raise ValueError(f"leg goal: {name} must be 3 finite numbers, got {v!r}")
     return a
+
+
+def item_reached(position_m: np.ndarray, item_m: np.ndarray, radius_m: float = NAV_ACC_RAD_M) -> bool:
+    """PX4's test, as uav-sim's AUTO.MISSION makes it: horizontally within ``radius_m``, vertically
+    within ``max(radius_m, MIN_VERTICAL_ACCEPT_M)`` (either frame: z up or down)."""
+    p, q = _vec("position", position_m), _vec("item", item_m)
+    return bool(math.hypot(p[0] - q[0], p[1] - q[1]) < radius_m
+                and abs(p[2] - q[2]) < max(radius_m, MIN_VERTICAL_ACCEPT_M))
+
+
+#: nearer than this to its goal the vehicle keeps its yaw (the bearing is ill-defined there)
+YAW_HOLD_WITHIN_M = 1.0
+
+
+def yaw_toward(position_m: np.ndarray, goal_m: np.ndarray, current_rad: float, z_up: bool = True) -> float:
+    """The yaw that faces ``goal_m`` from ``position_m`` (PX4's MIS_YAWMODE 0, "towards waypoint"),
+    or ``current_rad`` within YAW_HOLD_WITHIN_M of it. ENU yaw (from east, counter-clockwise) with
+    ``z_up``, NED yaw (from north, clockwise) otherwise: ``atan2`` of the frame's own y over x."""
+    dx, dy = float(goal_m[0] - position_m[0]), float(goal_m[1] - position_m[1])
+    if math.hypot(dx, dy) < YAW_HOLD_WITHIN_M:
+        return float(current_rad)
+    return math.atan2(dy, dx)
 
 
 class LegGoal:

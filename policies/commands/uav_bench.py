@@ -130,11 +130,12 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         if getattr(args, "json", None) not in (None, "-"):
             cli_args.output_file(args.json, "--json")
         if args.what == "env":
+            from simulator.world.large_world import LARGE_PRESETS
             from simulator.world.scenarios import scenario_names
 
-            if args.scenario not in scenario_names():
+            if args.scenario not in (*scenario_names(), *LARGE_PRESETS):
                 raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; known: "
-                                     f"{', '.join(scenario_names())}")
+                                     f"{', '.join([*scenario_names(), *LARGE_PRESETS])}")
         if args.what in ("latency", "startup", "scaling") and args.weights not in (None, "untrained"):
             cli_args.input_file(args.weights, "--weights")
     except CompanionError as exc:
