@@ -12,18 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from companion.core.cli_args import LOG_LEVELS, mavlink_url
-from companion.core.config_file import load_config
+from companion.core.config_file import FrozenModel, load_config
 from companion.core.errors import ConfigError
 from companion.core.mission import Geofence
 from companion.service.lidar_guard import parse_source, parse_udp_url
 from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
-
-
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 def _field_check(check, value: str) -> str:
@@ -35,7 +31,7 @@ def _field_check(check, value: str) -> str:
     return value
 
 
-class LinkConfig(_Frozen):
+class LinkConfig(FrozenModel):
     connect: str = Field("udp:127.0.0.1:14540", description="pymavlink URL of the autopilot link")
     source_system: int = Field(1, ge=1, le=255, description="our sysid (the vehicle's)")
     source_component: int = Field(191, ge=1, le=255, description="191 = onboard computer")
@@ -53,7 +49,7 @@ class LinkConfig(_Frozen):
         return _field_check(lambda u: mavlink_url(u, "link.connect"), v)
 
 
-class LidarConfig(_Frozen):
+class LidarConfig(FrozenModel):
     """The LiDAR stream and who may send it (``docs/protocol.md``, "LiDAR link security")."""
 
     url: str = Field("udp:127.0.0.1:14600", description="udp:HOST:PORT to bind for the LiDAR stream; a "
@@ -93,7 +89,7 @@ class LidarConfig(_Frozen):
         return v
 
 
-class WatchdogConfig(_Frozen):
+class WatchdogConfig(FrozenModel):
     """Graded stale-data watchdog (PX4-Avoidance style): zero velocity, then Hold."""
 
     lidar_zero_s: float = Field(0.1, gt=0, le=1.0, description="older LiDAR → zero-velocity setpoints (s, "
@@ -115,7 +111,7 @@ class WatchdogConfig(_Frozen):
         return self
 
 
-class MissionConfig(_Frozen):
+class MissionConfig(FrozenModel):
     goal_ned_m: tuple[float, float, float] | None = Field(
         None, description="goal, local NED metres; must lie inside the geofence")
     geofence_radius_m: float = Field(
@@ -169,7 +165,7 @@ class MissionConfig(_Frozen):
         return self
 
 
-class PolicyConfig(_Frozen):
+class PolicyConfig(FrozenModel):
     name: Literal["proposed", "goal-shield"] = "proposed"
     weights: Path | None = Field(None, description="weights file; None = the shipped policy")
     backend: str = Field(
@@ -201,7 +197,7 @@ class PolicyConfig(_Frozen):
         return v
 
 
-class ObstacleOutputConfig(_Frozen):
+class ObstacleOutputConfig(FrozenModel):
     """OBSTACLE_DISTANCE (msg 330) from the middle LiDAR layer, for a GCS and PX4's collision prevention."""
 
     rate_hz: float = Field(10.0, ge=0.0, le=30.0, description="messages per second; 0 = off")
@@ -209,7 +205,7 @@ class ObstacleOutputConfig(_Frozen):
         "body", description="body: MAV_FRAME_BODY_FRD (from the nose); north: MAV_FRAME_LOCAL_NED")
 
 
-class LogConfig(_Frozen):
+class LogConfig(FrozenModel):
     log_dir: Path | None = Field(None, description="write flight.tlog and decisions.jsonl here")
     level: str = Field("INFO", description=f"logging level, one of {', '.join(LOG_LEVELS)} (any case)")
 
@@ -221,7 +217,7 @@ class LogConfig(_Frozen):
         return v.upper()
 
 
-class CompanionConfig(_Frozen):
+class CompanionConfig(FrozenModel):
     """Root config of the ``companion`` process."""
 
     link: LinkConfig = LinkConfig()

@@ -10,22 +10,17 @@ booleans, lists) and as a string otherwise. Unknown keys or out-of-bounds values
 
 from __future__ import annotations
 
-import json
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from companion.core.errors import ConfigError
+from companion.core import config_file
+from companion.core.config_file import FrozenModel, set_overrides
 from policies.net.netspec import SINGLE_FRAME, Variant
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class CurriculumConfig(_Frozen):
+class CurriculumConfig(FrozenModel):
     """Stages as fractions of ``total_timesteps``; β (goal-guidance blend) ramps linearly."""
 
     stage1_scenario: str = Field("curriculum-1", description="fixed static layout")
@@ -57,7 +52,7 @@ class CurriculumConfig(_Frozen):
         return self
 
 
-class EvalConfig(_Frozen):
+class EvalConfig(FrozenModel):
     """Fixed validation set: every (scenario, instance, episode seed), deterministic actions."""
 
     every_updates: int = Field(4, ge=1, description="evaluate after every N PPO updates")
@@ -78,7 +73,7 @@ class EvalConfig(_Frozen):
         return len(self.scenarios) * len(self.instances) * len(self.episode_seeds)
 
 
-class TrainConfig(_Frozen):
+class TrainConfig(FrozenModel):
     """Root config of ``uav-train``; every field can be set from TOML or ``--set``."""
 
     variant: Variant = Field("proposed", description="proposed | no-stack | no-lstm | no-shield | ppo "
@@ -164,66 +159,7 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     }
 
 
-def _parse_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``a.b=value`` strings to a nested dict (a copy); malformed ones raise ConfigError."""
-    out = json.loads(json.dumps(data, default=str))
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"train: --set expects key=value, got {item!r}")
-        parts = key.strip().split(".")
-        node = out
-        for p in parts[:-1]:
-            nxt = node.setdefault(p, {})
-            if not isinstance(nxt, dict):
-                raise ConfigError(f"train.{key}: {p!r} is not a section")
-            node = nxt
-        node[parts[-1]] = _parse_value(value)
-    return out
-
-
 def load_config(path: Path | None = None, overrides: list[str] | None = None,
                 base: dict[str, Any] | None = None) -> TrainConfig:
-    """TOML file (optional) + ``--set`` overrides -> validated :class:`TrainConfig`."""
-    data: dict[str, Any] = dict(base or {})
-    if path is not None:
-        try:
-            data.update(tomllib.loads(Path(path).read_text()))
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(f"train: cannot read config {path}: {exc}") from exc
-    data = apply_overrides(data, overrides or [])
-    try:
-        return TrainConfig(**data)
-    except ValidationError as exc:
-        raise ConfigError.from_validation(exc, "train") from exc
-
-
-def config_to_toml(cfg: TrainConfig) -> str:
-    """A TOML rendering of the resolved config (``None`` fields omitted)."""
-    def scalar(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        return json.dumps(str(v))
-
-    data = cfg.model_dump(mode="json")
-    lines: list[str] = []
-    tables: list[tuple[str, dict[str, Any]]] = []
-    for k, v in data.items():
-        if isinstance(v, dict):
-            tables.append((k, v))
-        elif v is not None:
-            lines.append(f"{k} = {scalar(v)}")
-    for name, table in tables:
-        lines += ["", f"[{name}]"] + [f"{k} = {scalar(v)}" for k, v in table.items() if v is not None]
-    return "\n".join(lines) + "\n"
+    """``base`` (optional) + TOML file (optional) + ``--set`` overrides -> validated :class:`TrainConfig`."""
+    return config_file.load_config(TrainConfig, "train", path, set_overrides(overrides or [], "train"), base)

@@ -3,23 +3,21 @@ field does to the DAgger rounds), and the ``uav-train`` config its resume direct
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 
-from companion.core.errors import ConfigError
+from companion.core import config_file
+from companion.core.config_file import FrozenModel, set_overrides
 from policies.net.netspec import Variant
-from policies.training.config import TrainConfig, apply_overrides, load_config
+from policies.training.config import TrainConfig, load_config
 
 FINETUNE_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "finetune.toml"
 
 
-class PretrainConfig(BaseModel):
+class PretrainConfig(FrozenModel):
     """Root config of ``uav-pretrain``; ``--set key=value`` overrides any field."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
     variant: Variant = "proposed"
     expert: Literal["goal-shield", "apf", "rrt-dwa", "cost-to-go"] = Field(
@@ -87,17 +85,7 @@ class PretrainConfig(BaseModel):
 
 
 def load_pretrain_config(path: Path | None, overrides: list[str]) -> PretrainConfig:
-    data: dict[str, Any] = {}
-    if path is not None:
-        try:
-            data = tomllib.loads(Path(path).read_text())
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(f"pretrain: cannot read config {path}: {exc}") from exc
-    data = apply_overrides(data, overrides)
-    try:
-        return PretrainConfig(**data)
-    except ValidationError as exc:
-        raise ConfigError.from_validation(exc, "pretrain") from exc
+    return config_file.load_config(PretrainConfig, "pretrain", path, set_overrides(overrides, "pretrain"))
 
 
 def finetune_config(cfg: PretrainConfig, path: Path | None) -> TrainConfig:

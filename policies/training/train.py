@@ -53,6 +53,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
+from companion.core.config_file import config_to_toml
 from companion.core.errors import ConfigError
 from policies.net.model import algorithm_class, build_model, variant_spec
 from policies.training.callbacks import (
@@ -61,7 +62,7 @@ from policies.training.callbacks import (
     ProgressCallback,
     ThreadsCallback,
 )
-from policies.training.config import TrainConfig, config_to_toml, load_config, ppo_kwargs
+from policies.training.config import TrainConfig, load_config, ppo_kwargs
 from policies.training.curriculum import CurriculumCallback
 from policies.training.recurrent_buffer import use_chunked_buffer
 from policies.training.train_state import (

@@ -22,9 +22,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from companion.core.config_file import load_config
+from companion.core.config_file import FrozenModel, load_config
 from companion.core.errors import ConfigError
 from simulator.px4.lidar_stream import parse_host_port
 from simulator.px4.mavlink_io import LinkUrl
@@ -32,11 +32,7 @@ from simulator.px4.params import ParamStore
 from simulator.world.scenarios import PRESETS
 
 
-class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)  # every number finite
-
-
-class LinksConfig(_Frozen):
+class LinksConfig(FrozenModel):
     mavlink: str = Field("udpout:127.0.0.1:14540", description="offboard/companion link (pymavlink URL)")
     gcs: str | None = Field(None, description="optional second link, e.g. udpout:127.0.0.1:14550")
     lidar_out: str = Field("127.0.0.1:14600", description="HOST:PORT the LiDAR datagrams go to")
@@ -67,7 +63,7 @@ class LinksConfig(_Frozen):
         return v
 
 
-class TimingConfig(_Frozen):
+class TimingConfig(FrozenModel):
     lockstep: bool = Field(False, description="advance a decision only when its LiDAR frame is answered")
     lockstep_timeout_s: float = Field(0.5, gt=0, le=60, description="wall seconds to wait for that answer")
     speed: float = Field(1.0, gt=0, le=100, description="real-time factor when not in lockstep")
@@ -82,7 +78,7 @@ class TimingConfig(_Frozen):
         return self
 
 
-class EpisodeConfig(_Frozen):
+class EpisodeConfig(FrozenModel):
     scenario: str = Field("a", description="a, b, c, d, d-std, empty (free flight), curriculum-*")
     instance: int = Field(0, ge=0)
     episode_seed: int = Field(0, ge=0)
@@ -113,7 +109,7 @@ class EpisodeConfig(_Frozen):
         return self
 
 
-class LidarFaultsConfig(_Frozen):
+class LidarFaultsConfig(FrozenModel):
     """A degraded sensor (robustness over MAVLink): applied to every streamed scan exactly as
     ``UAVNav-v0``'s lidar_noise_m / lidar_dropout / lidar_invalid (simulator.world.perturb), seeded
     by each episode's seed and instance."""
@@ -125,7 +121,7 @@ class LidarFaultsConfig(_Frozen):
                                                             "last scan or hovers through")
 
 
-class AutopilotConfig(_Frozen):
+class AutopilotConfig(FrozenModel):
     origin_lat_deg: float = Field(47.397742, ge=-89.0, le=89.0, description="latitude of the local origin")
     origin_lon_deg: float = Field(8.545594, ge=-180.0, le=180.0)
     origin_alt_amsl_m: float = Field(488.0, ge=-500.0, le=9000.0)
@@ -161,7 +157,7 @@ class AutopilotConfig(_Frozen):
         return v
 
 
-class SimConfig(_Frozen):
+class SimConfig(FrozenModel):
     """Root config of the ``uav-sim`` process."""
 
     links: LinksConfig = LinksConfig()

@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from companion.core.config_file import config_to_toml
 from companion.core.errors import ConfigError
 from policies.commands.uav_train import main
-from policies.training.config import TrainConfig, config_to_toml, load_config
+from policies.training.config import TrainConfig, load_config
 from policies.training.curriculum import stage_at
 
 
