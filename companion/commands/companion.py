@@ -92,7 +92,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: CLI flag (argparse dest) → (config section, field); a flag left unset keeps the config's value
-_FLAG_FIELDS = {
+_FLAG_FIELDS: dict[str, tuple[str | None, str]] = {
     "connect": ("link", "connect"),
     "lidar": ("lidar", "url"),
     "lidar_source": ("lidar", "source"),
@@ -111,11 +111,10 @@ _FLAG_FIELDS = {
 }
 
 
-def _given_flags(args: argparse.Namespace) -> dict[tuple[str, str], str]:
+def _given_flags(args: argparse.Namespace) -> dict[tuple[str | None, str], str]:
     """(section, field) → the flag that set it on this command line (a value from --config
     keeps its field's name alone)."""
-    given = {field: "--" + dest.replace("_", "-") for dest, field in _FLAG_FIELDS.items()
-             if getattr(args, dest) is not None}
+    given = cli_args.flag_overrides(args, _FLAG_FIELDS)[1]
     if args.takeoff:
         given[("mission", "takeoff")] = "--takeoff"
     if args.no_shield:
@@ -145,11 +144,7 @@ def _preflight(cfg: CompanionConfig, args: argparse.Namespace) -> tuple[bytes | 
 
 
 def _overrides(args: argparse.Namespace) -> dict:
-    o: dict[str, dict] = {}
-    for dest, (section, field) in _FLAG_FIELDS.items():
-        value = getattr(args, dest)
-        if value is not None:
-            o.setdefault(section, {})[field] = value
+    o: dict[str, dict] = cli_args.flag_overrides(args, _FLAG_FIELDS)[0]
     if args.takeoff:
         o.setdefault("mission", {})["takeoff"] = True
     if o.get("mission", {}).get("goal_ned_m") == "mission":

@@ -10,9 +10,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from companion.core.errors import ConfigError
 
@@ -167,11 +171,48 @@ def mavlink_url(url: str, flag: str) -> str:
     return url
 
 
-def config_error_names_flags(message: str, root: str, flags: dict[tuple[str, str], str]) -> str:
+def flag_overrides(args: argparse.Namespace, fields: dict[str, tuple[str | None, str]],
+                   ) -> tuple[dict[str, Any], dict[tuple[str | None, str], str]]:
+    """The config overrides of the flags given on this command line, and which flag set which
+    field. ``fields`` maps an argparse dest to (config section, field), section None for a
+    top-level field; a flag left at None keeps the config's value (store_true flags therefore
+    default to None). Returns (section → {field: value} or field → value, as
+    :func:`companion.core.config_file.load_config` takes them; (section, field) → ``--flag``)."""
+    overrides: dict[str, Any] = {}
+    given: dict[tuple[str | None, str], str] = {}
+    for dest, (section, field) in fields.items():
+        value = getattr(args, dest)
+        if value is None:
+            continue
+        (overrides if section is None else overrides.setdefault(section, {}))[field] = value
+        given[(section, field)] = "--" + dest.replace("_", "-")
+    return overrides, given
+
+
+def config_error_names_flags(message: str, root: str, flags: dict[tuple[str | None, str], str]) -> str:
     """A config error's message with each field a flag set named by that flag too:
     ``companion.mission.goal_ned_m: …`` → ``--goal (companion.mission.goal_ned_m): …``.
-    ``flags`` maps (section, field) to the flag that set it."""
+    ``flags`` maps (section, field) to the flag that set it (section None: a top-level field)."""
     for (section, field), flag in flags.items():
-        name = f"{root}.{section}.{field}"
+        name = f"{root}.{field}" if section is None else f"{root}.{section}.{field}"
         message = message.replace(f"{name}:", f"{flag} ({name}):").replace(f"{name}.", f"{flag} ({name}).")
     return message
+
+
+@contextmanager
+def stop_on_sigterm() -> Iterator[None]:
+    """Within the block, SIGTERM (``kill``, a service manager, a CI timeout) stops a command the
+    way Ctrl-C does: as ``KeyboardInterrupt`` in the main thread, so the command's own interrupt
+    handling keeps what it has finished. Outside the main thread it changes nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -74,46 +74,48 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: CLI flag (argparse dest) → (config section or None for a top-level field, field); a flag left
+#: unset keeps the config's value
+FLAG_FIELDS: dict[str, tuple[str | None, str]] = {
+    "scenario": ("episode", "scenario"), "instance": ("episode", "instance"),
+    "episode_seed": ("episode", "episode_seed"), "split": ("episode", "split"),
+    "outcome_json": ("episode", "outcome_json"), "exit_after_episode": ("episode", "exit_after_episode"),
+    "goal_mission": ("episode", "goal_mission"), "episodes": ("episode", "episodes"),
+    "mavlink": ("links", "mavlink"), "gcs": ("links", "gcs"), "lidar_out": ("links", "lidar_out"),
+    "lidar_key": ("links", "lidar_key"), "signing_key": ("links", "signing_key"),
+    "lockstep": ("timing", "lockstep"), "lockstep_timeout_s": ("timing", "lockstep_timeout_s"),
+    "speed": ("timing", "speed"),
+    "lidar_noise": ("lidar_faults", "noise_m"), "lidar_dropout": ("lidar_faults", "dropout"),
+    "lidar_invalid": ("lidar_faults", "invalid"),
+    "stream_rate": ("autopilot", "stream_rates_hz"),
+    "gui": (None, "gui"), "controller": (None, "controller"), "log_level": (None, "log_level"),
+}
+
+
+def _stream_rates(items: list[str] | None) -> dict[str, Any] | None:
+    """``--stream-rate NAME=HZ`` (repeatable) → {name: hz}; a bad value is kept for pydantic to name."""
+    if not items:
+        return None
+    rates: dict[str, Any] = {}
+    for item in items:
+        name, sep, hz = item.partition("=")
+        try:
+            rates[name.strip()] = float(hz) if sep else hz
+        except ValueError:
+            rates[name.strip()] = hz
+    return rates
+
+
+def flag_overrides(args: argparse.Namespace) -> tuple[dict[str, Any], dict[tuple[str | None, str], str]]:
+    """The overrides of the flags actually given, nested the way :class:`SimConfig` is, and which
+    flag set which field."""
+    return cli_args.flag_overrides(argparse.Namespace(**{**vars(args), "stream_rate": _stream_rates(args.stream_rate)}),
+                                   FLAG_FIELDS)
+
+
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """Only the flags actually given, nested the way :class:`SimConfig` is."""
-    sections = {
-        "episode": {"scenario": args.scenario, "instance": args.instance, "episode_seed": args.episode_seed,
-                    "split": args.split, "outcome_json": args.outcome_json,
-                    "exit_after_episode": args.exit_after_episode, "goal_mission": args.goal_mission,
-                    "episodes": args.episodes},
-        "links": {"mavlink": args.mavlink, "gcs": args.gcs, "lidar_out": args.lidar_out,
-                  "lidar_key": args.lidar_key, "signing_key": args.signing_key},
-        "timing": {"lockstep": args.lockstep, "lockstep_timeout_s": args.lockstep_timeout_s, "speed": args.speed},
-        "lidar_faults": {"noise_m": args.lidar_noise, "dropout": args.lidar_dropout, "invalid": args.lidar_invalid},
-    }
-    out: dict[str, Any] = {k: {kk: vv for kk, vv in v.items() if vv is not None} for k, v in sections.items()}
-    if args.stream_rate:
-        rates: dict[str, Any] = {}
-        for item in args.stream_rate:
-            name, sep, hz = item.partition("=")
-            try:
-                rates[name.strip()] = float(hz) if sep else hz
-            except ValueError:
-                rates[name.strip()] = hz  # pydantic names the bad value
-        out["autopilot"] = {"stream_rates_hz": rates}
-    if args.gui is not None:
-        out["gui"] = args.gui
-    if args.controller is not None:
-        out["controller"] = args.controller
-    if args.log_level is not None:
-        out["log_level"] = args.log_level
-    return out
-
-
-#: (section, field) → the flag that sets it, named in a config error's message
-FIELD_FLAGS = {("episode", "scenario"): "--scenario", ("episode", "instance"): "--instance",
-               ("episode", "episode_seed"): "--episode-seed", ("episode", "episodes"): "--episodes",
-               ("episode", "outcome_json"): "--outcome-json", ("links", "mavlink"): "--mavlink",
-               ("links", "gcs"): "--gcs", ("links", "lidar_out"): "--lidar-out", ("links", "lidar_key"): "--lidar-key",
-               ("links", "signing_key"): "--signing-key", ("timing", "lockstep_timeout_s"): "--lockstep-timeout-s",
-               ("timing", "speed"): "--speed", ("lidar_faults", "noise_m"): "--lidar-noise",
-               ("lidar_faults", "dropout"): "--lidar-dropout", ("lidar_faults", "invalid"): "--lidar-invalid",
-               ("autopilot", "stream_rates_hz"): "--stream-rate"}
+    return flag_overrides(args)[0]
 
 
 def preflight(cfg: Any) -> None:
@@ -132,12 +134,10 @@ def main(argv: list[str] | None = None) -> int:
     from simulator.px4.sim_config import SimConfig  # after argparse: --help stays fast
 
     try:
-        overrides = overrides_from_args(args)
+        overrides, given = flag_overrides(args)
         cfg = SimConfig.load(args.config, overrides)
         preflight(cfg)
     except ConfigError as exc:
-        given = {(section, field): flag for (section, field), flag in FIELD_FLAGS.items()
-                 if field in overrides.get(section, {})}
         print(f"uav-sim: {cli_args.config_error_names_flags(str(exc), 'sim', given)}", file=sys.stderr)
         return 2
     logging.basicConfig(level=cfg.log_level, stream=sys.stderr,
