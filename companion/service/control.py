@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core import px4
-from companion.core.lidar import condition_scan, pool_sectors
+from companion.core.decide import DecideStep
+from companion.core.lidar import pool_sectors
 from companion.core.mavlink import mavlink2
 from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
@@ -118,6 +119,7 @@ class Companion:
         self.decisions = decisions
         # a policy trained without frame stacking (the ablation) says so with frames == 1
         self.core = DecisionCore(frame_stack=policy.frames == 2, shield=config.policy.shield)
+        self.step = DecideStep(self.core, policy, max_gap_frames=config.lidar.max_gap_frames)
         goal = config.mission.goal_ned_m
         self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)
         self.t0 = time.monotonic() if t0 is None else t0
@@ -128,7 +130,6 @@ class Companion:
         self._takeover: TakeoverJudge | None = None
         self._hold_yaw = 0.0
         self._last_frame: ReceivedFrame | None = None
-        self._prev_ranges: np.ndarray | None = None
         self._warned: dict[str, float] = {}
         self._n_decisions = 0
         self._seen_status = link.snapshot().statustext_count  # earlier flights' texts are not ours
@@ -277,9 +278,7 @@ class Companion:
         self._offboard_t = now
         self._takeover = TakeoverJudge(now)
         self._hold_yaw = st.yaw_ned_rad
-        self.core.reset()
-        self.policy.reset()
-        self._prev_ranges = None
+        self.step.reset()
         log.info("event=offboard_started yaw_ned_rad=%.3f goal_ned=%s", self._hold_yaw,
                  None if self.goal_ned is None else self.goal_ned.tolist())
 
@@ -367,35 +366,31 @@ class Companion:
         return self._finish("goal", f"mission complete ({len(wps)} waypoints); hold")
 
     def _decide(self, rf: ReceivedFrame, st) -> None:
+        """The decide step (companion/core/decide.py) on one frame: a setpoint, or zero velocity
+        for a scan not flown on (over core.lidar.MAX_INVALID_FRACTION of its rays invalid)."""
         frame = rf.frame
-        # +inf (no return) -> max range; NaN (invalid) held from the last scan; over
-        # core.lidar.MAX_INVALID_FRACTION invalid -> not flown on
-        ranges, n_bad, usable = condition_scan(frame.ranges_m, self._prev_ranges)
-        self._prev_ranges = ranges
+        state = VehicleState(st.position_ned_m, st.velocity_ned_m_s, frame.yaw_ned_rad)
+        goal = self.goal_ned if self.goal_ned is not None else st.position_ned_m
+        d = self.step.decide(frame.ranges_m, state, goal, rf.gap)
+        n_bad = d.invalid_rays
         if n_bad:
             self.counters["invalid_rays"] += n_bad
-        if not usable:
+        if not d.usable:
             self.counters["unusable_frames"] += 1
-            self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, ranges.size)
+            self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, frame.ranges_m.size)
             self._send_zero(frame.stamp_us // 1000, self._hold_yaw)
             self._log_decision(rf, "invalid", invalid_rays=n_bad)
             return
         if rf.gap > 1:
             self.counters["frame_gaps"] += 1
-            if rf.gap > self.cfg.lidar.max_gap_frames:
-                self.counters["stack_resets"] += 1
-                self.core.builder.forget_frame()
+            self.counters["stack_resets"] += d.stack_reset
             self._warn("gap", "event=lidar_gap frames_lost=%d", rf.gap - 1)
-        state = VehicleState(st.position_ned_m, st.velocity_ned_m_s, frame.yaw_ned_rad)
-        goal = self.goal_ned if self.goal_ned is not None else st.position_ned_m
-        obs = self.core.observe(ranges, state, goal)
-        action = self.policy.act(obs.as_dict())
-        a, cmd = self.core.command(action)
-        v_ned = cmd.velocity_ned_m_s(frame.yaw_ned_rad)
-        self.link.send_velocity(v_ned, self._hold_yaw, frame.stamp_us // 1000)
+        cmd = d.command
+        self.link.send_velocity(d.velocity_ned_m_s, self._hold_yaw, frame.stamp_us // 1000)
         self._n_decisions += 1
-        self._log_decision(rf, "ok", action=a, velocity_ned_m_s=v_ned, shield_correction_m_s=cmd.shield_correction_m_s,
-                           shield_sectors=cmd.shield_sectors, invalid_rays=n_bad)
+        self._log_decision(rf, "ok", action=d.action, velocity_ned_m_s=d.velocity_ned_m_s,
+                           shield_correction_m_s=cmd.shield_correction_m_s, shield_sectors=cmd.shield_sectors,
+                           invalid_rays=n_bad)
 
     def _log_decision(self, rf: ReceivedFrame, watchdog: str, *, action: np.ndarray | None = None,
                       velocity_ned_m_s: np.ndarray | list[float] | None = None, shield_correction_m_s: float = 0.0,

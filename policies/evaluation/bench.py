@@ -99,7 +99,7 @@ def _record_frames(scenario: str, n: int, seed: int) -> list[tuple[bytes, object
 def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario: str = "a") -> dict:
     """Time each stage of one decision as the companion runs it, on recorded frames."""
     from companion.core import wire
-    from companion.core.lidar import fill_invalid
+    from companion.core.decide import DecideStep
     from companion.core.mavlink import mavlink2
     from companion.core.pipeline import DecisionCore
     from companion.core.setpoint_wire import SetpointPacker
@@ -113,30 +113,24 @@ def bench_latency(weights: str | None, backend: str, n: int, seed: int, scenario
         runner = PolicyRunner.load(weights, backend=backend) if weights else PolicyRunner.load(backend=backend)
     limit_torch_threads(1)
     recorded = _record_frames(scenario, n + 50, seed)
-    core = DecisionCore(frame_stack=runner.frames == 2)
+    step = DecideStep(DecisionCore(frame_stack=runner.frames == 2), runner)  # as the companion decides
     gc.collect()  # as the companion does once loaded (companion.commands.companion)
     gc.freeze()
     packer = SetpointPacker(SimpleNamespace(mav=mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)))
     goal = recorded[-1][1].position_ned_m + 3.0
     stages = {k: np.empty(n) for k in ("decode", "observation", "policy", "shield", "encode", "total")}
-    prev = None
     pc = time.perf_counter
+    marks: list[float] = []
     for i, (datagram, state) in enumerate(recorded):
+        marks.clear()
         t0 = pc()
         frame = wire.decode(datagram)
-        ranges, _bad = fill_invalid(frame.ranges_m, prev)
-        t1 = pc()
-        obs = core.observe(ranges, state, goal)
-        t2 = pc()
-        action = runner.act(obs.as_dict())
-        t3 = pc()
-        _a, cmd = core.command(action)
-        v = cmd.velocity_ned_m_s(frame.yaw_ned_rad)
-        t4 = pc()
-        vn, ve, vd = v.tolist()  # as MavlinkLink.send_velocity packs it
+        # stamps after conditioning the scan, observe, act, command (companion.core.decide)
+        v = step.decide(frame.ranges_m, state, goal, marks=marks).velocity_ned_m_s
+        t1, t2, t3, t4 = marks
+        vn, ve, vd = v.tolist()  # as the link's OffboardStream.send_velocity packs it
         packer.pack((frame.stamp_us // 1000) & 0xFFFFFFFF, 1, 1, vn, ve, vd, frame.yaw_ned_rad)
         t5 = pc()
-        prev = ranges
         j = i - 50
         if j >= 0:
             for k, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0), strict=True):
