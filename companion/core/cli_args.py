@@ -144,6 +144,16 @@ def output_dir(path: str | os.PathLike[str], flag: str) -> Path:
     return p
 
 
+def host_port(text: str, lowest_port: int = 1) -> tuple[str, int] | None:
+    """``HOST:PORT`` → (host, port); None unless the host is not empty and the port is a number
+    in ``lowest_port``-65535 (0 lets a listening socket bind any free port). The one parser of
+    addresses: each caller words its own error."""
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not lowest_port <= int(port) <= 65535:
+        return None
+    return host, int(port)
+
+
 #: pymavlink's network schemes: the ones that listen may bind port 0 (any free port)
 _LISTEN_SCHEMES = ("udp", "udpin", "tcpin")
 _SEND_SCHEMES = ("udpout", "udpbcast", "tcp")
@@ -164,9 +174,8 @@ def mavlink_url(url: str, flag: str) -> str:
     if not colon or scheme not in (*_LISTEN_SCHEMES, *_SEND_SCHEMES):
         raise ConfigError(f"{flag}: unknown link {url!r}; expected udp:, udpin:, udpout:, udpbcast:, tcp: or "
                           f"tcpin:HOST:PORT, or a serial device /dev/NAME,BAUD")
-    host, _, port = rest.rpartition(":")
     lowest = 0 if scheme in _LISTEN_SCHEMES else 1
-    if not host or not port.isdigit() or not lowest <= int(port) <= 65535:
+    if host_port(rest, lowest) is None:
         raise ConfigError(f"{flag}: expected {scheme}:HOST:PORT with a port in {lowest}-65535, got {url!r}")
     return url
 

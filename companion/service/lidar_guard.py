@@ -28,6 +28,7 @@ import ipaddress
 import logging
 from dataclasses import dataclass
 
+from companion.core.cli_args import host_port
 from companion.core.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -43,10 +44,10 @@ MAX_CANDIDATES = 16
 def parse_udp_url(url: str) -> tuple[str, int]:
     """``udp:HOST:PORT`` (also ``udpin:``) → (host, port)."""
     scheme, _, rest = url.partition(":")
-    host, _, port = rest.rpartition(":")
-    if scheme not in ("udp", "udpin") or not host or not port.isdigit() or int(port) > 65535:
+    address = host_port(rest, 0) if scheme in ("udp", "udpin") else None
+    if address is None:
         raise ConfigError(f"lidar.url: expected udp:HOST:PORT, got {url!r}")
-    return host, int(port)
+    return address
 
 
 def parse_source(text: str, field: str = "lidar.source") -> tuple[str, int | None]:

@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from companion.core import frames, wire
+from companion.core.cli_args import host_port
 from companion.core.errors import ConfigError
 from companion.core.logcount import worth_logging
 from companion.core.signing import load_signing_key
@@ -22,10 +23,10 @@ log = logging.getLogger(__name__)
 
 
 def parse_host_port(text: str, field: str = "lidar_out") -> tuple[str, int]:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+    address = host_port(text)
+    if address is None:
         raise ConfigError(f"{field}: expected HOST:PORT, got {text!r}")
-    return host, int(port)
+    return address
 
 
 class LidarStream:

@@ -31,6 +31,7 @@ import numpy as np
 
 os.environ["MAVLINK20"] = "1"
 from companion.core import px4, wire
+from companion.core.cli_args import host_port
 from companion.core.mavlink import mavlink2, mavutil
 
 log = logging.getLogger(__name__)
@@ -42,9 +43,11 @@ SPEED_M_S = 0.6
 
 class Responder:
     def __init__(self, lidar: str, mavlink: str, mode: str, goal_ned: np.ndarray | None) -> None:
-        host, _, port = lidar.rpartition(":")
+        address = host_port(lidar, 0)
+        if address is None:
+            raise ValueError(f"lidar: expected HOST:PORT, got {lidar!r}")
         self.lidar = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.lidar.bind((host, int(port)))
+        self.lidar.bind(address)
         self.lidar.setblocking(False)
         self.conn = mavutil.mavlink_connection(mavlink, source_system=1, source_component=px4.ONBOARD_COMPID,
                                                dialect="common")

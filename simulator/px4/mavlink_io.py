@@ -17,6 +17,7 @@ import select
 import socket
 from dataclasses import dataclass
 
+from companion.core.cli_args import host_port
 from companion.core.errors import ConfigError
 from companion.core.logcount import worth_logging
 from companion.core.mavlink import mavlink2
@@ -42,10 +43,10 @@ class LinkUrl:
     @classmethod
     def parse(cls, url: str, field: str = "mavlink") -> LinkUrl:
         scheme, _, rest = url.partition(":")
-        host, _, port = rest.rpartition(":")
-        if scheme not in ("udpout", "udpin", "udp") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        address = host_port(rest) if scheme in ("udpout", "udpin", "udp") else None
+        if address is None:
             raise ConfigError(f"{field}: expected udpout:HOST:PORT or udpin:HOST:PORT, got {url!r}")
-        return cls("out" if scheme == "udpout" else "in", host, int(port))
+        return cls("out" if scheme == "udpout" else "in", *address)
 
 
 def new_parser() -> mavlink2.MAVLink:
