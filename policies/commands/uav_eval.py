@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TextIO
 
 from companion.core import cli_args
+from companion.core.cli_args import stop_on_sigterm
 from policies.evaluation.report import (
     agreement,
     markdown_table,
@@ -173,13 +174,17 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
 
     bar = tqdm(total=sum(len(c[4]) for c in calls), unit="ep", disable=args.no_progress, file=sys.stderr)
     try:
-        for part in (ray_map(calls, args.ray, args.workers) if args.ray else pool_map(calls, args.workers)):
-            rows += part
-            bar.update(len(part))
+        with stop_on_sigterm():
+            for part in (ray_map(calls, args.ray, args.workers) if args.ray else pool_map(calls, args.workers)):
+                rows += part
+                bar.update(len(part))
     except RuntimeError as exc:
         bar.close()
         print(f"uav-eval: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        bar.close()
+        return _interrupted(rows, bar.total, args.out)
     bar.close()
     rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
     summary = summarize(rows)
@@ -220,6 +225,25 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         else:
             Path(args.json).write_text(payload)
     return 0
+
+
+def _interrupted(rows: list[Row], total: int, out_dir: Path | None) -> int:
+    """Ctrl-C or SIGTERM while flying: the workers are stopped; the finished episodes are kept."""
+    kept = ""
+    if out_dir is not None and rows:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        path = out_dir / "episodes.partial.csv"
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()))
+            w.writeheader()
+            for r in sorted(rows, key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed)):
+                w.writerow(asdict(r))
+        kept = f"; the finished episodes are in {path} (summarise them with --from-csv {path})"
+    elif rows:
+        kept = "; nothing written (no --out)"
+    print(f"uav-eval: interrupted after {len(rows)} of {total} episodes, workers stopped{kept}",
+          file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

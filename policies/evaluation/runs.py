@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import os
+import signal
 import tempfile
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -185,12 +186,38 @@ def fly_episodes(method: str, scenarios: list[str], instances: int, episodes: in
     return sorted(rows, key=lambda r: (r.scenario, r.instance, r.seed))
 
 
+def _worker_signals() -> None:
+    """In a pool worker: Ctrl-C is the parent's to handle (the terminal sends SIGINT to the whole
+    process group), and SIGTERM unwinds the chunk, so a flight's ``finally`` stops its uav-sim and
+    companion processes before the worker exits."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def _exit(signum: int, frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _exit)
+
+
+def _star(call: tuple) -> Any:
+    fn, *args = call
+    return fn(*args)
+
+
 def pool_map(calls: list[tuple], workers: int):
-    """Run chunk calls on a local process pool; yields each chunk's rows as it finishes."""
-    with ProcessPoolExecutor(max_workers=max(1, workers)) as pool:
-        futs = [pool.submit(fn, *a) for fn, *a in calls]
-        for f in as_completed(futs):
-            yield f.result()
+    """Run chunk calls on a local process pool; yields each chunk's rows as it finishes.
+
+    When the caller stops early (Ctrl-C, an error, or leaving the loop) the chunks not started are
+    dropped and the running ones stopped: the workers are terminated, not waited for."""
+    ctx = multiprocessing.get_context("fork")
+    pool = ctx.Pool(processes=max(1, workers), initializer=_worker_signals)
+    try:
+        yield from pool.imap_unordered(_star, calls)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
 
 
 def ray_map(calls: list[tuple], address: str, workers: int):

@@ -1,0 +1,101 @@
+"""Stopping a long command: Ctrl-C (SIGINT to the terminal's process group) or SIGTERM stops
+``uav-eval`` within seconds, leaves no worker (or flight process) behind and keeps the episodes
+it finished."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _start_eval(out: Path, transport: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [str(BIN / "uav-eval"), "--methods", "goal-shield", "--scenarios", "a", "--instances", "1",
+         "--episodes", "40", "--workers", "2", "--transport", transport, "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+class _Stderr:
+    """Collects a process's stderr on a thread (tqdm redraws with carriage returns, not lines)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.text = ""
+        self._thread = threading.Thread(target=self._pump, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _pump(self, proc: subprocess.Popen[str]) -> None:
+        while chunk := proc.stderr.read(1):
+            self.text += chunk
+
+    def done(self) -> str:
+        self._thread.join(timeout=10)
+        return self.text
+
+
+def _wait_for_episodes(proc: subprocess.Popen[str], err: _Stderr, n: int, timeout_s: float) -> None:
+    """Wait until the progress bar on stderr shows ``n`` finished episodes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if any(f" {k}/40 " in err.text for k in range(n, 41)):
+            return
+        if proc.poll() is not None:
+            pytest.fail(f"uav-eval ended early: {err.text[-2000:]}")
+        time.sleep(0.2)
+    pytest.fail(f"no {n} episodes in {timeout_s} s: {err.text[-2000:]}")
+
+
+@pytest.mark.parametrize(("sig", "transport"), [
+    (signal.SIGINT, "inprocess"),
+    pytest.param(signal.SIGTERM, "inprocess", marks=pytest.mark.slow),
+    pytest.param(signal.SIGINT, "mavlink", marks=pytest.mark.slow),
+])
+def test_uav_eval_stops_on_interrupt_and_keeps_finished_episodes(tmp_path: Path, sig: int, transport: str) -> None:
+    out = tmp_path / "eval"
+    proc = _start_eval(out, transport)
+    pgid = proc.pid
+    stderr = _Stderr(proc)
+    try:
+        _wait_for_episodes(proc, stderr, 2, timeout_s=240)
+        t0 = time.monotonic()
+        if sig == signal.SIGINT:
+            os.killpg(pgid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        else:
+            proc.send_signal(signal.SIGTERM)  # kill PID: the parent only
+        proc.wait(timeout=30)
+        stopped_s = time.monotonic() - t0
+        err = stderr.done()
+    finally:
+        if _group_alive(pgid):
+            os.killpg(pgid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert stopped_s < 15, stopped_s
+    assert "Traceback" not in err, err
+    assert "uav-eval: interrupted after" in err and "episodes.partial.csv" in err, err
+    deadline = time.monotonic() + 10
+    while _group_alive(pgid) and time.monotonic() < deadline:  # workers, uav-sim, companion
+        time.sleep(0.2)
+    assert not _group_alive(pgid), subprocess.run(["ps", "-o", "pid,args", "-g", str(pgid)],
+                                                  capture_output=True, text=True).stdout
+    with open(out / "episodes.partial.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert 2 <= len(rows) < 40
+    assert {r["outcome"] for r in rows} <= {"goal", "collision", "timeout", "aborted"}
+    assert not (out / "episodes.csv").exists()  # a partial run is not passed off as a whole one
