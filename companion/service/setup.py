@@ -154,6 +154,10 @@ class SetupSequencer:
         self._takeoff_hb_t: float | None = None  # a heartbeat after the command showed AUTO.TAKEOFF
         #: altitude above the takeoff point when OFFBOARD was first asked for (None: not yet)
         self.offboard_request_alt_m: float | None = None
+        #: what each phase does on a step (CONNECT, OFFBOARD and DONE: nothing)
+        self._steps = {Phase.WAIT_DISARMED: self._step_wait_disarmed, Phase.ARM: self._step_arm,
+                       Phase.TAKEOFF: self._step_takeoff, Phase.CLIMB: self._step_climb,
+                       Phase.WAIT_AIRBORNE: self._step_wait_airborne, Phase.PRESTREAM: self._step_prestream}
 
     # -- bookkeeping ------------------------------------------------------------------
     def _enter(self, phase: Phase, now: float) -> None:
@@ -197,6 +201,9 @@ class SetupSequencer:
 
     # -- the step -----------------------------------------------------------------------
     def step(self, o: Observation) -> list[Action]:
+        """The actions for one observation: what every phase checks (a refused mission ends the
+        flight before OFFBOARD; MIS_TAKEOFF_ALT is read while arming, taking off and climbing),
+        then the current phase's own step."""
         if self.phase == Phase.CONNECT:
             self._enter(self._first_phase, o.now)
         in_phase = o.now - self.phase_t
@@ -205,39 +212,39 @@ class SetupSequencer:
             return [Finish("refused", f"{o.mission_refused}; not flown")]
         if self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.CLIMB):
             out += self._param_read(o)
-        if self.phase == Phase.WAIT_DISARMED:
-            if o.heartbeat_time > self.phase_t and not o.armed:
-                self._enter(Phase.ARM if self.m.takeoff else Phase.WAIT_AIRBORNE, o.now)
-            elif in_phase > self.m.wait_disarmed_s:
-                out.append(Finish("rejected", f"vehicle still armed {self.m.wait_disarmed_s:.0f} s after the "
-                                              "last flight"))
-        elif self.phase == Phase.ARM and not o.mission_checked and in_phase < self.m.wait_mission_s \
-                and self._cmd is None:
-            pass  # the mission's first download decides whether there is anything to arm for
-        elif self.phase == Phase.ARM:
-            armed_seen = o.armed and self._after_first_send(o.heartbeat_time)
-            v, sends = self._command(o, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", armed_seen, ARM_REFUSALS)
-            out += sends
-            if v == Verdict.ACCEPTED:
-                self.ground_alt_m = o.altitude_m if math.isfinite(o.position_time) else 0.0
-                self._enter(Phase.TAKEOFF, o.now)
-            elif v in (Verdict.REFUSED, Verdict.NO_ANSWER):
-                out.append(self._refused("arm", v))
-        elif self.phase == Phase.TAKEOFF:
-            out += self._step_takeoff(o)
-        elif self.phase == Phase.CLIMB:
-            out += self._step_climb(o, in_phase)
-        elif self.phase == Phase.WAIT_AIRBORNE:
-            airborne = o.armed and o.landed_state == MAV_LANDED_STATE_IN_AIR
-            if airborne or (o.armed and o.custom_mode in (px4.AUTO_LOITER, px4.POSCTL, px4.OFFBOARD)):
-                self._enter(Phase.PRESTREAM, o.now)
-            elif in_phase > self.m.wait_offboard_s:
-                out.append(Finish("rejected", "vehicle not armed and airborne; use --takeoff"))
-        elif self.phase == Phase.PRESTREAM:
-            out += self._step_prestream(o, in_phase)
+        step = self._steps.get(self.phase)
+        if step is not None:
+            out += step(o, in_phase)
         return out
 
-    def _step_takeoff(self, o: Observation) -> list[Action]:
+    def _step_wait_disarmed(self, o: Observation, in_phase: float) -> list[Action]:
+        if o.heartbeat_time > self.phase_t and not o.armed:
+            self._enter(Phase.ARM if self.m.takeoff else Phase.WAIT_AIRBORNE, o.now)
+        elif in_phase > self.m.wait_disarmed_s:
+            return [Finish("rejected", f"vehicle still armed {self.m.wait_disarmed_s:.0f} s after the last flight")]
+        return []
+
+    def _step_arm(self, o: Observation, in_phase: float) -> list[Action]:
+        if not o.mission_checked and in_phase < self.m.wait_mission_s and self._cmd is None:
+            return []  # the mission's first download decides whether there is anything to arm for
+        armed_seen = o.armed and self._after_first_send(o.heartbeat_time)
+        v, out = self._command(o, MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), "arm", armed_seen, ARM_REFUSALS)
+        if v == Verdict.ACCEPTED:
+            self.ground_alt_m = o.altitude_m if math.isfinite(o.position_time) else 0.0
+            self._enter(Phase.TAKEOFF, o.now)
+        elif v in (Verdict.REFUSED, Verdict.NO_ANSWER):
+            out.append(self._refused("arm", v))
+        return out
+
+    def _step_wait_airborne(self, o: Observation, in_phase: float) -> list[Action]:
+        airborne = o.armed and o.landed_state == MAV_LANDED_STATE_IN_AIR
+        if airborne or (o.armed and o.custom_mode in (px4.AUTO_LOITER, px4.POSCTL, px4.OFFBOARD)):
+            self._enter(Phase.PRESTREAM, o.now)
+        elif in_phase > self.m.wait_offboard_s:
+            return [Finish("rejected", "vehicle not armed and airborne; use --takeoff")]
+        return []
+
+    def _step_takeoff(self, o: Observation, in_phase: float) -> list[Action]:
         alt = self.m.takeoff_altitude_m
         # PX4's param 7 is AMSL; NaN: MIS_TAKEOFF_ALT above home
         p7 = alt + o.home_amsl_m if alt is not None and o.home_amsl_m is not None else math.nan
