@@ -8,6 +8,7 @@ import json
 import logging
 import sys
 from pathlib import Path
+from typing import Any
 
 from companion.core import cli_args
 from companion.core.errors import ConfigError, PolicyLoadError
@@ -82,16 +83,32 @@ def main(argv: list[str] | None = None) -> int:
             print(f"resume dir: {out}  steps={meta['num_timesteps']}  size={size / 2**20:.1f} MiB")
             return 0
         cli_args.output_dir(run_dir, "--out")
-        last = train(cfg, run_dir, resume=args.resume, progress=not args.no_progress)
+        with cli_args.stop_on_sigterm():
+            last = train(cfg, run_dir, resume=args.resume, progress=not args.no_progress)
     except (ConfigError, PolicyLoadError) as exc:
         print(f"uav-train: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"\nuav-train: stopped. {_resume_note(run_dir, cfg)}", file=sys.stderr)
+        return 130
     if last:
         print(f"{'steps':>10} {'success':>8} {'collision':>9} {'timeout':>8} {'return':>9}")
         print(f"{last['steps']:>10} {last['success_rate']:>8.3f} {last['collision_rate']:>9.3f} "
               f"{last['timeout_rate']:>8.3f} {last['mean_return']:>9.1f}")
     print(f"run dir: {run_dir}")
     return 0
+
+
+def _resume_note(run_dir: Path, cfg: Any) -> str:
+    """Where a stopped run can continue from (the resume state is written after every update)."""
+    resume = run_dir / "resume"
+    try:
+        steps = read_train_state_meta(resume)["num_timesteps"]
+    except Exception:  # noqa: BLE001 - none written yet, or one being written when stopped
+        return (f"No resume state yet in {resume}: the first is written after the first update "
+                f"({cfg.rollout_steps:,} steps).")
+    return (f"Resume state of step {steps:,} in {resume}; continue with "
+            f"uav-train --resume {resume} --out {run_dir}")
 
 
 if __name__ == "__main__":

@@ -99,3 +99,28 @@ def test_uav_eval_stops_on_interrupt_and_keeps_finished_episodes(tmp_path: Path,
     assert 2 <= len(rows) < 40
     assert {r["outcome"] for r in rows} <= {"goal", "collision", "timeout", "aborted"}
     assert not (out / "episodes.csv").exists()  # a partial run is not passed off as a whole one
+
+
+def test_uav_train_stopped_says_where_it_can_continue_from(tmp_path: Path) -> None:
+    """Stopped before its first update: no traceback, exit 130, and it says no resume state exists
+    yet and when the first is written (the README's resume command would otherwise fail unexplained)."""
+    run = tmp_path / "run"
+    sets = ["n_envs=2", "rollout_steps=4000", "total_timesteps=8000", "evaluation.every_updates=100",
+            'curriculum.stage1_scenario="empty"', "curriculum.stage2_scenarios=[]", "curriculum.stage_ends=[1.0]",
+            'curriculum.stage3_scenario="empty"']
+    proc = subprocess.Popen([str(BIN / "uav-train"), "--out", str(run), "--no-progress",
+                             *[a for s in sets for a in ("--set", s)]],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "config.json").is_file() and time.monotonic() < deadline:  # training has begun
+            time.sleep(0.2)
+        time.sleep(2.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err, err
+    assert "uav-train: stopped. No resume state yet" in err and "4,000 steps" in err, err
