@@ -31,6 +31,7 @@ import numpy as np
 from companion.core import px4
 from companion.core.decide import DecideStep
 from companion.core.lidar import pool_sectors
+from companion.core.logcount import LogThrottle
 from companion.core.mavlink import mavlink2
 from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
@@ -130,7 +131,7 @@ class Companion:
         self._takeover: TakeoverJudge | None = None
         self._hold_yaw = 0.0
         self._last_frame: ReceivedFrame | None = None
-        self._warned: dict[str, float] = {}
+        self._warned = LogThrottle(1.0)
         self._n_decisions = 0
         self._seen_status = link.snapshot().statustext_count  # earlier flights' texts are not ours
         self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
@@ -155,9 +156,7 @@ class Companion:
         return int((time.monotonic() - self.t0) * 1000)
 
     def _warn(self, key: str, msg: str, *args) -> None:
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= 1.0:
-            self._warned[key] = now
+        if self._warned.ready(key):
             log.warning(msg, *args)
 
     def _issue(self, command: int, params: tuple, what: str) -> None:

@@ -16,6 +16,7 @@ from typing import Protocol
 
 from companion.core import wire
 from companion.core.errors import ConfigError
+from companion.core.logcount import LogThrottle
 from companion.core.spec import LIDAR, LidarGeometry
 from companion.service.lidar_guard import RESTART_GAP, SourcePin, StreamFollower, parse_udp_url
 
@@ -107,12 +108,10 @@ class UdpLidarSource:
                         key is not None, "any host that can reach this port can send scans; pin the sensor "
                         "(--lidar-source) and set --lidar-key")
         self.stats = LidarStats()
-        self._last_log = 0.0
+        self._log_throttle = LogThrottle(1.0)  # a hostile stream must not flood the log
 
     def _warn(self, what: str, **kv) -> None:
-        now = time.monotonic()
-        if now - self._last_log > 1.0:  # rate-limited: a hostile stream must not flood the log
-            self._last_log = now
+        if self._log_throttle.ready():
             log.warning("event=lidar_%s %s stats=%s", what,
                         " ".join(f"{k}={v}" for k, v in kv.items()), self.stats)
 

@@ -11,6 +11,8 @@ import logging
 import time
 from collections import Counter
 
+from companion.core.logcount import LogThrottle
+
 log = logging.getLogger(__name__)
 
 
@@ -18,20 +20,15 @@ class RejectLog:
     """``note(kind, detail)`` counts and, rate-limited per kind, logs one WARNING line."""
 
     def __init__(self, interval_s: float = 5.0, clock=time.monotonic) -> None:
-        self.interval_s = interval_s
         self.counts: Counter[str] = Counter()
-        self._clock = clock
-        self._last_logged: dict[str, float] = {}
+        self._throttle = LogThrottle(interval_s, clock)
         self._logged_count: dict[str, int] = {}
 
     def note(self, kind: str, detail: str = "") -> None:
         self.counts[kind] += 1
-        now = self._clock()
-        last = self._last_logged.get(kind)
-        if last is not None and now - last < self.interval_s:
+        if not self._throttle.ready(kind):
             return
         since = self.counts[kind] - self._logged_count.get(kind, 0)
-        self._last_logged[kind] = now
         self._logged_count[kind] = self.counts[kind]
         log.warning("event=input_rejected kind=%s count=%d new_since_last_log=%d detail=%r",
                     kind, self.counts[kind], since, detail[:200])

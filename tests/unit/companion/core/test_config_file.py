@@ -58,3 +58,11 @@ def test_config_to_toml_round_trips() -> None:
     text = config_to_toml(cfg)
     assert "path" not in text  # None fields are left out
     assert _Root.model_validate(tomllib.loads(text)) == cfg
+
+
+def test_host_port_is_one_parser_with_the_callers_lowest_port() -> None:
+    from companion.core.cli_args import host_port
+
+    assert host_port("127.0.0.1:14600") == ("127.0.0.1", 14600)
+    assert host_port("h:0") is None and host_port("h:0", 0) == ("h", 0)
+    assert host_port(":14600") is None and host_port("h:65536") is None and host_port("h:x") is None
