@@ -225,3 +225,50 @@ def stop_on_sigterm() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+class ProgressLine:
+    """A long command's progress on stderr, one line at a time (never stdout, which may carry
+    ``--json -``): ``uav-soak: flying 120/1800 s (7 %, ~28 min left)``, the first at once and
+    then at most one every ``interval_s``. ``done`` and ``total`` count ``unit``; the time left
+    is the elapsed time scaled by what remains (a rough figure, and said to be one)."""
+
+    def __init__(self, prog: str, what: str, total: float, unit: str = "", interval_s: float = 15.0,
+                 stream: Any = None, clock: Any = None) -> None:
+        import time
+
+        self.prog, self.what, self.total, self.unit = prog, what, float(total), unit
+        self._stream = stream
+        self._clock = clock or time.monotonic
+        self._t0 = self._clock()
+        self._interval_s = float(interval_s)
+        self._last: float | None = None
+
+    def update(self, done: float, note: str = "", force: bool = False) -> bool:
+        """Print the line if ``interval_s`` has passed since the last one (or ``force``);
+        returns whether it printed."""
+        now = self._clock()
+        if not force and self._last is not None and now - self._last < self._interval_s:
+            return False
+        self._last = now
+        elapsed = now - self._t0
+        unit = f" {self.unit}" if self.unit else ""
+        text = f"{self.prog}: {self.what} {done:,.0f}/{self.total:,.0f}{unit}"
+        if self.total > 0:
+            text += f" ({100.0 * min(done, self.total) / self.total:.0f} %"
+            if 0 < done < self.total and elapsed > 0:
+                text += f", ~{_duration(elapsed * (self.total - done) / done)} left"
+            text += ")"
+        if note:
+            text += f" {note}"
+        print(text, file=self._stream or sys.stderr, flush=True)
+        return True

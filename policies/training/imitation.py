@@ -62,6 +62,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,6 +76,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core import action as action_mod
+from companion.core.cli_args import ProgressLine
 from companion.core.errors import ConfigError
 from companion.core.policy import Policy
 from companion.core.shield import Shield
@@ -203,10 +205,10 @@ def _obs_tensors(obs: list[dict[str, np.ndarray]]) -> dict[str, torch.Tensor]:
 @torch.no_grad()
 def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
             expert_fraction: float, cfg: PretrainConfig, rng: np.random.Generator,
-            reward_scale: float = 1.0) -> tuple[list[list[Chunk]], RoundStats]:
+            reward_scale: float = 1.0, progress: ProgressLine | None = None) -> tuple[list[list[Chunk]], RoundStats]:
     """Fly ``steps`` env steps over ``envs``; every step labelled by that env's expert.
     Returns the data as episodes, each a list of consecutive chunks; their returns are in
-    ``reward_scale`` units (the fine-tuning config's, see the module doc)."""
+    ``reward_scale`` units (the fine-tuning config's, see the module doc); ``progress`` counts the steps."""
     policy.set_training_mode(False)
     n = len(envs)
     recurrent = is_recurrent(policy)
@@ -220,7 +222,9 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
     starts = torch.ones(n)
     chunks: list[list[Chunk]] = []
     outcomes: list[tuple[bool, str]] = []
-    for _ in range(math.ceil(steps / n)):
+    for t in range(math.ceil(steps / n)):
+        if progress is not None:
+            progress.update(t * n, note=f"{len(outcomes)} episodes")
         obs_t = _obs_tensors(obs)
         before = torch.cat([states.pi[0], states.pi[1], states.vf[0], states.vf[1]], dim=0)  # (4, n, H)
         if recurrent:
@@ -345,9 +349,9 @@ def refresh_states(policy: Any, episodes: list[list[Chunk]], seq_len: int) -> No
 
 
 def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: PretrainConfig,
-                 rng: np.random.Generator) -> dict[str, float]:
+                 rng: np.random.Generator, progress: str | None = None) -> dict[str, float]:
     """``epochs`` passes over the data (each after :func:`refresh_states`); returns the last
-    epoch's mean losses."""
+    epoch's mean losses; ``progress`` (e.g. ``"round 1/3:"``) heads a progress line on stderr."""
     chunks = [c for e in episodes for c in e]
     if not chunks or epochs == 0:
         return {}
@@ -363,13 +367,15 @@ def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: Pre
             t_r = time.perf_counter()
             refresh_states(policy, episodes, cfg.seq_len)
             policy.set_training_mode(True)
-            logger.info("pretrain refreshed LSTM states of %d chunks in %.1f s", len(chunks),
-                        time.perf_counter() - t_r)
+            logger.info("pretrain refreshed LSTM states of %d chunks in %.1f s", len(chunks), time.perf_counter() - t_r)
         order = rng.permutation(len(chunks))
         sums = {"actor_mse": 0.0, "value_mse_norm": 0.0}
         batches = 0
         t0 = time.perf_counter()
+        bar = progress and ProgressLine("uav-pretrain", f"{progress} training epoch {epoch + 1}/{epochs}:", math.ceil(len(order) / cfg.batch_sequences), "batches")
         for s in range(0, len(order), cfg.batch_sequences):
+            if bar:
+                bar.update(batches)
             batch = _batch([chunks[j] for j in order[s:s + cfg.batch_sequences]], cfg.seq_len)
             if cfg.prev_action_noise > 0.0:
                 prev = batch["state"][:, PREV_ACTION]
@@ -391,9 +397,8 @@ def train_epochs(policy: Any, episodes: list[list[Chunk]], epochs: int, cfg: Pre
             batches += 1
         stats = {k: v / max(batches, 1) for k, v in sums.items()}
         samples = int(sum(len(c) for c in chunks))
-        logger.info("pretrain epoch=%d/%d samples=%d actor_mse=%.4f value_mse_norm=%.4f "
-                    "samples_per_s=%.0f", epoch + 1, epochs, samples, stats["actor_mse"],
-                    stats["value_mse_norm"], samples / (time.perf_counter() - t0))
+        logger.info("pretrain epoch=%d/%d samples=%d actor_mse=%.4f value_mse_norm=%.4f samples_per_s=%.0f",
+                    epoch + 1, epochs, samples, stats["actor_mse"], stats["value_mse_norm"], samples / (time.perf_counter() - t0))
     policy.set_training_mode(False)
     return stats
 
@@ -426,6 +431,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
     """Run every DAgger round; writes ``out`` as described in the module doc."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(cfg.model_dump_json(indent=2) + "\n")
+    print(f"uav-pretrain: {len(cfg.steps_per_round)} DAgger round(s) of {', '.join(f'{s:,}' for s in cfg.steps_per_round)} steps, expert {cfg.expert}, {cfg.n_envs} envs; writing {out}", file=sys.stderr, flush=True)
     torch.set_num_threads(cfg.torch_threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -458,13 +464,13 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
             t0 = time.perf_counter()
             if cfg.fresh_data and cfg.fresh_data[k]:
                 data = []
-            new, cstats = collect(policy, envs, experts, steps, frac, cfg, rng, train_cfg.reward_scale)
+            stage = f"round {k + 1}/{len(cfg.steps_per_round)}:"
+            new, cstats = collect(policy, envs, experts, steps, frac, cfg, rng, train_cfg.reward_scale, ProgressLine("uav-pretrain", f"{stage} collecting", steps, "steps"))
             data.extend(new)
             t1 = time.perf_counter()
-            logger.info("pretrain round=%d collected=%d episodes=%d success=%.3f learner_success=%.3f "
-                        "steps_per_s=%.0f", k, cstats.steps, cstats.episodes, cstats.success_rate,
-                        cstats.learner_success_rate, cstats.steps / (t1 - t0))
-            losses = train_epochs(policy, data, epochs, cfg, rng)
+            logger.info("pretrain round=%d collected=%d episodes=%d success=%.3f learner_success=%.3f steps_per_s=%.0f",
+                        k, cstats.steps, cstats.episodes, cstats.success_rate, cstats.learner_success_rate, cstats.steps / (t1 - t0))
+            losses = train_epochs(policy, data, epochs, cfg, rng, progress=stage)
             t2 = time.perf_counter()
             record: dict[str, Any] = {"round": k, "expert_fraction": frac, "collected": vars(cstats),
                                       "dataset_steps": int(sum(len(c) for e in data for c in e)),
@@ -474,6 +480,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
                     policy.log_std.fill_(cfg.init_log_std)
             actor = actor_from_policy(policy, spec)
             if cfg.validation:
+                print(f"uav-pretrain: {stage} flying the validation episodes", file=sys.stderr, flush=True)
                 summary = evaluate(actor, episode_set(train_cfg.evaluation), shield=train_cfg.shield,
                                    frame_stack=train_cfg.frame_stack,
                                    max_steps=train_cfg.evaluation.max_steps)
