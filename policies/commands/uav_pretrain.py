@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 from pathlib import Path
@@ -30,10 +31,14 @@ def main(argv: list[str] | None = None) -> int:
         cli_args.output_dir(args.out, "--out")
         cfg = load_pretrain_config(args.config, args.overrides)
         train_cfg = finetune_config(cfg, args.train_config)
-        rounds = pretrain(cfg, args.out, train_cfg)
+        with cli_args.stop_on_sigterm():
+            rounds = pretrain(cfg, args.out, train_cfg)
     except (ConfigError, PolicyLoadError) as exc:
         print(f"uav-pretrain: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(_stopped_message(args.out, len(cfg.steps_per_round)), file=sys.stderr)
+        return 130
     last = rounds[-1] if rounds else {}
     val = last.get("validation")
     if val:
@@ -41,6 +46,21 @@ def main(argv: list[str] | None = None) -> int:
               f"timeout={val['timeout_rate']:.3f}")
     print(f"resume dir: {args.out / 'resume'}  (continue: uav-train --resume {args.out / 'resume'})")
     return 0
+
+
+def _stopped_message(out: Path, n_rounds: int) -> str:
+    """What a stopped run kept: every finished round rewrites ``rounds.json``, the actor and the
+    resume directory; the round in progress is lost."""
+    try:
+        done = len(json.loads((out / "rounds.json").read_text()))
+    except (OSError, ValueError):
+        done = 0
+    if done == 0:
+        return (f"uav-pretrain: stopped in round 1 of {n_rounds}; nothing kept but {out / 'config.json'} "
+                f"(a round's data, actor and resume state are written when it finishes)")
+    return (f"uav-pretrain: stopped in round {done + 1} of {n_rounds}; kept the {done} finished round(s) in {out}: "
+            f"{out / 'pretrain.safetensors'}, {out / 'rounds.json'} and {out / 'resume'} "
+            f"(continue: uav-train --resume {out / 'resume'})")
 
 
 if __name__ == "__main__":

@@ -124,3 +124,37 @@ def test_uav_train_stopped_says_where_it_can_continue_from(tmp_path: Path) -> No
     assert proc.returncode == 130, err
     assert "Traceback" not in err, err
     assert "uav-train: stopped. No resume state yet" in err and "4,000 steps" in err, err
+
+
+def _wait_for_text(proc: subprocess.Popen[str], err: _Stderr, text: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while text not in err.text:
+        if proc.poll() is not None:
+            pytest.fail(f"ended early (rc {proc.returncode}): {err.text[-2000:]}")
+        if time.monotonic() > deadline:
+            pytest.fail(f"no {text!r} in {timeout_s} s: {err.text[-2000:]}")
+        time.sleep(0.2)
+
+
+def test_uav_pretrain_reports_progress_and_stops_saying_what_it_kept(tmp_path: Path) -> None:
+    """Its first lines come before any data is collected (a round runs for minutes), and Ctrl-C
+    in round 1 ends it without a traceback, saying that no round was kept yet."""
+    run = tmp_path / "pretrain"
+    sets = ["n_envs=1", "steps_per_round=[100000]", "expert_fraction=[1.0]", "epochs_per_round=[1]",
+            "validation=false", 'scenario="empty"']
+    proc = subprocess.Popen([str(BIN / "uav-pretrain"), "--out", str(run), *[a for s in sets for a in ("--set", s)]],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    err = _Stderr(proc)
+    try:
+        _wait_for_text(proc, err, "uav-pretrain: round 1/1: collecting 0/100,000 steps", timeout_s=120)
+        assert f"writing {run}" in err.text
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=60)
+        text = err.done()
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text, text
+    assert "uav-pretrain: stopped in round 1 of 1; nothing kept but" in text, text
