@@ -155,7 +155,25 @@ def _overrides(args: argparse.Namespace) -> dict:
     return o
 
 
+def _stop_once(signum: int, frame: object) -> None:
+    """Ctrl-C or SIGTERM stops the flight once: the shutdown after it (the link's threads joined,
+    the logs closed) is not cut short by the next signal — e.g. uav-soak's SIGTERM after the
+    terminal's Ctrl-C, which left a traceback in the soak's log."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
+    handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _main(argv)
+    finally:  # _stop_once ignores both once stopped; a caller in this process gets them back
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+
+
+def _main(argv: list[str] | None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["doctor"]:
         from companion.service.doctor import main as doctor_main
@@ -207,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
         link = MavlinkLink(cfg.link.connect, cfg.link.source_system, cfg.link.source_component, tlog,
                            signing_key=key)
         link.start()
-        signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+        signal.signal(signal.SIGINT, _stop_once)
+        signal.signal(signal.SIGTERM, _stop_once)
         t0 = time.monotonic()
         flights = cfg.mission.flights
         while flights == 0 or len(results) < flights:
@@ -242,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
         summary["flights"] = {"flown": len(results), "outcomes": counts, "interrupted": interrupted,
                               "list": [{"outcome": r.outcome, "reason": r.reason, "decisions": r.decisions,
                                         "flight_s": r.flight_s} for r in results]}
-        print(f"flights={len(results)} " + " ".join(f"{k}={v}" for k, v in sorted(counts.items())))
+        cut = f" (stopped in flight {len(results) + 1} (not counted) by Ctrl-C or SIGTERM)" if interrupted else ""
+        print(f"flights={len(results)} " + " ".join(f"{k}={v}" for k, v in sorted(counts.items())) + cut)
     else:
         print(f"outcome={result.outcome} reason={result.reason!r} decisions={result.decisions} "
               f"flight_s={result.flight_s:.1f}")

@@ -158,3 +158,34 @@ def test_uav_pretrain_reports_progress_and_stops_saying_what_it_kept(tmp_path: P
     assert proc.returncode == 130, text
     assert "Traceback" not in text, text
     assert "uav-pretrain: stopped in round 1 of 1; nothing kept but" in text, text
+
+
+def test_companion_stopped_twice_shuts_down_once_and_names_the_cut_off_flight(tmp_path: Path) -> None:
+    """Ctrl-C reaches the companion, then a SIGTERM while it closes the link (as uav-soak's stop
+    after the terminal's Ctrl-C did): no traceback, exit 130, and the flight it cut off is named."""
+    from .hil import free_port, spawn, stop
+
+    mav, lidar = free_port(), free_port()
+    sim = spawn("uav-sim", "--scenario", "a", "--instance", "0", "--episode-seed", "7", "--episodes", "0",
+                "--goal-mission", "--lockstep", "--mavlink", f"udpout:127.0.0.1:{mav}", "--lidar-out",
+                f"127.0.0.1:{lidar}", log=tmp_path / "sim.log")
+    log = tmp_path / "comp.log"
+    comp = spawn("companion", "--connect", f"udpin:127.0.0.1:{mav}", "--lidar", f"udp:127.0.0.1:{lidar}",
+                 "--goal", "mission", "--takeoff", "--flights", "0", log=log)
+    try:
+        deadline = time.monotonic() + 180
+        while "flight=1 " not in log.read_text() and time.monotonic() < deadline:
+            assert comp.poll() is None, log.read_text()[-3000:]
+            time.sleep(0.2)
+        assert "flight=1 " in log.read_text(), log.read_text()[-3000:]
+        comp.send_signal(signal.SIGINT)
+        time.sleep(0.01)  # uav-soak's SIGTERM follows the terminal's SIGINT at once
+        comp.send_signal(signal.SIGTERM)
+        rc = comp.wait(timeout=30)
+    finally:
+        stop(comp)
+        stop(sim)
+    text = log.read_text()
+    assert rc == 130, text[-3000:]
+    assert "Traceback" not in text, text[-3000:]
+    assert "stopped in flight 2 (not counted)" in text, text[-3000:]
