@@ -17,7 +17,9 @@ its summary) and the run passes when:
   than one tick behind the wall clock).
 
 ``--out DIR`` gets ``soak.json`` (the report), ``memory.csv`` (the samples), the two
-processes' logs and their own summaries. Exit code 0 when every check passes.
+processes' logs and their own summaries. Exit code 0 when every check passes. A process that
+exits early has the tail of its log printed. Ctrl-C or SIGTERM stops both processes and
+writes what was measured so far, marked ``"partial": true`` in ``soak.json`` (exit 130).
 """
 
 from __future__ import annotations
@@ -34,7 +36,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from simulator.flight import _exe, free_udp_port
+from companion.core import cli_args
+from companion.core.errors import ConfigError
+from simulator.flight import EPISODE_SCENARIOS, _exe, free_udp_port
 
 #: log lines that mean something went wrong inside a process (the soak's "no exception")
 ERROR_MARKERS = ("Traceback (most recent call last)", "event=crashed", "event=handler_error",
@@ -72,6 +76,15 @@ def _errors(log: Path) -> list[str]:
     return [ln for ln in lines if any(m in ln for m in ERROR_MARKERS)]
 
 
+def log_tail(log: Path, lines: int = 8) -> list[str]:
+    """The last non-empty ``lines`` of a process's log: why it ended, when it ended early."""
+    try:
+        text = log.read_text(errors="replace").splitlines()
+    except OSError:
+        return []
+    return [ln for ln in text if ln.strip()][-lines:]
+
+
 def memory_growth(samples: list[tuple[float, float | None]], warmup_s: float) -> dict[str, Any]:
     """RSS at the end of warm-up, the most after it, and the growth between them (MiB)."""
     after = [(t, v) for t, v in samples if t >= warmup_s and v is not None]
@@ -101,16 +114,23 @@ def soak(minutes: float, out: Path, scenario: str = "a", instance: int = 0, epis
     env = {**os.environ, "MAVLINK20": "1"}
     sim_log, comp_log = out / "uav-sim.log", out / "companion.log"
     samples: dict[str, list[tuple[float, float | None]]] = {"uav-sim": [], "companion": []}
+    interrupted = False
+    progress = cli_args.ProgressLine("uav-soak", "flying", minutes * 60.0, "s", interval_s=60.0)
+    # the children get their own session: a terminal's Ctrl-C reaches uav-soak alone, which stops
+    # them in order (companion first, then uav-sim, which writes its summary)
     with open(sim_log, "w") as s_err, open(comp_log, "w") as c_out:
-        comp = subprocess.Popen(comp_cmd, stdout=c_out, stderr=subprocess.STDOUT, env=env)
-        sim = subprocess.Popen(sim_cmd, stdout=s_err, stderr=subprocess.STDOUT, env=env)
+        comp = subprocess.Popen(comp_cmd, stdout=c_out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        sim = subprocess.Popen(sim_cmd, stdout=s_err, stderr=subprocess.STDOUT, env=env, start_new_session=True)
         t0 = time.monotonic()
         end = t0 + minutes * 60.0
         try:
             while (now := time.monotonic()) < end and sim.poll() is None and comp.poll() is None:
                 for name, proc in (("uav-sim", sim), ("companion", comp)):
                     samples[name].append((now - t0, rss_mb(proc.pid)))
+                progress.update(now - t0, note=f"({out})")
                 time.sleep(min(sample_s, max(0.0, end - time.monotonic())))
+        except KeyboardInterrupt:
+            interrupted = True
         finally:
             early = {name: p.returncode for name, p in (("uav-sim", sim), ("companion", comp))
                      if p.poll() is not None}
@@ -129,8 +149,9 @@ def soak(minutes: float, out: Path, scenario: str = "a", instance: int = 0, epis
     errors = {"uav-sim": _errors(sim_log), "companion": _errors(comp_log)}
     late = sim_sum.get("late_tick_fraction")
     checks = {
-        "ran_to_the_end": not early,
-        "no_errors": not any(errors.values()) and not (sim_sum.get("timing") or {}).get("handler_errors"),
+        "ran_to_the_end": not early and not interrupted,
+        "no_errors": not any(errors.values()) and not (sim_sum.get("timing") or {}).get("handler_errors")
+        and not any(rc != 0 for rc in early.values()),
         "memory": all(m["growth_mb"] is not None and m["growth_mb"] <= max_rss_growth_mb for m in memory.values()),
         "late_ticks": late is not None and late <= max_late_fraction,
     }
@@ -141,6 +162,9 @@ def soak(minutes: float, out: Path, scenario: str = "a", instance: int = 0, epis
             "late_ticks"), "max_lag_ms": (sim_sum.get("timing") or {}).get("max_lag_ms"),
         "real_time_factor": sim_sum.get("real_time_factor"), "memory": memory,
         "errors": {k: v[:20] for k, v in errors.items()}, "exited_early": early,
+        "log_tails": {name: log_tail(log) for name, log in (("uav-sim", sim_log), ("companion", comp_log))
+                      if name in early},
+        "partial": interrupted,
         "limits": {"max_rss_growth_mb": max_rss_growth_mb, "max_late_fraction": max_late_fraction},
         "checks": checks, "passed": all(checks.values()),
     }
@@ -148,30 +172,46 @@ def soak(minutes: float, out: Path, scenario: str = "a", instance: int = 0, epis
     return report
 
 
+def _positive(text: str) -> float:
+    value = cli_args.finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="uav-soak", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--minutes", type=float, default=30.0, help="how long to fly (default 30)")
+    ap = cli_args.ArgumentParser(prog="uav-soak", description=__doc__)
+    ap.add_argument("--minutes", type=_positive, default=30.0, help="how long to fly")
     ap.add_argument("--out", type=Path, help="report directory (default: a temporary one, printed)")
-    ap.add_argument("--scenario", default="a")
-    ap.add_argument("--instance", type=int, default=0)
-    ap.add_argument("--episode-seed", type=int, default=0, help="first episode's seed; then +1 each")
-    ap.add_argument("--warmup-s", type=float, default=120.0, help="memory growth counts from here (default 120)")
-    ap.add_argument("--sample-s", type=float, default=5.0, help="memory sample period (default 5)")
-    ap.add_argument("--max-rss-growth-mb", type=float, default=20.0)
-    ap.add_argument("--max-late-fraction", type=float, default=0.01)
+    ap.add_argument("--scenario", default="a", choices=EPISODE_SCENARIOS, metavar="SCENARIO",
+                    help=f"one of: {', '.join(EPISODE_SCENARIOS)} (uav-fly's: uav-sim's scenarios with an episode)")
+    ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=0,
+                    help="first episode's seed; then +1 each")
+    ap.add_argument("--warmup-s", type=cli_args.non_negative_float, default=120.0,
+                    help="memory growth counts from here; shorter than the run")
+    ap.add_argument("--sample-s", type=_positive, default=5.0, help="memory sample period, s")
+    ap.add_argument("--max-rss-growth-mb", type=cli_args.non_negative_float, default=20.0,
+                    help="the memory check: most RSS growth after warm-up, per process, MiB")
+    ap.add_argument("--max-late-fraction", type=cli_args.fraction, default=0.01,
+                    help="the late-tick check: most fraction of physics ticks more than one tick late")
     args = ap.parse_args(argv)
-    if args.minutes <= 0 or args.sample_s <= 0 or args.warmup_s < 0:
-        ap.error("--minutes and --sample-s must be > 0, --warmup-s >= 0")
-    if args.warmup_s >= args.minutes * 60.0:
-        ap.error("--warmup-s must be shorter than the run")
+    if args.warmup_s >= args.minutes * 60.0:  # after every flag's own check, so it masks none
+        ap.error(f"argument --warmup-s: must be shorter than the run ({args.minutes * 60.0:g} s), got {args.warmup_s:g}")
     out = args.out or Path(tempfile.mkdtemp(prefix="uav-soak-"))
     try:
-        r = soak(args.minutes, out, args.scenario, args.instance, args.episode_seed, args.warmup_s, args.sample_s,
-                 args.max_rss_growth_mb, args.max_late_fraction)
-    except FileNotFoundError as exc:
+        cli_args.output_dir(out, "--out")
+        with cli_args.stop_on_sigterm():
+            r = soak(args.minutes, out, args.scenario, args.instance, args.episode_seed, args.warmup_s,
+                     args.sample_s, args.max_rss_growth_mb, args.max_late_fraction)
+    except (FileNotFoundError, ConfigError) as exc:
         print(f"uav-soak: {exc}", file=sys.stderr)
         return 2
+    for name, tail in r["log_tails"].items():
+        print(f"uav-soak: {name} exited early (exit {r['exited_early'][name]}); the end of its log "
+              f"{out / (name + '.log')}:", file=sys.stderr)
+        for line in tail:
+            print(f"    {line}", file=sys.stderr)
     ep = r["episodes"] or {}
     print(f"episodes: {ep.get('finished', 0)} {ep.get('outcomes', {})}  wall: {r['wall_s']:.0f} s")
     def fmt(v: float | None) -> str:
@@ -185,6 +225,10 @@ def main(argv: list[str] | None = None) -> int:
           f"max lag {r['max_lag_ms'] or 0:.1f} ms")
     print("checks: " + ", ".join(f"{k}={'ok' if v else 'FAIL'}" for k, v in r["checks"].items()))
     print(f"report: {out / 'soak.json'}")
+    if r["partial"]:
+        print(f"uav-soak: interrupted after {r['wall_s']:.0f} s; both processes stopped, the partial report "
+              f"(what was measured so far) is {out / 'soak.json'}, the samples {out / 'memory.csv'}", file=sys.stderr)
+        return 130
     return 0 if r["passed"] else 1
 
 

@@ -5,6 +5,7 @@ it finished."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -189,3 +190,37 @@ def test_companion_stopped_twice_shuts_down_once_and_names_the_cut_off_flight(tm
     assert rc == 130, text[-3000:]
     assert "Traceback" not in text, text[-3000:]
     assert "stopped in flight 2 (not counted)" in text, text[-3000:]
+
+
+def test_uav_soak_stopped_writes_a_partial_report_and_leaves_no_traceback(tmp_path: Path) -> None:
+    """Ctrl-C on uav-soak: its progress line came first, both processes are stopped in order, what
+    was measured so far is written (marked partial), and the companion's log holds no traceback."""
+    out = tmp_path / "soak"
+    proc = subprocess.Popen([str(BIN / "uav-soak"), "--minutes", "5", "--warmup-s", "1", "--sample-s", "1",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env={**os.environ, "MAVLINK20": "1"})
+    err = _Stderr(proc)
+    try:
+        _wait_for_text(proc, err, "uav-soak: flying 0/300 s", timeout_s=60)
+        time.sleep(10.0)  # both processes up and flying (they log at WARNING: nothing to wait on)
+        os.killpg(proc.pid, signal.SIGINT)  # the terminal's Ctrl-C
+        proc.wait(timeout=60)
+        text = err.done()
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text and "uav-soak: interrupted after" in text, text
+    rep = json.loads((out / "soak.json").read_text())
+    assert rep["partial"] and not rep["passed"] and not rep["checks"]["ran_to_the_end"]
+    assert len((out / "memory.csv").read_text().splitlines()) >= 3
+    for log in ("companion.log", "uav-sim.log"):
+        assert "Traceback" not in (out / log).read_text(), (out / log).read_text()[-3000:]
+
+
+def test_uav_soak_reports_why_a_process_ended_early(tmp_path: Path) -> None:
+    from simulator.commands.uav_soak import soak
+
+    r = soak(0.5, tmp_path, warmup_s=1.0, sample_s=0.5, extra_sim=["--speed", "0"])  # uav-sim refuses it
+    assert "uav-sim" in r["exited_early"] and not r["checks"]["no_errors"] and not r["passed"]
+    assert any("--speed" in line for line in r["log_tails"]["uav-sim"]), r["log_tails"]

@@ -1,5 +1,5 @@
 """Bad input on the command line of the flight commands (companion, companion doctor, uav-sim,
-uav-fly): exit 2, one line naming the flag, no traceback, checked before a link opens, a world
+uav-fly, uav-soak): exit 2, one line naming the flag, no traceback, checked before a link opens, a world
 is built or a process starts. Each case calls the command's ``main(argv)`` in-process."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from companion.commands import companion as companion_cli
-from simulator.commands import uav_fly, uav_sim
+from simulator.commands import uav_fly, uav_sim, uav_soak
 
 from .refusal import assert_refused
 
@@ -45,7 +45,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     return out
 
 
-C, S, F = companion_cli.main, uav_sim.main, uav_fly.main
+C, S, F, K = companion_cli.main, uav_sim.main, uav_fly.main, uav_soak.main
 
 #: (command, its main, argv with {placeholders}, the flag the message must name)
 CASES: list[tuple[str, Callable, list[str], str]] = [
@@ -141,6 +141,18 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("uav-fly", F, ["--log-dir", "{file}"], "--log-dir"),
     ("uav-fly", F, ["--timeout-s", "nan"], "--timeout-s"),
     ("uav-fly", F, ["--timeout-s", "0"], "--timeout-s"),
+    # uav-soak: checked before either process starts; --warmup-s's check (against the run's
+    # length) comes after every flag's own, so it masks none of them
+    ("uav-soak", K, ["--scenario", "zz"], "--scenario"),
+    ("uav-soak", K, ["--scenario", "zz", "--minutes", "0.1"], "--scenario"),
+    ("uav-soak", K, ["--minutes", "0"], "--minutes"),
+    ("uav-soak", K, ["--minutes", "nan"], "--minutes"),
+    ("uav-soak", K, ["--minutes", "0.1"], "--warmup-s"),
+    ("uav-soak", K, ["--instance", "-1"], "--instance"),
+    ("uav-soak", K, ["--max-late-fraction", "2"], "--max-late-fraction"),
+    ("uav-soak", K, ["--max-rss-growth-mb", "-1"], "--max-rss-growth-mb"),
+    ("uav-soak", K, ["--out", "{file}"], "--out"),
+    ("uav-soak", K, ["--scenarioo", "a"], "--scenarioo"),
 ]
 
 
@@ -152,7 +164,7 @@ def test_bad_flight_input_exits_2_naming_the_flag(name: str, entry: Callable, ar
 
 
 def test_the_matrix_is_large_enough() -> None:
-    assert len(CASES) >= 40 and {c[0] for c in CASES} == {"companion", "doctor", "uav-sim", "uav-fly"}
+    assert len(CASES) >= 40 and {c[0] for c in CASES} == {"companion", "doctor", "uav-sim", "uav-fly", "uav-soak"}
 
 
 def test_sim_outcome_json_on_a_directory_leaves_no_tmp(files: dict[str, str], tmp_path: Path) -> None:
