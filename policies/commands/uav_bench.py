@@ -93,16 +93,19 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     lat.add_argument("--seed", type=cli_args.non_negative_int, default=0, help="episode seed of the recording")
     lat.add_argument("--no-pin", action="store_true")
     lat.add_argument("--json", metavar="PATH")
-    sc = sub.add_parser("scaling", help="uav-eval throughput with 1 worker against N, alternated rounds")
-    sc.add_argument("--methods", default="proposed")
-    sc.add_argument("--scenarios", default="a")
+    sc = sub.add_parser("scaling", help="uav-eval throughput with 1 worker against N, alternated rounds",
+                        description="uav-eval's in-process episodes on a fresh pool of 1 worker and of N, alternated:\n"
+                                    "2 x --rounds runs of --instances x --episodes episodes per method and scenario\n"
+                                    "(the defaults: 1,200 episodes, many minutes on 2 cores; a progress line on stderr)")
+    sc.add_argument("--methods", default="proposed", help="comma-separated uav-eval methods")
+    sc.add_argument("--scenarios", default="a", help="comma-separated scenarios")
     sc.add_argument("--instances", type=cli_args.positive_int, default=1, help="instances per scenario")
     sc.add_argument("--episodes", type=cli_args.positive_int, default=150, help="episodes per instance")
     sc.add_argument("--workers", type=cli_args.positive_int, default=2, help="workers of the N-worker runs (>= 2)")
     sc.add_argument("--rounds", type=cli_args.positive_int, default=4, help="1-worker / N-worker pairs, order alternated")
-    sc.add_argument("--weights", default=None)
-    sc.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
-    sc.add_argument("--json", metavar="PATH")
+    sc.add_argument("--weights", default=None, help="weights of a learned method (default: the shipped ones)")
+    sc.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND, help="inference engine")
+    sc.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
     st = sub.add_parser("startup", help="a fresh process's policy load and env build, repeated")
     st.add_argument("--method", default="proposed")
     st.add_argument("--weights", default=None)
@@ -164,12 +167,17 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         from companion.core.errors import CompanionError
 
         try:
-            result = bench_scaling([m.strip() for m in args.methods.split(",") if m.strip()],
-                                   [s.strip() for s in args.scenarios.split(",") if s.strip()], args.instances,
-                                   args.episodes, args.workers, args.rounds, args.weights, args.backend)
+            with cli_args.stop_on_sigterm():
+                result = bench_scaling([m.strip() for m in args.methods.split(",") if m.strip()],
+                                       [s.strip() for s in args.scenarios.split(",") if s.strip()], args.instances,
+                                       args.episodes, args.workers, args.rounds, args.weights, args.backend)
         except CompanionError as exc:
             print(f"uav-bench scaling: {exc}", file=sys.stderr)
             return 2
+        except KeyboardInterrupt:
+            print("uav-bench scaling: interrupted, workers stopped; nothing written (a speed-up needs whole "
+                  "rounds: try fewer --rounds or --episodes)", file=sys.stderr)
+            return 130
         emit(result, args.json, out, scaling_table)
         return 0
     if args.what == "latency":

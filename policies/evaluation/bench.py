@@ -157,11 +157,15 @@ def _timed_chunk(fn, *args) -> tuple[int, float, float, list]:
     return os.getpid(), t0, time.time(), rows
 
 
-def _one_pool_run(calls: list[tuple], workers: int) -> tuple[dict, list]:
-    from policies.evaluation.runs import _pool_map
+def _one_pool_run(calls: list[tuple], workers: int, on_chunk=None) -> tuple[dict, list]:
+    from policies.evaluation.runs import pool_map
 
     t0 = time.time()
-    chunks = list(_pool_map([(_timed_chunk, *c) for c in calls], workers))
+    chunks = []
+    for chunk in pool_map([(_timed_chunk, *c) for c in calls], workers):
+        chunks.append(chunk)
+        if on_chunk is not None:
+            on_chunk(len(chunk[3]))
     wall = time.time() - t0
     by_pid: dict[int, list[tuple[float, float]]] = {}
     rows = []
@@ -187,7 +191,9 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
     """``uav-eval``'s in-process episodes on a fresh process pool of 1 worker and of ``workers``,
     alternated (1, N, N, 1, 1, N, ...: this VM's speed drifts by minutes, so each pair is
     measured side by side); the speed-up of a round is its 1-worker wall over its N-worker wall.
-    The episodes of every run must be identical apart from their timing column."""
+    The episodes of every run must be identical apart from their timing column. A progress line
+    on stderr counts the episodes of all the runs."""
+    from companion.core.cli_args import ProgressLine
     from policies.evaluation.runs import load_methods, plan_calls
 
     load_methods(methods, weights, backend)  # as uav-eval: a bad name fails now, workers inherit imports
@@ -195,11 +201,21 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
             for w in (1, workers)}
     runs, speedups, reference = [], [], None
     identical = True
+    per_run = sum(len(c[4]) for c in plan[1])
+    progress = ProgressLine("uav-bench scaling", f"{rounds} rounds of {per_run} episodes on 1 and on {workers} workers:",
+                            2 * rounds * per_run, "episodes")
+    done = [0]
+
+    def _count(n: int) -> None:
+        done[0] += n
+        progress.update(done[0])
+
+    progress.update(0)
     for r in range(rounds):
         order = (1, workers) if r % 2 == 0 else (workers, 1)
         walls = {}
         for w in order:
-            run, rows = _one_pool_run(plan[w], w)
+            run, rows = _one_pool_run(plan[w], w, _count)
             run["round"] = r
             runs.append(run)
             walls[w] = run["wall_s"]

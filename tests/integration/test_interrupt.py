@@ -224,3 +224,24 @@ def test_uav_soak_reports_why_a_process_ended_early(tmp_path: Path) -> None:
     r = soak(0.5, tmp_path, warmup_s=1.0, sample_s=0.5, extra_sim=["--speed", "0"])  # uav-sim refuses it
     assert "uav-sim" in r["exited_early"] and not r["checks"]["no_errors"] and not r["passed"]
     assert any("--speed" in line for line in r["log_tails"]["uav-sim"]), r["log_tails"]
+
+
+def test_uav_bench_scaling_reports_progress_and_stops_on_interrupt(tmp_path: Path) -> None:
+    proc = subprocess.Popen([str(BIN / "uav-bench"), "scaling", "--methods", "goal-shield", "--episodes", "40",
+                             "--rounds", "2", "--json", "-"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    err = _Stderr(proc)
+    try:
+        _wait_for_text(proc, err, "uav-bench scaling: 2 rounds of 40 episodes on 1 and on 2 workers: 0/160 episodes",
+                       timeout_s=120)
+        time.sleep(3.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=30)
+        out = proc.stdout.read()
+        text = err.done()
+    finally:
+        if _group_alive(proc.pid):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, text
+    assert "Traceback" not in text and "uav-bench scaling: interrupted, workers stopped" in text, text
+    assert out == ""  # progress and messages on stderr: stdout is the JSON's alone
