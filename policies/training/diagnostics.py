@@ -22,11 +22,24 @@ from typing import Any
 import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
+from companion.core.cli_args import ProgressLine
 from policies.training.config import TrainConfig
 
 
 class _Quiet(BaseCallback):
     def _on_step(self) -> bool:
+        return True
+
+
+class _Progress(BaseCallback):
+    """The rollout's steps as a progress line on stderr (the report itself goes to stdout)."""
+
+    def __init__(self, total_steps: int) -> None:
+        super().__init__()
+        self.line = ProgressLine("uav-train --diagnose-gradients", "collecting one rollout:", total_steps, "steps")
+
+    def _on_step(self) -> bool:
+        self.line.update(self.num_timesteps)
         return True
 
 
@@ -80,9 +93,13 @@ def gradient_report(cfg: TrainConfig, minibatches: int = 8, model: Any = None) -
             model = build_model(variant_spec(cfg.variant), venv, seed=cfg.seed, **ppo_kwargs(cfg))
         else:
             model.set_env(venv)
-        _, callback = model._setup_learn(cfg.rollout_steps, _Quiet(), reset_num_timesteps=True)
+        progress = _Progress(model.n_steps * model.n_envs)
+        progress.line.update(0)
+        _, callback = model._setup_learn(cfg.rollout_steps, progress, reset_num_timesteps=True)
         callback.on_training_start(locals(), globals())
         model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+        progress.line.update(model.n_steps * model.n_envs, note=f"- now the gradients of {minibatches} minibatches",
+                             force=True)
         rows = []
         for data in model.rollout_buffer.get(cfg.batch_size):
             rows.append(minibatch_gradients(model, data))

@@ -59,3 +59,14 @@ def test_diagnose_flags_refuse_bad_values(capsys: pytest.CaptureFixture[str]) ->
     assert "--diagnose-guidance" in capsys.readouterr().err
     assert main(["--diagnose-gradients", "0"]) == 2
     assert "--diagnose-gradients" in capsys.readouterr().err
+
+
+def test_diagnose_gradients_reports_progress_on_stderr_only(capsys: pytest.CaptureFixture[str]) -> None:
+    """The rollout takes minutes at the defaults: a progress line says so on stderr, and stdout
+    stays the report's alone."""
+    gradient_report(load_config(overrides=TINY), minibatches=1)
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.splitlines()
+    assert lines[0] == "uav-train --diagnose-gradients: collecting one rollout: 0/128 steps (0 %)"
+    assert lines[-1].startswith("uav-train --diagnose-gradients: collecting one rollout: 128/128 steps (100 %) - now")
