@@ -26,7 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from simulator.flight import episode_goal_ned, free_udp_port
+from companion.core import cli_args
+from companion.core.errors import ConfigError
+from simulator.flight import EPISODE_SCENARIOS, episode_goal_ned, free_udp_port
 
 
 def run_pair(args: argparse.Namespace, lockstep: bool, workdir: Path) -> dict:
@@ -92,15 +94,23 @@ def sleep_overshoot(seconds: float = 3.0, period_s: float = 1.0 / 240.0) -> dict
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="uav-sim-bench", description=__doc__.splitlines()[0],
-                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=20.0, help="wall length of the real-time run")
-    ap.add_argument("--scenario", default="a")
-    ap.add_argument("--instance", type=int, default=0)
-    ap.add_argument("--episode-seed", type=int, default=7)
+    ap = cli_args.ArgumentParser(prog="uav-sim-bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=cli_args.non_negative_float, default=20.0,
+                    help="wall length of the real-time run, s")
+    ap.add_argument("--scenario", default="a", choices=EPISODE_SCENARIOS, metavar="SCENARIO",
+                    help=f"one of: {', '.join(EPISODE_SCENARIOS)} (uav-fly's: uav-sim's scenarios with an episode)")
+    ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=7,
+                    help="start, goal and moving obstacles (test split)")
     ap.add_argument("--only", choices=("realtime", "lockstep"), help="run one of the two")
     ap.add_argument("--json", type=Path, help="write the results here")
     args = ap.parse_args(argv)
+    if args.json is not None:
+        try:
+            cli_args.output_file(args.json, "--json")
+        except ConfigError as exc:
+            print(f"uav-sim-bench: {exc}", file=sys.stderr)
+            return 2
     os.environ["MAVLINK20"] = "1"
     results = []
     with tempfile.TemporaryDirectory(prefix="uav-sim-bench-") as tmp:

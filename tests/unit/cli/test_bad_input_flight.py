@@ -1,5 +1,5 @@
 """Bad input on the command line of the flight commands (companion, companion doctor, uav-sim,
-uav-fly, uav-soak): exit 2, one line naming the flag, no traceback, checked before a link opens, a world
+uav-fly, uav-soak, uav-sim-bench): exit 2, one line naming the flag, no traceback, checked before a link opens, a world
 is built or a process starts. Each case calls the command's ``main(argv)`` in-process."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from companion.commands import companion as companion_cli
-from simulator.commands import uav_fly, uav_sim, uav_soak
+from simulator.commands import uav_fly, uav_sim, uav_sim_bench, uav_soak
 
 from .refusal import assert_refused
 
@@ -45,7 +45,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     return out
 
 
-C, S, F, K = companion_cli.main, uav_sim.main, uav_fly.main, uav_soak.main
+C, S, F, K, B = companion_cli.main, uav_sim.main, uav_fly.main, uav_soak.main, uav_sim_bench.main
 
 #: (command, its main, argv with {placeholders}, the flag the message must name)
 CASES: list[tuple[str, Callable, list[str], str]] = [
@@ -153,6 +153,13 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("uav-soak", K, ["--max-rss-growth-mb", "-1"], "--max-rss-growth-mb"),
     ("uav-soak", K, ["--out", "{file}"], "--out"),
     ("uav-soak", K, ["--scenarioo", "a"], "--scenarioo"),
+    # uav-sim-bench: before either uav-sim process starts
+    ("uav-sim-bench", B, ["--scenario", "zz", "--seconds", "1"], "--scenario"),
+    ("uav-sim-bench", B, ["--seconds", "nan"], "--seconds"),
+    ("uav-sim-bench", B, ["--instance", "-1"], "--instance"),
+    ("uav-sim-bench", B, ["--episode-seed", "x"], "--episode-seed"),
+    ("uav-sim-bench", B, ["--json", "{under_file}"], "--json"),
+    ("uav-sim-bench", B, ["--scenarioo", "a"], "--scenarioo"),
 ]
 
 
@@ -164,7 +171,8 @@ def test_bad_flight_input_exits_2_naming_the_flag(name: str, entry: Callable, ar
 
 
 def test_the_matrix_is_large_enough() -> None:
-    assert len(CASES) >= 40 and {c[0] for c in CASES} == {"companion", "doctor", "uav-sim", "uav-fly", "uav-soak"}
+    assert len(CASES) >= 40 and {c[0] for c in CASES} == {"companion", "doctor", "uav-sim", "uav-fly", "uav-soak",
+                                                             "uav-sim-bench"}
 
 
 def test_sim_outcome_json_on_a_directory_leaves_no_tmp(files: dict[str, str], tmp_path: Path) -> None:
