@@ -141,6 +141,19 @@ def _listen(conn, seen: _Seen, duration_s: float, heartbeat_timeout_s: float) ->
                 conn.mav.param_request_read_send(m.get_srcSystem(), m.get_srcComponent(), name.encode(), -1)
 
 
+def stream_rate_hz(stamps_s: list[float]) -> float:
+    """Frames per second of a stream from the sender's stamps of the frames received: frames
+    after the first over the span of their stamps, so lost frames lower it. Not from the times
+    they were read: datagrams queued while this thread waited (a loaded machine, the socket
+    bound before the first read) were read in a burst and counted into a shorter span —
+    33.6 and 57.6 frames/s for a 30 Hz stream. 0 below two frames or for a span that is not
+    positive (the sender's clock restarted)."""
+    if len(stamps_s) < 2:
+        return 0.0
+    span = stamps_s[-1] - stamps_s[0]
+    return (len(stamps_s) - 1) / span if span > 0 else 0.0
+
+
 def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: threading.Event) -> None:
     from companion.service.lidar_source import UdpLidarSource
 
@@ -150,7 +163,7 @@ def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: thread
         out["error"] = str(exc)
         return
     try:
-        first = last = None
+        stamps: list[float] = []
         n = invalid = rays = 0
         t_end = time.monotonic() + duration_s
         while time.monotonic() < t_end and not stop.is_set():
@@ -158,12 +171,11 @@ def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: thread
             if rf is None:
                 continue
             n += 1
-            first = first or rf.received_s
-            last = rf.received_s
+            stamps.append(rf.frame.stamp_us * 1e-6)
             r = rf.frame.ranges_m
             invalid += int((r != r).sum())
             rays += r.size
-        out.update(frames=n, rate_hz=(n - 1) / (last - first) if n > 1 and last > first else 0.0,
+        out.update(frames=n, rate_hz=stream_rate_hz(stamps),
                    invalid_fraction=invalid / rays if rays else 0.0, **{
                        k: v for k, v in asdict(src.stats).items() if k != "frames"})
     finally:
