@@ -1,8 +1,10 @@
 """``companion``: fly the learned avoidance policy over MAVLink.
 
-    companion --connect udp:0.0.0.0:14540 --goal 0,3.5,-2 --takeoff
+    companion --goal 0,3.5,-2 --takeoff
+    companion doctor --help
 
-Listens for the autopilot where PX4 sends (``udp:0.0.0.0:14540``) or connects anywhere
+Listens for the autopilot where a PX4 SITL on this machine sends (``udp:127.0.0.1:14540``, the
+default; ``udp:0.0.0.0:14540`` listens on every interface, for a PX4 on another host) or connects anywhere
 pymavlink can (``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``/dev/ttyACM0,921600``); reads
 the LiDAR stream (``--lidar udp:127.0.0.1:14600``; a sensor on another host needs an
 explicit ``udp:0.0.0.0:14600``, best with ``--lidar-source`` and ``--lidar-key``). Exit code
@@ -59,7 +61,8 @@ def _goal(text: str) -> tuple[float, float, float] | str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = cli_args.ArgumentParser(prog="companion", description=__doc__)
+    ap = cli_args.ArgumentParser(prog="companion", description=__doc__,
+                                 usage="%(prog)s [options]  |  %(prog)s doctor [options] (checks a link first)")
     ap.add_argument("--connect", help="autopilot link (pymavlink URL); default udp:127.0.0.1:14540")
     ap.add_argument("--lidar", help="LiDAR stream to bind, udp:HOST:PORT; default udp:127.0.0.1:14600 (loopback; "
                                     "udp:0.0.0.0:PORT listens on every interface: pin --lidar-source, set --lidar-key)")

@@ -1,6 +1,7 @@
 """``companion doctor``: is this autopilot link (and LiDAR stream) fit for the companion?
 
-    companion doctor --connect udp:0.0.0.0:14540
+    companion doctor                                  # the companion's defaults: udp:127.0.0.1:14540
+    companion doctor --connect udp:0.0.0.0:14540 --lidar udp:127.0.0.1:14600   # PX4 on another host
     companion doctor --connect /dev/ttyACM0,921600 --lidar udp:0.0.0.0:14600 --json -
 
 Listens for ``--duration`` seconds as the companion would (MAVLink 2, onboard computer
@@ -188,11 +189,24 @@ def diagnose(seen: _Seen, lidar: dict[str, Any] | None, url: str, lidar_url: str
     hb = seen.heartbeat
     if hb is None:
         return [Check("heartbeat", FAIL, f"no autopilot HEARTBEAT on {url}",
-                      "check the URL: PX4 SITL sends its offboard link to UDP 14540 (udp:0.0.0.0:14540); "
+                      "check the URL: PX4 SITL sends its offboard link to UDP 14540 (udp:127.0.0.1:14540 on its machine, udp:0.0.0.0:14540 from another host); "
                       "on hardware enable MAVLink on the TELEM port the companion uses "
                       "(MAV_1_CONFIG = TELEM 2, SER_TEL2_BAUD = 921600) or use the USB port"),
                 *_lidar_checks(lidar, lidar_url, duration_s)]
     return [*_autopilot_checks(seen, hb, signing, duration_s), *_lidar_checks(lidar, lidar_url, duration_s)]
+
+
+def offboard_loss_action(act: float | None) -> Check:
+    """COM_OBL_RC_ACT against docs/px4.md: 5 (Hold) is the recommendation, and Return (3) or
+    Land (4) also end the flight safely without anyone on the sticks; 0-2 hand the vehicle to a
+    pilot mode (Position, Altitude, Manual), 6-7 cut the motors."""
+    if act is None:
+        return Check("offboard loss action", WARN, "COM_OBL_RC_ACT not answered",
+                     "check COM_OBL_RC_ACT in a ground station (5 = Hold, docs/px4.md)")
+    what = OBL_ACTIONS.get(int(act), f"value {act:g}")
+    status = OK if int(act) in (5, 4, 3) else WARN
+    return Check("offboard loss action", status, f"COM_OBL_RC_ACT = {int(act)} ({what})",
+                 "" if status == OK else "set COM_OBL_RC_ACT = 5 (Hold; docs/px4.md), or 4 (Land) / 3 (Return)")
 
 
 def _autopilot_checks(seen: _Seen, hb: Any, signing: bool, duration_s: float) -> list[Check]:
@@ -238,15 +252,7 @@ def _autopilot_checks(seen: _Seen, hb: Any, signing: bool, duration_s: float) ->
     else:
         checks.append(Check("offboard loss timeout", WARN, f"COM_OF_LOSS_T = {loss:g} s: the vehicle keeps "
                             "the last velocity this long after the companion stops", "set COM_OF_LOSS_T to 0.5-1.0 s"))
-    act = seen.params.get("COM_OBL_RC_ACT")
-    if act is None:
-        checks.append(Check("offboard loss action", WARN, "COM_OBL_RC_ACT not answered",
-                            "check COM_OBL_RC_ACT in a ground station (5 = Hold is the safe choice)"))
-    else:
-        what = OBL_ACTIONS.get(int(act), f"value {act:g}")
-        status = OK if int(act) in (0, 5, 4, 3) else WARN
-        checks.append(Check("offboard loss action", status, f"COM_OBL_RC_ACT = {int(act)} ({what})",
-                            "" if status == OK else "set COM_OBL_RC_ACT = 5 (Hold) or 4 (Land)"))
+    checks.append(offboard_loss_action(seen.params.get("COM_OBL_RC_ACT")))
     if signing:
         if seen.sig_rejects and not seen.signed:
             checks.append(Check("signing", FAIL, f"{seen.sig_rejects} autopilot frames refused: unsigned or "
@@ -330,7 +336,9 @@ def main(argv: list[str] | None = None, out=None) -> int:
     out = out or sys.stdout
     first, _, rest = __doc__.partition("\n\n")
     ap = cli_args.ArgumentParser(prog="companion doctor", description=first, epilog=rest)
-    ap.add_argument("--connect", default="udp:0.0.0.0:14540", help="autopilot link (pymavlink URL)")
+    ap.add_argument("--connect", default="udp:127.0.0.1:14540",
+                    help="autopilot link (pymavlink URL), the companion's default: loopback, where a SITL on this "
+                         "machine sends; udp:0.0.0.0:14540 listens on every interface (PX4 on another host)")
     ap.add_argument("--lidar", default=None, help="also check the LiDAR stream on udp:HOST:PORT")
     ap.add_argument("--duration", type=cli_args.finite_float, default=3.0,
                     help="seconds to measure after the first heartbeat (0.5-600)")
