@@ -14,14 +14,17 @@ from policies.training.ship import ship
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="uav-ship", description=ship_mod.__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=ship_mod.__doc__)
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog=ship_mod.__doc__.split("\n\n", 1)[1])  # (the description is its first paragraph)
     p.add_argument("--run", type=Path, required=True, help="uav-train run directory (its best.safetensors)")
     p.add_argument("--to", type=Path, help="default: policies/weights/<the run's variant>.safetensors")
     p.add_argument("--warm-start", type=Path, help="the uav-pretrain directory the run resumed (its rounds.json)")
     p.add_argument("--command", dest="commands", action="append", default=[],
                    help="a command that reproduces the weights, in order; repeatable")
     p.add_argument("--method", default="warm start fine-tuned by PPO with the shield and its reward in the "
-                                        "loop (uav-train); best of the run by the validation set")
+                                        "loop (uav-train); best of the run by the validation set",
+                   help="how the weights were trained, as recorded in the metadata's training.method "
+                        "(default: %(default)r)")
     args = p.parse_args(argv)
     try:
         to, meta = ship(args.run, args.to, args.warm_start, args.commands, args.method)

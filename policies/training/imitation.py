@@ -2,8 +2,8 @@
 
 RecurrentPPO from a random policy needs millions of steps before it reaches the goal
 reliably (on these 2 cores our first 1.13 M steps reached 10 %). This command gives PPO a
-starting point instead: it clones the ``goal-shield`` controller (fly at the goal, the
-shield avoids) into the *same* SB3 policy that ``uav-train`` optimises, then hands it over
+starting point instead: it clones a scripted ``expert`` (default ``goal-shield``: fly at the goal, the shield avoids;
+the shipped policy's recipe, ``pretrain-ctg.toml``, the privileged ``cost-to-go`` planner) into the *same* SB3 policy that ``uav-train`` optimises, then hands it over
 as a resume directory, so PPO fine-tunes it with the shield and its reward in the loop.
 
 DAgger (Ross et al., 2011): in round ``k`` each episode is flown by the expert with
@@ -52,7 +52,7 @@ config is the PPO fine-tuning config: continue with ``uav-train --resume <out>/r
 ``rounds.json`` (validation after each round) and ``config.json``.
 
     uav-pretrain --out runs/pretrain
-    uav-pretrain --set steps_per_round=[20000] --set expert_fraction=[1.0] --set epochs_per_round=[1] \
+    uav-pretrain --set steps_per_round=[20000] --set expert_fraction=[1.0] --set epochs_per_round=[1] \\
                  --set validation=false
     uav-train --resume runs/pretrain/resume --out runs/finetune
 """

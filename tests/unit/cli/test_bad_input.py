@@ -94,3 +94,18 @@ def test_bad_input_exits_2_naming_the_flag(name: str, entry: Callable, argv: lis
 
 def test_the_matrix_is_large_enough() -> None:
     assert len(CASES) >= 40 and len({c[0] for c in CASES}) == 7
+
+
+@pytest.mark.parametrize("entry", [uav_pretrain.main, uav_ship.main])
+def test_help_prints_the_description_once_and_says_what_pretrain_clones(entry: Callable,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        entry(["--help"])
+    text = capsys.readouterr().out
+    first = text.split("\n\n")[1].strip()  # the description, after the usage block
+    assert text.count(first) == 1, text
+    if entry is uav_pretrain.main:
+        assert "cost-to-go" in text and "clones the ``goal-shield`` controller" not in text
+        assert "epochs_per_round=[1]      " not in text  # an example's continuation line stays a line
+    else:
+        assert "how the weights were trained" in text  # --method has its help
