@@ -1,0 +1,194 @@
+"""The mission benchmark (``uav-missions``): N seeded 3-leg missions per large scenario, every
+method on the same missions.
+
+A mission is fixed by (large scenario, instance, mission seed) on the ``test`` split
+(:func:`simulator.world.large_world.sample_mission`). Learned policies and goal-shield fly
+:class:`simulator.world.mission_env.MissionEnv` as the companion's ``--goal mission`` does: the
+leg goal (:class:`companion.core.leg_goal.LegGoal`) with the vehicle facing it. Planners
+(those with ``begin_episode``: RRT-DWA) are given each leg as an episode when it begins — the
+leg's item and the *static* cylinders — plan it themselves and are shown the item itself, the
+yaw held (RRT-DWA reads its position from the goal vector at the held yaw).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from policies.evaluation.rollout import Policy
+from policies.runtime.backends import DEFAULT_BACKEND
+
+
+@dataclass(frozen=True)
+class MissionRow:
+    method: str
+    transport: str
+    scenario: str
+    instance: int
+    seed: int
+    outcome: str  # goal, collision, geofence or timeout
+    legs: int
+    legs_begun: int
+    legs_completed: int
+    leg_outcomes: str  # comma-separated, one per leg begun
+    path_length_m: float
+    straight_line_m: float
+    time_s: float
+    steps: int
+    decision_ms: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def is_planner(policy: Policy) -> bool:
+    return getattr(policy, "begin_episode", None) is not None
+
+
+def mission_env(scenario: str, policy: Policy, frame_stack: bool = True, yaw_mode: str | None = None):
+    """The env ``policy`` flies its missions in; ``yaw_mode`` None: "goal", a planner's "hold"."""
+    from simulator.world.mission_env import MissionEnv
+
+    planner = is_planner(policy)
+    yaw = yaw_mode or ("hold" if planner else "goal")
+    return MissionEnv(scenario=scenario, split="test", frame_stack=frame_stack, leg_goal=not planner, yaw_mode=yaw)
+
+
+def run_mission(env, policy: Policy, instance: int, seed: int) -> MissionRow:
+    """Fly one mission to its end; ``decision_ms`` times ``policy.act`` only, per call."""
+    obs, info = env.reset(options={"instance": instance, "mission_seed": seed})
+    policy.reset()
+    planner = is_planner(policy)
+    if planner:
+        policy.begin_episode(env.episode)
+    leg, spent, calls = 0, 0.0, 0
+    while True:
+        t0 = time.perf_counter()
+        action = policy.act(obs)
+        spent += time.perf_counter() - t0
+        calls += 1
+        obs, _r, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+        if info["leg"] != leg:
+            leg = info["leg"]
+            if planner:
+                policy.begin_episode(env.episode)
+    legs = info["legs"]
+    return MissionRow(
+        method=policy.name, transport="inprocess", scenario=env.mission.scenario, instance=instance, seed=seed,
+        outcome=str(info["outcome"]), legs=len(env.mission.items_enu_m), legs_begun=len(legs),
+        legs_completed=int(info["legs_completed"]), leg_outcomes=",".join(r["outcome"] for r in legs),
+        path_length_m=float(info["path_length_m"]), straight_line_m=float(info["straight_line_m"]),
+        time_s=float(sum(r["time_s"] for r in legs)), steps=int(info["steps"]), decision_ms=1e3 * spent / max(calls, 1),
+    )
+
+
+_CACHE: dict[tuple, Any] = {}
+
+
+def run_chunk(method: str, scenario: str, missions: list[tuple[int, int]], weights: str | None = None,
+              backend: str = DEFAULT_BACKEND, yaw_mode: str | None = None) -> list[MissionRow]:
+    """One method's missions on one scenario, in this process (policy and env built once)."""
+    from policies.evaluation.methods import make_policy
+
+    key = ("policy", method, weights, backend)
+    if key not in _CACHE:
+        _CACHE[key] = make_policy(method, weights, backend)
+    policy = _CACHE[key]
+    frames = int(getattr(policy, "frames", 2))
+    ekey = ("env", scenario, is_planner(policy), frames, yaw_mode)
+    if ekey not in _CACHE:
+        _CACHE[ekey] = mission_env(scenario, policy, frame_stack=frames == 2, yaw_mode=yaw_mode)
+    env = _CACHE[ekey]
+    return [run_mission(env, policy, i, s) for i, s in missions]
+
+
+def plan(methods: list[str], scenarios: list[str], instances: int, missions: int, workers: int,
+         weights: str | None = None, backend: str = DEFAULT_BACKEND, yaw_mode: str | None = None) -> list[tuple]:
+    """Chunk calls ``(run_chunk, method, scenario, [(instance, seed), ...], weights, backend, yaw_mode)``:
+    instances 0..I-1 × seeds 0..ceil(N/I)-1, the first N, cut so every worker has work."""
+    per = -(-missions // instances)
+    grid = [(i, s) for s in range(per) for i in range(instances)][:missions]
+    size = max(1, min(10, -(-len(grid) // max(1, 2 * workers))))
+    return [(run_chunk, m, sc, grid[k:k + size], weights, backend, yaw_mode)
+            for m in methods for sc in scenarios for k in range(0, len(grid), size)]
+
+
+def run_all(calls: list[tuple], workers: int, progress=None) -> list[MissionRow]:
+    rows: list[MissionRow] = []
+    if workers <= 1:
+        for fn, *a in calls:
+            part = fn(*a)
+            rows += part
+            if progress:
+                progress(len(part))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for f in as_completed([pool.submit(fn, *a) for fn, *a in calls]):
+                part = f.result()
+                rows += part
+                if progress:
+                    progress(len(part))
+    rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
+    return rows
+
+
+def summarize(rows: list[MissionRow]) -> list[dict[str, Any]]:
+    """Per (transport, method, scenario): mission and leg success, failures, path / straight line.
+
+    ``leg_success_rate`` is legs reached over legs begun (a mission stops at its first failed
+    leg); ``path_ratio`` the mean over completed missions of path length / straight-line length."""
+    groups: dict[tuple, list[MissionRow]] = defaultdict(list)
+    for r in rows:
+        groups[(r.transport, r.method, r.scenario)].append(r)
+    out = []
+    for (transport, method, scenario), rs in sorted(groups.items()):
+        n = len(rs)
+        ok = [r for r in rs if r.outcome == "goal"]
+        begun = sum(r.legs_begun for r in rs)
+        out.append({
+            "transport": transport, "method": method, "scenario": scenario, "missions": n,
+            "success_rate": len(ok) / n,
+            "legs_begun": begun,
+            "leg_success_rate": sum(r.legs_completed for r in rs) / max(begun, 1),
+            "legs_completed_rate": sum(r.legs_completed for r in rs) / max(sum(r.legs for r in rs), 1),
+            "collision_rate": sum(r.outcome == "collision" for r in rs) / n,
+            "geofence_rate": sum(r.outcome == "geofence" for r in rs) / n,
+            "timeout_rate": sum(r.outcome == "timeout" for r in rs) / n,
+            "path_ratio": float(np.mean([r.path_length_m / r.straight_line_m for r in ok])) if ok else float("nan"),
+            "straight_line_m": float(np.mean([r.straight_line_m for r in rs])),
+            "decision_ms": float(np.mean([r.decision_ms for r in rs])),
+        })
+    return out
+
+
+def agreement(rows: list[MissionRow]) -> list[dict[str, Any]]:
+    """Per (method, scenario): the share of missions with the same outcome and legs reached in-process
+    and over MAVLink (only missions flown by both)."""
+    by: dict[tuple, dict[str, MissionRow]] = defaultdict(dict)
+    for r in rows:
+        by[(r.method, r.scenario, r.instance, r.seed)][r.transport] = r
+    groups: dict[tuple, list[bool]] = defaultdict(list)
+    for (m, sc, _i, _s), t in by.items():
+        if "inprocess" in t and "mavlink" in t:
+            a, b = t["inprocess"], t["mavlink"]
+            groups[(m, sc)].append(a.outcome == b.outcome and a.legs_completed == b.legs_completed)
+    return [{"method": m, "scenario": sc, "missions": len(v), "agreement": sum(v) / len(v)}
+            for (m, sc), v in sorted(groups.items())]
+
+
+def table(summary: list[dict[str, Any]]) -> str:
+    """A markdown table of the summary rows."""
+    head = ("| method | transport | scenario | missions | success | legs reached / begun | collision | geofence "
+            "| timeout | path / straight line | decision ms |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
+    return head + "".join(
+        f"| {s['method']} | {s['transport']} | {s['scenario']} | {s['missions']} | {100 * s['success_rate']:.1f} % "
+        f"| {100 * s['leg_success_rate']:.1f} % of {s['legs_begun']} | {100 * s['collision_rate']:.1f} % "
+        f"| {100 * s['geofence_rate']:.1f} % | {100 * s['timeout_rate']:.1f} % | {s['path_ratio']:.3f} "
+        f"| {s['decision_ms']:.3f} |\n" for s in summary)

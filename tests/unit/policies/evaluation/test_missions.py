@@ -1,0 +1,92 @@
+"""The mission benchmark: its library (policies/evaluation/missions.py) and ``uav-missions``."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+
+from policies.baselines.goal_shield import GoalShieldPolicy
+from policies.commands import uav_missions
+from policies.evaluation.missions import MissionRow, agreement, plan, run_mission, summarize, table
+from simulator.world.large_world import LargeWorldConfig
+from simulator.world.mission_env import MissionEnv
+
+
+def _row(outcome: str, legs_completed: int, legs_begun: int, seed: int = 0, transport: str = "inprocess",
+         path: float = 60.0) -> MissionRow:
+    return MissionRow("m", transport, "large-a", 0, seed, outcome, 3, legs_begun, legs_completed, "", path, 50.0,
+                      100.0, 3000, 0.5)
+
+
+def test_plan_spreads_n_missions_over_the_instances_and_every_method_gets_the_same() -> None:
+    calls = plan(["proposed", "goal-shield"], ["large-a", "large-d"], instances=2, missions=5, workers=2)
+    per = {}
+    for _fn, method, scenario, missions, *_ in calls:
+        per.setdefault((method, scenario), []).extend(missions)
+    assert set(per) == {(m, s) for m in ("proposed", "goal-shield") for s in ("large-a", "large-d")}
+    for v in per.values():
+        assert v == [(0, 0), (1, 0), (0, 1), (1, 1), (0, 2)]
+
+
+def test_summary_counts_missions_legs_and_the_path_ratio() -> None:
+    rows = [_row("goal", 3, 3, 0, path=60.0), _row("goal", 3, 3, 1, path=70.0), _row("collision", 1, 2, 2),
+            _row("timeout", 0, 1, 3), _row("geofence", 2, 3, 4)]
+    (s,) = summarize(rows)
+    assert s["missions"] == 5 and s["success_rate"] == pytest.approx(0.4)
+    assert s["legs_begun"] == 12 and s["leg_success_rate"] == pytest.approx(9 / 12)
+    assert s["legs_completed_rate"] == pytest.approx(9 / 15)
+    assert (s["collision_rate"], s["timeout_rate"], s["geofence_rate"]) == pytest.approx((0.2, 0.2, 0.2))
+    assert s["path_ratio"] == pytest.approx((60 / 50 + 70 / 50) / 2)
+    assert "| m | inprocess | large-a | 5 | 40.0 % | 75.0 % of 12 |" in table([s])
+    a = agreement([_row("goal", 3, 3, 0), _row("goal", 3, 3, 0, transport="mavlink"),
+                   _row("goal", 3, 3, 1), _row("collision", 2, 3, 1, transport="mavlink")])
+    assert a == [{"method": "m", "scenario": "large-a", "missions": 2, "agreement": 0.5}]
+
+
+def test_goal_shield_flies_a_mission_of_an_empty_world_to_its_end() -> None:
+    env = MissionEnv(scenario=LargeWorldConfig(name="large-empty", density_of="empty"), split="test")
+    try:
+        row = run_mission(env, GoalShieldPolicy(), 0, 4)
+    finally:
+        env.close()
+    assert row.outcome == "goal" and row.legs_completed == row.legs_begun == 3
+    assert row.leg_outcomes == "goal,goal,goal"
+    assert 0.95 < row.path_length_m / row.straight_line_m < 1.1
+
+
+def test_json_dash_prints_only_json() -> None:
+    out = io.StringIO()
+    rc = uav_missions.main(["--methods", "goal-shield", "--scenarios", "large-a", "--missions", "1", "--instances",
+                            "1", "--workers", "1", "--json", "-", "--no-progress"], out=out)
+    assert rc == 0
+    rows = json.loads(out.getvalue())
+    assert len(rows) == 1 and rows[0]["method"] == "goal-shield" and rows[0]["missions"] == 1
+    assert {"success_rate", "leg_success_rate", "collision_rate", "timeout_rate", "path_ratio"} <= set(rows[0])
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["--missions", "0"], "--missions"),
+    (["--missions", "x"], "--missions"),
+    (["--instances", "0"], "--instances"),
+    (["--workers", "0"], "--workers"),
+    (["--scenarios", "a"], "--scenarios"),
+    (["--scenarios", ""], "--scenarios"),
+    (["--methods", "nope"], "--methods"),
+    (["--methods", ""], "--methods"),
+    (["--weights", "/nonexistent/w.safetensors"], "--weights"),
+    (["--yaw-mode", "spin"], "--yaw-mode"),
+    (["--json", "{file}/x.json"], "--json"),
+    (["--out", "{file}"], "--out"),
+])
+def test_bad_input_exits_2_naming_the_flag(argv: list[str], flag: str, capsys: pytest.CaptureFixture,
+                                           tmp_path) -> None:
+    file = tmp_path / "a-file"
+    file.write_text("")
+    argv = [a.replace("{file}", str(file)) for a in argv]
+    with pytest.raises(SystemExit) as e:
+        raise SystemExit(uav_missions.main([*argv, "--no-progress"], out=io.StringIO()))
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert flag in err and "Traceback" not in err
