@@ -21,6 +21,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from companion.core.leg_goal import LEG_GOAL, NAV_ACC_RAD_M, LegGoal, LegGoalParams, item_reached, yaw_toward
 from companion.core.mission import Geofence, Home, MissionItem, Waypoint, refusal, waypoints
 from companion.service.link import MavlinkLink
 
@@ -162,3 +165,43 @@ class MissionClient:
         self.link.send_mission("mission_ack", 0, MISSION)  # MAV_MISSION_ACCEPTED
         self.downloads += 1
         return items
+
+
+@dataclass(frozen=True)
+class LegStep:
+    """What :meth:`MissionLegs.step` decided for one decision."""
+
+    goal_ned_m: np.ndarray  # the goal handed to the policy (the leg goal; the item once final)
+    yaw_ned_rad: float  # the yaw to command: facing that goal (PX4's MIS_YAWMODE 0)
+    index: int  # the waypoint being flown
+    reached: bool  # the item ``index`` was reached at this decision (the caller advances)
+
+
+class MissionLegs:
+    """The mission step of ``--goal mission``, as the env's missions fly it (MissionEnv): the policy
+    is given :class:`companion.core.leg_goal.LegGoal`'s goal along the leg into the current waypoint,
+    the vehicle faces it, and the waypoint counts as reached at its acceptance radius (its own, or
+    NAV_ACC_RAD, :func:`companion.core.leg_goal.item_reached`). A leg runs from the previous
+    waypoint, or, for the first one flown (and after the mission or its current item changed),
+    from where the vehicle was when it began. Pure: NED metres, times in seconds of one clock."""
+
+    def __init__(self, params: LegGoalParams = LEG_GOAL, acceptance_m: float = NAV_ACC_RAD_M) -> None:
+        self.params = params
+        self.acceptance_m = acceptance_m
+        self._key: tuple | None = None
+        self._leg: LegGoal | None = None
+
+    def step(self, wps: tuple[Waypoint, ...] | list[Waypoint], index: int, version: int,
+             position_ned_m: np.ndarray, t_s: float, yaw_ned_rad: float) -> LegStep:
+        pos = np.asarray(position_ned_m, dtype=np.float64)
+        wp = wps[index]
+        key = (version, index, wp.ned_m)
+        if key != self._key:
+            follows = self._key is not None and self._key[0] == version and self._key[1] == index - 1
+            start = np.asarray(wps[index - 1].ned_m, float) if follows else pos
+            self._leg, self._key = LegGoal(start, wp.ned_m, self.params), key
+        item = np.asarray(wp.ned_m, dtype=np.float64)
+        reached = item_reached(pos, item, wp.acceptance_m or self.acceptance_m)
+        goal = self._leg.update(pos, t_s)
+        # NED yaw is atan2(east, north): the frame's own y over x, as yaw_toward computes it
+        return LegStep(goal, yaw_toward(pos, goal, yaw_ned_rad), index, reached)
