@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 from typing import TextIO
 
@@ -45,12 +46,21 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     try:
         if args.json not in (None, "-"):
             cli_args.output_file(args.json, "--json")
-        policy = make_policy(args.policy, args.weights)
+        try:
+            policy = make_policy(args.policy, args.weights)
+        except CompanionError as exc:
+            raise CompanionError(f"--policy: {exc}") from exc
         frame_stack = policy.frames == 2
+        from simulator.world.scenarios import scenario_names
+
+        if args.scenario not in scenario_names():
+            raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; known: {', '.join(scenario_names())}")
+        if args.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            raise CompanionError("--gui: no display (DISPLAY is not set); PyBullet's GUI needs an X server")
         env = UAVNavEnv(scenario=args.scenario, split=args.split, shield=not args.no_shield,
                         gui=args.gui, frame_stack=frame_stack)
     except CompanionError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"uav-episode: {exc}", file=sys.stderr)
         return 2
     if args.episode_seed is not None:
         seeds = [(args.instance or 0, args.episode_seed)]

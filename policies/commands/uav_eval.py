@@ -67,7 +67,11 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                     help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
                          "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, ego-planner, "
                          "goal-shield, cost-to-go (privileged: sees the true obstacle field; the DAgger teacher)")
-    ap.add_argument("--scenarios", default="a,b,c,d", help="comma list of scenarios (uav-fly --help lists them)")
+    from simulator.world.scenarios import MIXTURES, scenario_names
+
+    ap.add_argument("--scenarios", default="a,b,c,d",
+                    help=f"comma list of scenarios: {', '.join(scenario_names())} (mixtures, one "
+                         f"scenario drawn per episode: {', '.join(sorted(MIXTURES))})")
     ap.add_argument("--instances", type=cli_args.positive_int, default=3, help="static layouts per scenario (instances 0..N-1)")
     ap.add_argument("--episodes", type=cli_args.positive_int, default=100, help="episodes per instance (seeds 0..N-1)")
     ap.add_argument("--workers", type=cli_args.positive_int, default=min(2, os.cpu_count() or 1), help="worker processes")

@@ -49,5 +49,5 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
             return PolicyRunner.load(path, expected_variant=name, backend=backend)
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"{exc}{hint}") from exc
-    raise CompanionError(f"--policy: unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, cost-to-go, "
+    raise CompanionError(f"unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, cost-to-go, "
                          f"{', '.join(VARIANTS)}")

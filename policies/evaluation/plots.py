@@ -17,7 +17,7 @@ writes beside its TensorBoard files); ``bars`` the success rate per method and s
 with the std over instances, from ``uav-eval --out``'s ``summary.json``; ``robustness``
 success against LiDAR noise, lost returns and control delay (one ``uav-eval`` run per level,
 a panel per perturbation) and the same numbers as a markdown table.
-Needs matplotlib (``pip install -e ".[plot]"``).
+Needs matplotlib (``tools/install.sh plot``; ``tools/install.sh test`` has it too).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def _pyplot():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise CompanionError('needs matplotlib: pip install -e ".[plot]" (or tools/install.sh test)') from exc
+        raise CompanionError('needs matplotlib: run tools/install.sh plot (or tools/install.sh test)') from exc
     return plt
 
 

@@ -227,7 +227,7 @@ def ray_map(calls: list[tuple], address: str, workers: int):
     try:
         import ray
     except ImportError as exc:
-        raise RuntimeError('--ray needs Ray: pip install -e ".[ray]"') from exc
+        raise RuntimeError('--ray needs Ray: run tools/install.sh ray (or tools/install.sh test)') from exc
     kw = {"num_cpus": max(1, workers)} if address == "local" else {"address": address}
     host, sep, port = address.rpartition(":")
     if sep and port.isdigit() and address not in ("local", "auto"):

@@ -48,8 +48,8 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("uav-eval", uav_eval.main, ["--lidar-invalid", "inf"], "--lidar-invalid"),
     ("uav-eval", uav_eval.main, ["--control-delay-ms", "-1"], "--control-delay-ms"),
     ("uav-eval", uav_eval.main, ["--transport", "carrier-pigeon"], "--transport"),
-    ("uav-episode", uav_episode.main, ["--scenario", "zz"], "scenario"),
-    ("uav-episode", uav_episode.main, ["--policy", "nope"], "--policy"),
+    ("uav-episode", uav_episode.main, ["--scenario", "zz"], "uav-episode: --scenario"),
+    ("uav-episode", uav_episode.main, ["--policy", "nope"], "uav-episode: --policy"),
     ("uav-episode", uav_episode.main, ["--policy", "proposed", "--weights", "{missing}"], "weights"),
     ("uav-episode", uav_episode.main, ["--episodes", "0"], "--episodes"),
     ("uav-episode", uav_episode.main, ["--log-level", "LOUD"], "--log-level"),
@@ -109,3 +109,27 @@ def test_help_prints_the_description_once_and_says_what_pretrain_clones(entry: C
         assert "epochs_per_round=[1]      " not in text  # an example's continuation line stays a line
     else:
         assert "how the weights were trained" in text  # --method has its help
+
+
+def test_headless_gui_is_refused_naming_the_display(monkeypatch: pytest.MonkeyPatch,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    assert_refused(uav_episode.main, ["--gui", "--episodes", "1"], "--gui: no display (DISPLAY", capsys)
+
+
+def test_an_unknown_method_names_the_flag_it_came_from(capsys: pytest.CaptureFixture[str]) -> None:
+    assert_refused(uav_eval.main, ["--methods", "propsed"], "uav-eval: --methods propsed: unknown policy", capsys)
+    capsys.readouterr()
+    uav_eval.main(["--methods", "propsed"])
+    assert "--policy" not in capsys.readouterr().err  # uav-eval has no --policy
+
+
+def test_uav_eval_help_lists_its_own_scenarios(capsys: pytest.CaptureFixture[str]) -> None:
+    from simulator.world.scenarios import scenario_names
+
+    with pytest.raises(SystemExit):
+        uav_eval.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "uav-fly --help lists" not in text
+    for name in scenario_names():
+        assert name in text, name
