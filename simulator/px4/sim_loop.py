@@ -48,6 +48,11 @@ from simulator.world.world import World
 
 log = logging.getLogger(__name__)
 
+
+def companion_goal(goal_enu_m: np.ndarray) -> str:
+    """The episode's goal as ``companion --goal`` takes it (local NED, metres): ``N,E,D``."""
+    return ",".join(f"{v + 0.0:.6g}" for v in frames.enu_to_ned(np.asarray(goal_enu_m, dtype=np.float64)))
+
 HEARTBEAT_ID = 0
 HEARTBEAT_PERIOD_S = 1.0  # PX4: a constant 1 Hz on every link
 RESYNC_LAG_S = 0.25  # further behind the wall clock than this: stop catching up, drop the lag
@@ -169,8 +174,9 @@ class SimRunner:
         self._hit = self._hit_pos = None
         if e.goal_mission:
             self._preload_goal()
-        log.info("event=episode_reset index=%d seed=%d start_enu=%s goal_enu=%s", self.episode_index, seed,
-                 np.round(self.episode.start_enu_m, 3).tolist(), np.round(self.episode.goal_enu_m, 3).tolist())
+        log.info("event=episode_reset index=%d seed=%d start_enu=%s goal_enu=%s companion_goal_ned=%s",
+                 self.episode_index, seed, np.round(self.episode.start_enu_m, 3).tolist(),
+                 np.round(self.episode.goal_enu_m, 3).tolist(), companion_goal(self.episode.goal_enu_m))
         self.links.send(Outgoing(self.telemetry.statustext(6, f"Simulator reset: episode {self.episode_index} "
                                                               f"seed {seed}"), None))
         self._drain_autopilot()
@@ -316,10 +322,12 @@ class SimRunner:
     def run(self) -> int:
         cfg = self.cfg
         ep = self.episode
-        log.info("event=ready mavlink=%s gcs=%s lidar_out=%s scenario=%s lockstep=%s speed=%g start_enu=%s goal_enu=%s",
+        log.info("event=ready mavlink=%s gcs=%s lidar_out=%s scenario=%s lockstep=%s speed=%g start_enu=%s goal_enu=%s "
+                 "companion_goal_ned=%s",
                  cfg.links.mavlink, cfg.links.gcs, cfg.links.lidar_out, cfg.episode.scenario, cfg.timing.lockstep,
                  cfg.timing.speed, None if ep is None else np.round(ep.start_enu_m, 3).tolist(),
-                 None if ep is None else np.round(ep.goal_enu_m, 3).tolist())
+                 None if ep is None else np.round(ep.goal_enu_m, 3).tolist(),
+                 None if ep is None else companion_goal(ep.goal_enu_m))
         if self.lidar.faults is not None:
             log.info("event=lidar_faults %s", " ".join(f"{k}={v:g}" for k, v in self.lidar.faults.as_dict().items()))
         lockstep = cfg.timing.lockstep
