@@ -82,11 +82,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--flights", type=cli_args.non_negative_int, help="fly N times back to back (0: until stopped), waiting for the "
                                                 "disarm between flights, e.g. against uav-sim --episodes; "
                                                 "needs --takeoff (default 1)")
-    ap.add_argument("--max-flight-s", type=cli_args.finite_float, help="ask for Hold if the goal is not reached in time")
+    ap.add_argument("--max-flight-s", type=cli_args.finite_float, help="ask for Hold if the goal is not reached within this many seconds of OFFBOARD "
+                        "(default: no limit)")
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
-    ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here")
+    ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here (default: no logs are written)")
     ap.add_argument("--config", type=Path, help="TOML file with the sections of CompanionConfig")
     ap.add_argument("--result-json", type=Path, help="write the outcome as JSON here")
     ap.add_argument("--log-level", type=cli_args.log_level, default=None,
