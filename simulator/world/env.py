@@ -26,6 +26,7 @@ from companion.core.errors import ConfigError
 from companion.core.lidar import condition_scan, quantize_mm
 from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
+from simulator.world.episode import Outcome, episode_outcome
 from simulator.world.errors import SamplingError
 from simulator.world.lidar import AnalyticLidar
 from simulator.world.perturb import (
@@ -48,9 +49,6 @@ from simulator.world.scenarios import (
 from simulator.world.world import Controller, World
 
 log = logging.getLogger(__name__)
-
-Outcome = Literal["goal", "collision", "timeout"]
-
 
 class EnvConfig(BaseModel):
     """Keyword arguments of ``UAVNav-v0``; unknown keys and bad values fail at construction."""
@@ -331,20 +329,14 @@ class UAVNavEnv(gym.Env):
         self.steps += 1
         self.path_length_m += float(np.linalg.norm(self._position - pos_before))
         if obs is None:  # lidar_invalid only
-            if hit is None and self._goal_distance >= self._goal_radius and self.steps < self.config.max_steps:
+            if self._outcome(hit) is None:
                 obs, hit = self._hover_while_unusable()
             if obs is None:  # the episode ends before a usable scan: observed anyway, never acted on
                 obs = self._observe(force=True)
         cur = self.core.last
-        outcome: Outcome | None = None
-        if hit is not None:
-            outcome = "collision"
-        elif self._goal_distance < self._goal_radius:
-            outcome = "goal"
-        terminated = outcome is not None
-        truncated = not terminated and self.steps >= self.config.max_steps
-        if truncated:
-            outcome = "timeout"
+        outcome = self._outcome(hit)
+        terminated = outcome in ("collision", "goal")
+        truncated = outcome == "timeout"
         terms = rw.step_reward(
             prev_distance_m=prev.goal_distance_m,
             distance_m=cur.goal_distance_m,
@@ -400,9 +392,12 @@ class UAVNavEnv(gym.Env):
             self.steps += 1
             self.unusable_scans += 1
             self.path_length_m += float(np.linalg.norm(self._position - pos_before))
-            if (obs is not None or hit is not None or self._goal_distance < self._goal_radius
-                    or self.steps >= self.config.max_steps):
+            if obs is not None or self._outcome(hit) is not None:
                 return obs, hit
+
+    def _outcome(self, hit: str | None) -> Outcome | None:
+        """How the episode ends at this step, if it does (:func:`simulator.world.episode.episode_outcome`)."""
+        return episode_outcome(hit, self._goal_distance, self._goal_radius, self.steps, self.config.max_steps)
 
     def _step_delayed(self, v_enu: np.ndarray):
         """Each tick flies the command sent ``control_delay_ms`` earlier (hover before the first)."""

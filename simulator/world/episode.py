@@ -14,13 +14,29 @@ import logging
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from simulator.world.scenarios import ArenaConfig, Episode
 
 log = logging.getLogger(__name__)
+
+Outcome = Literal["goal", "collision", "timeout"]
+
+
+def episode_outcome(hit: str | None, goal_distance_m: float, goal_radius_m: float, decisions: int,
+                    max_decisions: int) -> Outcome | None:
+    """How an episode ends after a decision — the one scoring rule of ``UAVNav-v0`` and of a
+    ``uav-sim`` episode: a collision (``hit``, its kind) first, then the goal (closer than its
+    radius), then the time limit; None while it goes on."""
+    if hit is not None:
+        return "collision"
+    if goal_distance_m < goal_radius_m:
+        return "goal"
+    if decisions >= max_decisions:
+        return "timeout"
+    return None
 
 
 @dataclass
@@ -71,14 +87,10 @@ class EpisodeTracker:
         self.decisions += 1
         self.path_length_m += float(np.linalg.norm(pos - self._last_pos))
         self._last_pos = pos
-        outcome = None
-        if hit is not None:
-            outcome, self.collision_kind = "collision", hit
-        elif self.goal_distance_m(pos) < self.arena.goal_radius_m:
-            outcome = "goal"
-        elif self.decisions >= self.max_decisions:
-            outcome = "timeout"
+        outcome = episode_outcome(hit, self.goal_distance_m(pos), self.arena.goal_radius_m, self.decisions,
+                                  self.max_decisions)
         if outcome is not None:
+            self.collision_kind = hit
             self.outcome = outcome
             self.state = "ended"
             self.ended_sim_s = sim_s
