@@ -65,29 +65,25 @@ def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: s
                weights: str | None = None, keep_observations: bool = False) -> Trace:
     """Fly one fixed episode in-process with ``method``, recording what the figures need."""
     from policies.evaluation.methods import make_policy
+    from policies.evaluation.rollout import run_episode
     from simulator.world.env import UAVNavEnv
 
     policy = make_policy(method, weights)
     env = UAVNavEnv(scenario=scenario, split=split, frame_stack=policy.frames == 2)
+    pos: list[np.ndarray] = []
+    cen: list[np.ndarray] = []
+    kept: list[dict[str, np.ndarray]] = []
+
+    def record(obs: dict[str, np.ndarray]) -> None:
+        pos.append(env.position_enu_m)
+        cen.append(env.world.obstacles.centres_m.copy())
+        if keep_observations:
+            kept.append(obs)
+
     try:
-        obs, _ = env.reset(options={"instance": instance, "episode_seed": seed})
-        policy.reset()
-        begin = getattr(policy, "begin_episode", None)
-        if begin is not None:
-            begin(env.episode)
+        result = run_episode(env, policy, instance, seed, on_step=record)
         ep = env.episode
-        pos = [env.position_enu_m]
-        cen = [env.world.obstacles.centres_m.copy()]
-        kept = [obs] if keep_observations else []
-        while True:
-            obs, _r, terminated, truncated, info = env.step(policy.act(obs))
-            pos.append(env.position_enu_m)
-            cen.append(env.world.obstacles.centres_m.copy())
-            if keep_observations:
-                kept.append(obs)
-            if terminated or truncated:
-                break
-        return Trace(policy.name, str(info["outcome"]), np.array(pos), np.array(cen),
+        return Trace(policy.name, result.outcome, np.array(pos), np.array(cen),
                      ep.obstacles.radii_m.copy(), ep.obstacles.dynamic.copy(),
                      np.asarray(ep.start_enu_m), np.asarray(ep.goal_enu_m), kept)
     finally:

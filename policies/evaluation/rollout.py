@@ -8,7 +8,7 @@ same start, goal and obstacle motion.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -34,13 +34,19 @@ class EpisodeResult:
         return asdict(self)
 
 
-def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int) -> EpisodeResult:
-    """Run one fixed episode to its end; ``decision_ms_mean`` times ``policy.act`` only, per call."""
+def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int,
+                on_step: Callable[[dict[str, np.ndarray]], None] | None = None) -> EpisodeResult:
+    """Run one fixed episode to its end — the one episode loop of the evaluation, ``uav-episode``
+    and the figures; ``decision_ms_mean`` times ``policy.act`` only, per call. ``on_step(obs)``
+    (optional) is called with the first observation and after every step with the next one,
+    the env in that step's state (``uav-plot`` records the path through it)."""
     obs, info = env.reset(options={"instance": instance, "episode_seed": episode_seed})
     policy.reset()
     begin = getattr(policy, "begin_episode", None)
     if begin is not None:  # planners that plan on the mission's static map (RRT-DWA)
         begin(env.episode)
+    if on_step is not None:
+        on_step(obs)
     spent = 0.0
     calls = 0  # fewer than steps when the env hovers through unusable scans (lidar_invalid)
     while True:
@@ -49,6 +55,8 @@ def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int
         spent += time.perf_counter() - t0
         calls += 1
         obs, _reward, terminated, truncated, info = env.step(action)
+        if on_step is not None:
+            on_step(obs)
         if terminated or truncated:
             break
     steps = int(info["steps"])
