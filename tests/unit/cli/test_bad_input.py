@@ -133,3 +133,13 @@ def test_uav_eval_help_lists_its_own_scenarios(capsys: pytest.CaptureFixture[str
     assert "uav-fly --help lists" not in text
     for name in scenario_names():
         assert name in text, name
+
+
+def test_companion_help_says_what_happens_without_the_optional_limits(capsys: pytest.CaptureFixture[str]) -> None:
+    from companion.commands import companion
+
+    with pytest.raises(SystemExit):
+        companion.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "OFFBOARD (default: no limit)" in text
+    assert "decisions.jsonl here (default: no logs are written)" in text
