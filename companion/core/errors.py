@@ -37,6 +37,3 @@ class LinkError(CompanionError):
 class PolicyLoadError(CompanionError):
     """Weights are missing, malformed, or do not match the observation spec."""
 
-
-class SensorError(CompanionError):
-    """A sensor frame is malformed or inconsistent with the expected geometry."""

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.core import frames
-from companion.core.spec import LIDAR, LidarGeometry
 
 
 @dataclass(frozen=True)
@@ -31,20 +30,6 @@ class VehicleState:
     def velocity_heading(self) -> np.ndarray:
         """Velocity in the heading frame, m/s."""
         return frames.ned_to_heading(self.velocity_ned_m_s, self.yaw_ned_rad)
-
-
-@dataclass(frozen=True)
-class LidarScan:
-    """One full scan: ``ranges_m`` (layers, rays) float64 in the heading frame.
-
-    ``yaw_ned_rad`` is the vehicle yaw at capture (the heading frame it is expressed in).
-    """
-
-    ranges_m: np.ndarray
-    sequence: int = 0
-    stamp_us: int = 0
-    yaw_ned_rad: float = 0.0
-    geometry: LidarGeometry = LIDAR
 
 
 @dataclass(slots=True)  # per decision: a frozen dataclass costs ~2 us to build

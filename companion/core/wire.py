@@ -167,11 +167,6 @@ class LidarFrame:
         return _inf_to(self.ranges_m, self.max_range_m)
 
 
-def datagram_size(geometry: LidarGeometry = LIDAR, authenticated: bool = False) -> int:
-    body = _HEADER.size + 2 * geometry.n_layers + 2 * geometry.n_layers * geometry.rays_per_layer
-    return body + (AUTH_BYTES if authenticated else 4)
-
-
 def _tag(key: bytes, body: bytes | memoryview) -> bytes:
     return hmac.new(key, body, hashlib.sha256).digest()[:TAG_BYTES]
 

@@ -340,7 +340,7 @@ def ort_session(onnx_model: Path | str | bytes, threads: int = 1) -> Any:
     try:
         import onnxruntime as ort
     except ImportError as exc:
-        raise PolicyLoadError("onnxruntime is not installed (pip install .[onnx])") from exc
+        raise PolicyLoadError("onnxruntime is not installed (pip install onnxruntime)") from exc
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1

@@ -29,7 +29,7 @@ def _roundtrip_equal(a: wire.LidarFrame, b: wire.LidarFrame) -> None:
 
 def test_version_1_layout_is_unchanged() -> None:
     data = wire.encode(_ranges(), 7, 123_456, 0.5)
-    assert len(data) == wire.datagram_size() == 2202
+    assert len(data) == 2202  # header, 5 layer pitches, 5 x 216 ranges, CRC-32
     assert data[:5] == b"ULD1\x01"
     assert struct.unpack_from("<I", data, 2198)[0] == zlib.crc32(data[:2198])
     f = wire.decode(data)
@@ -40,7 +40,7 @@ def test_version_1_layout_is_unchanged() -> None:
 def test_version_2_round_trip_carries_the_same_scan() -> None:
     v1 = wire.decode(wire.encode(_ranges(), 9, 300_000, -1.25))
     data = wire.encode(_ranges(), 9, 300_000, -1.25, key=KEY, auth_us=NOW_US)
-    assert len(data) == wire.datagram_size(authenticated=True) == 2226
+    assert len(data) == 2226  # the same with the 28-byte auth trailer in place of the CRC
     assert data[4] == wire.VERSION_AUTH
     assert data[2198] == wire.key_id(KEY) and data[2199:2202] == b"\x00\x00\x00"
     assert struct.unpack_from("<Q", data, 2202)[0] == NOW_US
