@@ -1,4 +1,4 @@
-"""Action mapping and goal guidance (SPEC §6), heading frame throughout."""
+"""Action mapping and goal guidance (docs/design.md §6.3, §6.4), heading frame throughout."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Observation builder (SPEC §6): o_t = [L_t, L_{t−1}, goal_rel, v, a_{t−1}, m_t].
+"""Observation builder (docs/design.md §6.1): o_t = [L_t, L_{t−1}, goal_rel, v, a_{t−1}, m_t].
 
 ``lidar`` is (frames, layers, sectors) = pooled ranges / max_range, current frame first;
 ``state`` is (15,) = [goal_rel / goal_scale_m (3), v / v_max (3), a_{t−1} (3), m_t (6)],
@@ -37,7 +37,7 @@ class Observation:
 
 
 class AuxFeatures:
-    """The six auxiliary navigation features m_t (SPEC §6).
+    """The six auxiliary navigation features m_t (docs/design.md §6.2).
 
     - goal_clearance: min middle-layer range within ±15° of the goal azimuth.
     - left / right clearance: min middle-layer range 30°–90° to the left / right of it.

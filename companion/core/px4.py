@@ -1,7 +1,7 @@
 """PX4 facts both sides of the link need: custom-mode encoding and the ids used.
 
 PX4 packs its flight mode into HEARTBEAT.custom_mode: main mode in bits 16–23, sub mode
-in bits 24–31 (SPEC §12).
+in bits 24–31 (docs/design.md §11).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Reward terms of SPEC §8 (the paper's §3.7), each a pure function.
+"""Reward terms (docs/design.md §8, the paper's §3.7), each a pure function.
 
 Signs are included: every penalty returns a value ≤ 0.
 """

@@ -1,9 +1,9 @@
-"""The velocity-projection safety shield (SPEC §7).
+"""The velocity-projection safety shield (docs/design.md §7).
 
 D = D0 + k_v‖v⁰‖. Sectors are visited in ascending order of range — nearest first, as the
 paper's §3.6 states — with equal ranges taken in index order (layer 0 first, azimuth
-ascending), SPEC §7's order. For sector i with unit centre direction n_i and range l_i,
-q = vᵀn_i; if q > 0 and q > q_max = α·max(0, l_i − D), the excess (q − q_max)·n_i is
+ascending), the order of docs/design.md §7. For sector i with unit centre direction n_i and
+range l_i, q = vᵀn_i; if q > 0 and q > q_max = α·max(0, l_i − D), the excess (q − q_max)·n_i is
 removed and the corrected velocity is used for the sectors after it. M_sh = Σ‖Δv_i‖.
 
 Why range order matters: a cylinder ahead shows in all five layers, nearest in the level

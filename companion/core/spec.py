@@ -1,4 +1,4 @@
-"""Fixed geometry and coefficients of the method (SPEC §5–§8).
+"""Fixed geometry and coefficients of the method (docs/design.md §5–§8).
 
 Everything the observation, action mapping, shield and reward depend on lives here
 as frozen dataclasses, so that the env, the service and the weights' metadata agree
@@ -81,7 +81,7 @@ class ObservationSpec:
 
 @dataclass(frozen=True)
 class ActionParams:
-    """Action → velocity mapping and goal guidance (SPEC §6)."""
+    """Action → velocity mapping and goal guidance (docs/design.md §6.3, §6.4)."""
 
     v_max_m_s: float = 0.6
     vertical_scale: float = 0.3
@@ -91,7 +91,7 @@ class ActionParams:
 
 @dataclass(frozen=True)
 class ShieldParams:
-    """Velocity-projection shield (SPEC §7)."""
+    """Velocity-projection shield (docs/design.md §7)."""
 
     base_distance_m: float = 0.16
     speed_gain_s: float = 0.12
@@ -100,7 +100,7 @@ class ShieldParams:
 
 @dataclass(frozen=True)
 class RewardParams:
-    """Reward coefficients (SPEC §8, the paper's §3.7)."""
+    """Reward coefficients (docs/design.md §8, the paper's §3.7)."""
 
     progress_gain: float = 120.0
     obstacle_gain: float = 0.8

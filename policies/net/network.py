@@ -1,4 +1,4 @@
-"""The CNN-LSTM policy network of SPEC §9, as plain torch modules (no SB3 import).
+"""The CNN-LSTM policy network (docs/design.md §9), as plain torch modules (no SB3 import).
 
 :class:`LidarStateEncoder` is the shared features extractor: a two-layer CNN over the
 LiDAR tensor ``(frames, 5, 72)`` (layers × azimuth sectors) with circular padding on

@@ -1,6 +1,6 @@
 """The ``uav-train`` configuration: one frozen pydantic root model, loadable from TOML.
 
-Defaults are the paper's Table 2 (SPEC §10) plus what it leaves open (``n_epochs``,
+Defaults are the paper's Table 2 (docs/design.md §10) plus what it leaves open (``n_epochs``,
 the curriculum boundaries, the evaluation set), chosen as noted on each field.
 ``--set section.key=value`` overrides parse the value as JSON when they can (numbers,
 booleans, lists) and as a string otherwise. Unknown keys or out-of-bounds values raise

@@ -1,4 +1,4 @@
-"""The training curriculum (SPEC §10): a pure schedule and the SB3 callback that applies it.
+"""The training curriculum (docs/design.md §10): a pure schedule and the SB3 callback that applies it.
 
 Stage 1 flies the fixed static layout ``curriculum-1`` with goal guidance; stage 2 walks
 ``curriculum-2a/2b/2c`` with a fresh random layout every episode (``instance=None``);

@@ -272,7 +272,7 @@ def collect(policy: Any, envs: list[gym.Env], experts: list[Policy], steps: int,
 
 # ------------------------------------------------------------------------------ training
 
-#: a_{t-1} in the observation's state vector: [goal (3), v (3), a_{t-1} (3), m_t (6)] (SPEC §6)
+#: a_{t-1} in the observation's state vector: [goal (3), v (3), a_{t-1} (3), m_t (6)] (docs/design.md §6.1)
 PREV_ACTION = slice(6, 9)
 
 

@@ -23,7 +23,7 @@ MASK_FORCE = 512
 MASK_YAW = 1024
 MASK_YAW_RATE = 2048
 
-# PX4 wants the stream faster than 2 Hz before it lets OFFBOARD engage (SPEC §12).
+# PX4 wants the stream faster than 2 Hz before it lets OFFBOARD engage (docs/design.md §11).
 STREAM_MAX_GAP_S = 0.5
 STREAM_MIN_DURATION_S = 1.0
 

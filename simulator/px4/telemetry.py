@@ -1,6 +1,6 @@
 """Outgoing MAVLink telemetry: message builders and a simulation-time rate scheduler.
 
-Default rates are PX4's onboard-link rates (SPEC §12); SET_MESSAGE_INTERVAL changes
+Default rates are PX4's onboard-link rates (docs/design.md §11); SET_MESSAGE_INTERVAL changes
 them per message. Socket-free: :meth:`Telemetry.due` returns the messages whose time has
 come, the I/O shell packs and sends them.
 """

@@ -1,4 +1,4 @@
-"""The Crazyflie-2.x-like quadrotor (SPEC §4) and its lean cascaded PID.
+"""The Crazyflie-2.x-like quadrotor (docs/design.md §4) and its lean cascaded PID.
 
 Control chain at 240 Hz, all in the ENU world frame:
 velocity error → desired acceleration and thrust vector (PI) → desired attitude

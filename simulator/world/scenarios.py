@@ -24,7 +24,7 @@ _SPLIT_CODE = {"train": 11, "validation": 23, "test": 37}
 
 
 class ArenaConfig(BaseModel):
-    """Arena geometry (SPEC §3)."""
+    """Arena geometry (docs/design.md §3)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 

@@ -1,4 +1,4 @@
-"""Action mapping and goal guidance (SPEC §6): v_max 0.6 m/s, s_z 0.3, k_g 0.45."""
+"""Action mapping and goal guidance (docs/design.md §6.3, §6.4): v_max 0.6 m/s, s_z 0.3, k_g 0.45."""
 
 from __future__ import annotations
 

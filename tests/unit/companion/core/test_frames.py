@@ -1,4 +1,4 @@
-"""Frames (SPEC §2): ENU↔NED, yaw conventions, quaternion yaw and the heading frame."""
+"""Frames (docs/design.md §2): ENU↔NED, yaw conventions, quaternion yaw and the heading frame."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""LiDAR conditioning (SPEC §5): sanitising, mm quantisation, pooling, sector geometry."""
+"""LiDAR conditioning (docs/design.md §5): sanitising, mm quantisation, pooling, sector geometry."""
 
 from __future__ import annotations
 

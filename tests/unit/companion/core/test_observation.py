@@ -1,4 +1,4 @@
-"""Observation (SPEC §6): the six aux features, window membership and the builder.
+"""Observation (docs/design.md §6.1, §6.2): the six aux features, window membership and the builder.
 
 Sector k's centre azimuth is 5k + 5/3 degrees (its middle ray, ray 3k + 1), so:
 - goal cone ±15° around 0°: sectors 69, 70, 71, 0, 1, 2 (centres -13.3 … 11.7);

@@ -1,4 +1,4 @@
-"""DecisionCore (SPEC §1, §6, §7): observe → command, and the env/service parity contract."""
+"""DecisionCore (docs/design.md §1, §6, §7): observe → command, and the env/service parity contract."""
 
 from __future__ import annotations
 

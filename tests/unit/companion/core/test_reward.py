@@ -1,4 +1,4 @@
-"""Reward terms (SPEC §8): every term against a value worked out by hand."""
+"""Reward terms (docs/design.md §8): every term against a value worked out by hand."""
 
 from __future__ import annotations
 

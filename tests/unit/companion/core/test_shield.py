@@ -1,4 +1,4 @@
-"""Velocity-projection shield (SPEC §7): D = 0.16 + 0.12‖v⁰‖, q_max = 1.8·max(0, l − D).
+"""Velocity-projection shield (docs/design.md §7): D = 0.16 + 0.12‖v⁰‖, q_max = 1.8·max(0, l − D).
 
 Sector index = layer * 72 + azimuth sector; the middle layer (pitch 0) starts at 144.
 Some cases use an 8-sector, one-layer geometry whose directions are exact multiples of
@@ -33,7 +33,7 @@ def open_ranges() -> np.ndarray:
 def reference_shield(
     v0: np.ndarray, ranges: np.ndarray, dirs: np.ndarray
 ) -> tuple[np.ndarray, float, int, int, int]:
-    """SPEC §7 written as the plain loop over every sector, for comparison: nearest sector
+    """docs/design.md §7 written as the plain loop over every sector, for comparison: nearest sector
     first, equal ranges in index order.
 
     Like the core, an excess of at most ``EPS`` (1e-12 m/s) is not a correction: without

@@ -1,4 +1,4 @@
-"""The network of SPEC §9: parameter counts, shapes, circular azimuth padding, LSTM routing."""
+"""The network (docs/design.md §9): parameter counts, shapes, circular azimuth padding, LSTM routing."""
 
 from __future__ import annotations
 
