@@ -8,41 +8,30 @@ fails here); every tensor the network the metadata describes needs is there, wit
 floating point and finite, and nothing else is. Any failure raises
 :class:`companion.core.errors.PolicyLoadError` saying which check failed.
 
-Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step. Actor step
-p50 on this project's 2-core Sapphire Rapids VM, one thread, batch 1, ``uav-bench latency
---backend B --decisions 3000`` on a quiet machine; torch/onnx/onnx-int8 from session 4 (the
-goal-shield clone), the sparse engines from session 6 (the shipped cost-to-go clone, two
-interleaved rounds each); the error is max |Δa| on the 128-step self-check against the fp32
-network (torch then; since session 11 the float64 :mod:`policies.runtime.reference`, which is torch
-to ~1e-7, so a sparse or ONNX load never imports torch):
+Meant for batch 1 at 30 Hz on one thread. ``backend`` picks what runs the step; each is checked
+at load against the float64 :mod:`policies.runtime.reference` (max |Δa| over 128 steps), so a
+sparse or ONNX load never imports torch:
 
-    torch         1.23 ms        exact (the reference)
-    onnx          0.58 ms        5e-7   the same network in onnxruntime, fp32
-    onnx-int8     —              1.9e-2 on the goal-shield clone: refused (> ACTION_TOLERANCE);
-                                        0.36 ms and 1.5e-4 on session 1's PPO weights
-    sparse        0.23 ms        5e-7   onnxruntime convolutions + a numba kernel that skips the
-                                        rows of zero activations (~98 % of the big layer's inputs
-                                        on a real flight; :mod:`policies.runtime.sparse_actor`)
-    sparse-int16  0.205-0.219 ms 1.8e-5 the same kernel with int16 weights (per-output-channel
-                                        scales) for mlp.2, the LSTM and pi.0: half the bytes a
-                                        step streams. The default (policies.runtime.backends.DEFAULT_BACKEND)
-    sparse-int8   0.189-0.191 ms 5.1e-3 int8 codes for the same layers: a quarter of the bytes, and
-                                        the rest of the decision finds more of its data in cache
-                                        (pipeline 0.32-0.33 ms against 0.35-0.38); over
-                                        ACTION_TOLERANCE, so it has a budget of its own
-                                        (BACKEND_TOLERANCE) and ``auto`` never picks it
+    torch         the network in torch (needs the train extra)
+    onnx          the same network in onnxruntime, fp32
+    onnx-int8     the big layer in int8: refused where its error passes ACTION_TOLERANCE
+    sparse        onnxruntime convolutions + a numba kernel that skips the rows of zero
+                  activations (~98 % of the big layer's inputs on a real flight;
+                  :mod:`policies.runtime.sparse_actor`), exact fp32
+    sparse-int16  the same kernel with int16 weights (per-output-channel scales) for mlp.2, the
+                  LSTM and pi.0: half the bytes a step streams. The default
+                  (policies.runtime.backends.DEFAULT_BACKEND)
+    sparse-int8   int8 codes for the same layers: a quarter of the bytes, but over
+                  ACTION_TOLERANCE, so it has a budget of its own (BACKEND_TOLERANCE) and
+                  ``auto`` never picks it
     auto          sparse-int16, else sparse, else onnx-int8, else onnx, else torch: the first
                   that builds and whose self-check (128 random steps) stays within
                   AUTO_CHECK_TOLERANCE
 
-p99s on this VM swing between 0.4 and 6 ms from run to run whatever the backend (CPU steal
-is ~10 % here), so they are reported by the bench, not here.
-
-The step streams its weights from L3 every call (8.6 MB fp32 at ~20 GB/s is most of the
-fp32 time), hence int8 on the layer holding 5.9 MB of them, or (sparse) reading only the
-rows that a non-zero input multiplies. Under a 2-thread training job
-on the same two cores the p50s hold within ~10 % but every p99 becomes 4–8 ms of
-scheduler wait, whatever the backend.
+The step streams its weights from L3 every call (most of the fp32 time), hence int8 or int16
+on the layers holding most of them, or (sparse) reading only the rows that a non-zero input
+multiplies. Each engine's latency and action error, with its command, date and commit, is in
+``docs/benchmarks.md`` ("The engines compared").
 
 The ONNX backends build their graph in memory from the loaded weights
 (:mod:`policies.runtime.onnx_graph`, serialized by :mod:`policies.runtime.onnx_proto` without the ``onnx``

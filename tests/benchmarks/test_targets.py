@@ -1,4 +1,4 @@
-"""The speed and latency targets of issues 2, 3, 5 and 6, measured as docs/benchmarks.md does.
+"""The project's speed and latency targets, measured as docs/benchmarks.md does.
 
     .venv/bin/python -m pytest tests/benchmarks -s      # ~4 minutes on 2 cores, nothing else running
 
@@ -22,7 +22,7 @@ ROUNDS = 3
 
 
 def test_env_steps_per_second_scenario_c_one_core() -> None:
-    """Issue 2: >= 2,000 env steps/s on one core in scenario c (33 obstacles, full LiDAR)."""
+    """Target: >= 2,000 env steps/s on one core in scenario c (33 obstacles, full LiDAR)."""
     runs = [uav_bench("env", "--scenario", "c", "--steps", "10000") for _ in range(ROUNDS)]
     best = max(runs, key=lambda r: r["steps_per_s"])
     report("env c", steps_per_s=[round(r["steps_per_s"]) for r in runs], step_ms_p99=round(best["step_ms_p99"], 3))
@@ -30,7 +30,7 @@ def test_env_steps_per_second_scenario_c_one_core() -> None:
 
 
 def test_actor_and_pipeline_latency() -> None:
-    """Issue 3: actor p50 <= 0.25 ms, p99 <= 0.5 ms; issue 5: one whole decision (decode,
+    """Targets: actor p50 <= 0.25 ms, p99 <= 0.5 ms; one whole decision (decode,
     observation, policy, shield, encode) p50 <= 0.3 ms, p99 <= 0.6 ms, one thread."""
     runs = [uav_bench("latency", "--decisions", "3000") for _ in range(ROUNDS)]
     best = min(runs, key=lambda r: r["pipeline_p50_ms"])
@@ -45,7 +45,7 @@ def test_actor_and_pipeline_latency() -> None:
 
 
 def test_startup_loads_the_policy_without_torch() -> None:
-    """Issue 6's serial start-up: a fresh process imports the flight code, loads and checks the
+    """The serial start-up: a fresh process imports the flight code, loads and checks the
     shipped policy and builds the env in <= 2 s (median of 5; ~3.5 s while the load imported
     torch and onnx), importing neither."""
     result = uav_bench("startup", "--rounds", "5")
@@ -56,7 +56,7 @@ def test_startup_loads_the_policy_without_torch() -> None:
 
 
 def test_hil_end_to_end_latency() -> None:
-    """Issue 5: LiDAR datagram sent by uav-sim -> the answering setpoint received, p99 <= 3 ms
+    """Target: LiDAR datagram sent by uav-sim -> the answering setpoint received, p99 <= 3 ms
     (lockstep, the real uav-sim and companion processes on loopback)."""
     from simulator.flight import fly
 
@@ -72,7 +72,7 @@ def test_hil_end_to_end_latency() -> None:
 
 
 def test_two_workers_give_1_8x_the_evaluation_throughput() -> None:
-    """Issue 6: on these 2 cores, uav-eval with 2 workers >= 1.8x the episodes/s of 1 worker,
+    """Target: on these 2 cores, uav-eval with 2 workers >= 1.8x the episodes/s of 1 worker,
     with identical episodes."""
     r = uav_bench("scaling", "--episodes", "150", "--rounds", "4", timeout=900.0)
     report("scaling", speedups=[round(x, 3) for x in r["speedups"]], compute=round(r["compute_speedup"], 3),

@@ -140,12 +140,12 @@ def test_every_shipped_variant_loads_by_name_with_its_training_record(variant: s
 
     policy = make_policy(variant)
     assert policy.name == variant and policy.frames == NetworkSpec.for_variant(variant).frames
-    # the shipped policy and its ablations clone the privileged cost-to-go planner (the
-    # ablations since session 7); the ppo baseline's network the goal-shield controller
+    # the shipped policy and its ablations clone the privileged cost-to-go planner; the ppo
+    # baseline's network the goal-shield controller
     teacher = "goal-shield" if variant == "ppo" else "cost-to-go"
     assert policy.metadata["pretrain"]["expert"] == teacher and "training" in policy.metadata
-    # each fine-tuned by (Recurrent)PPO from that clone: the proposed policy since session 8,
-    # the others since session 9 (critic refitted by uav-pretrain fit=critic, then uav-train)
+    # each fine-tuned by (Recurrent)PPO from that clone (for all but the proposed policy the
+    # critic refitted first by uav-pretrain fit=critic, then uav-train)
     assert policy.metadata["training"]["ppo_steps"] == policy.metadata["training_steps"] > 0
 
 
