@@ -69,9 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--lidar-source", metavar="HOST[:PORT]",
                     help="the only sensor address believed (default: the first heard, re-pinned after silence)")
     ap.add_argument("--lidar-key", type=Path, metavar="FILE",
-                    help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): accept authenticated frames only")
+                    help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): accept authenticated frames only (default: unauthenticated datagrams, pinned to one sensor)")
     ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2), or 'mission': fly the "
-                         "autopilot's mission waypoints (a new upload moves the goal)")
+                         "autopilot's mission waypoints (a new upload moves the goal) (default: the config's [mission] goal_ned_m; one of them is needed)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
     ap.add_argument("--backend", choices=list(BACKENDS),
@@ -86,10 +86,10 @@ def _parser() -> argparse.ArgumentParser:
                         "(default: no limit)")
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
-                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
+                    help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600) (default: unsigned)")
     ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here (default: no logs are written)")
-    ap.add_argument("--config", type=Path, help="TOML file with the sections of CompanionConfig")
-    ap.add_argument("--result-json", type=Path, help="write the outcome as JSON here")
+    ap.add_argument("--config", type=Path, help="TOML file with the sections of CompanionConfig (default: its own defaults)")
+    ap.add_argument("--result-json", type=Path, help="write the outcome as JSON here (default: not written; the outcome line is printed either way)")
     ap.add_argument("--log-level", type=cli_args.log_level, default=None,
                     help=f"{', '.join(cli_args.LOG_LEVELS)} (default INFO)")
     return ap

@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     e.add_argument("--steps", type=cli_args.positive_int, default=5000, help="timed steps")
     e.add_argument("--seed", type=cli_args.non_negative_int, default=0, help="episode seed")
     e.add_argument("--no-pin", action="store_true", help="do not pin to one CPU")
-    e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
+    e.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table) (default: the table only)")
     lat = sub.add_parser("latency", help="per-decision companion pipeline latency, one thread")
     lat.add_argument("--weights", default=None, help="default: the shipped policy; 'untrained' = random init")
     lat.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND,
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     lat.add_argument("--decisions", type=cli_args.positive_int, default=2000, help="timed decisions")
     lat.add_argument("--seed", type=cli_args.non_negative_int, default=0, help="episode seed of the recording")
     lat.add_argument("--no-pin", action="store_true")
-    lat.add_argument("--json", metavar="PATH")
+    lat.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table) (default: the table only)")
     sc = sub.add_parser("scaling", help="uav-eval throughput with 1 worker against N, alternated rounds",
                         description="uav-eval's in-process episodes on a fresh pool of 1 worker and of N, alternated:\n"
                                     "2 x --rounds runs of --instances x --episodes episodes per method and scenario\n"
@@ -105,13 +105,13 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     sc.add_argument("--rounds", type=cli_args.positive_int, default=4, help="1-worker / N-worker pairs, order alternated")
     sc.add_argument("--weights", default=None, help="weights of a learned method (default: the shipped ones)")
     sc.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND, help="inference engine")
-    sc.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table)")
+    sc.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table) (default: the table only)")
     st = sub.add_parser("startup", help="a fresh process's policy load and env build, repeated")
     st.add_argument("--method", default="proposed")
-    st.add_argument("--weights", default=None)
+    st.add_argument("--weights", default=None, help="weights to load (default: the shipped policy)")
     st.add_argument("--backend", choices=list(BACKENDS), default=DEFAULT_BACKEND)
     st.add_argument("--rounds", type=cli_args.positive_int, default=5, help="fresh processes timed")
-    st.add_argument("--json", metavar="PATH")
+    st.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table) (default: the table only)")
     tr = sub.add_parser("train", help="uav-train's env steps/s and update FLOP/s beside stock sb3-contrib")
     tr.add_argument("--config", type=Path, help="uav-train TOML (default: uav-train's defaults)")
     tr.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -120,12 +120,12 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                     help="PPO updates per run (default 4: one validation at the default "
                          "evaluation.every_updates)")
     tr.add_argument("--no-stock", action="store_true", help="skip the stock RecurrentPPO run")
-    tr.add_argument("--json", metavar="PATH")
+    tr.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout instead of the table) (default: the table only)")
     rs = sub.add_parser("response", help="velocity step, reversal and climb response per controller "
                                          "(simulator.world.response; docs/vehicle.md)")
     rs.add_argument("--controller", default="cascaded,dsl-pid",
                     help="comma-separated controllers: cascaded, dsl-pid")
-    rs.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout, the table to stderr)")
+    rs.add_argument("--json", metavar="PATH", help="write JSON ('-' = stdout, the table to stderr) (default: the table only)")
     args = ap.parse_args(argv)
     from companion.core.errors import CompanionError
 

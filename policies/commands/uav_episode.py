@@ -25,16 +25,16 @@ def _parser() -> argparse.ArgumentParser:
     ap = cli_args.ArgumentParser(prog="uav-episode", description=__doc__)
     ap.add_argument("--scenario", default="a", help=f"one of: {', '.join(scenario_names())}")
     ap.add_argument("--policy", default="goal-shield", help="goal-shield | apf | rrt-dwa | proposed")
-    ap.add_argument("--weights", default=None, help="weights file for --policy proposed")
+    ap.add_argument("--weights", default=None, help="weights file for --policy proposed (default: the shipped policies/weights/proposed.safetensors)")
     ap.add_argument("--instance", type=cli_args.non_negative_int, default=None, help="one instance (default: 0..instances-1)")
     ap.add_argument("--instances", type=cli_args.positive_int, default=1, help="instances 0..N-1 when --instance is not given")
-    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=None, help="one episode seed")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=None, help="one episode seed (default: seeds 0..--episodes-1 of each instance)")
     ap.add_argument("--episodes", type=cli_args.positive_int, default=1, help="episodes per instance (seeds 0..N-1)")
     ap.add_argument("--split", default="test", choices=["train", "validation", "test"],
                     help="which seeds' episodes")
     ap.add_argument("--no-shield", action="store_true", help="disable the shield (ablation)")
     ap.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
-    ap.add_argument("--json", metavar="PATH", help="write per-episode results and the summary as JSON ('-' = stdout)")
+    ap.add_argument("--json", metavar="PATH", help="write per-episode results and the summary as JSON ('-' = stdout) (default: not written)")
     ap.add_argument("--log-level", default="WARNING", type=cli_args.log_level, help="logging level")
     return ap
 

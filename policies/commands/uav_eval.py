@@ -81,8 +81,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                     help="what runs the learned methods' actor step (policies.runtime.runner; the companion's "
                          "--backend); the rows keep the method's name, so compare backends with --out "
                          "runs of their own")
-    ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
-    ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md")
+    ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout) (default: not written)")
+    ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md (default: none; the table goes to the terminal only)")
     g = ap.add_argument_group("robustness (the LiDAR faults also over MAVLink: uav-sim applies them)")
     g.add_argument("--lidar-noise", type=cli_args.non_negative_float, default=0.0, metavar="SIGMA_M",
                    help="Gaussian range noise on every return, sigma in metres")
@@ -107,11 +107,11 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                          "'local' (start one on this machine with --workers CPUs); default: a local "
                          "process pool")
     ap.add_argument("--figures", type=Path, metavar="DIR",
-                    help="also write success bars and one trajectory comparison per scenario (PNG)")
+                    help="also write success bars and one trajectory comparison per scenario (PNG) (default: no figures)")
     ap.add_argument("--from-csv", type=Path, action="append", metavar="CSV",
                     help="summarise (and McNemar-compare) episodes.csv files of earlier runs instead of flying; "
                          "repeatable; --out then gets summary.json (naming the inputs) and summary.md, not a "
-                         "copy of the episodes")
+                         "copy of the episodes (default: fly the episodes)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]

@@ -18,7 +18,7 @@ from policies.training.pretrain_config import FINETUNE_CONFIG, finetune_config, 
 def main(argv: list[str] | None = None) -> int:
     p = cli_args.ArgumentParser(prog="uav-pretrain", description=imitation.__doc__.split("\n\n")[0],
                                epilog=imitation.__doc__.split("\n\n", 1)[1])  # (the description is its first paragraph)
-    p.add_argument("--config", type=Path, help="TOML file with PretrainConfig fields")
+    p.add_argument("--config", type=Path, help="TOML file with PretrainConfig fields (default: PretrainConfig's own defaults)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one PretrainConfig field")
     p.add_argument("--train-config", type=Path,

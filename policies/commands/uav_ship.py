@@ -18,7 +18,7 @@ def main(argv: list[str] | None = None) -> int:
                                 epilog=ship_mod.__doc__.split("\n\n", 1)[1])  # (the description is its first paragraph)
     p.add_argument("--run", type=Path, required=True, help="uav-train run directory (its best.safetensors)")
     p.add_argument("--to", type=Path, help="default: policies/weights/<the run's variant>.safetensors")
-    p.add_argument("--warm-start", type=Path, help="the uav-pretrain directory the run resumed (its rounds.json)")
+    p.add_argument("--warm-start", type=Path, help="the uav-pretrain directory the run resumed (its rounds.json), recorded as the critic fit in the metadata (default: none, no critic_fit record)")
     p.add_argument("--command", dest="commands", action="append", default=[],
                    help="a command that reproduces the weights, in order; repeatable")
     p.add_argument("--method", default="warm start fine-tuned by PPO with the shield and its reward in the "

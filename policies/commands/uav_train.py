@@ -23,27 +23,27 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p = cli_args.ArgumentParser(
         prog="uav-train", description=train_mod.__doc__.split("\n\n")[0],
         epilog="Config keys: see policies/training/config.py (TrainConfig); nested keys use dots.")
-    p.add_argument("--config", type=Path, help="TOML file with TrainConfig fields")
+    p.add_argument("--config", type=Path, help="TOML file with TrainConfig fields (default: TrainConfig's own defaults)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config field, e.g. n_epochs=3 or evaluation.every_updates=2")
-    p.add_argument("--variant", choices=VARIANTS, help="network/env variant (same as --set variant=)")
+    p.add_argument("--variant", choices=VARIANTS, help="network/env variant (same as --set variant=) (default: the config's, proposed)")
     p.add_argument("--out", type=Path,
                    help="run directory (default runs/<variant>-<time>); with --convert-checkpoint "
                         "the resume directory to write")
     p.add_argument("--resume", type=Path, metavar="CKPT",
                    help="continue from a checkpoint zip or a resume directory (model, optimizer, "
-                        "steps, curriculum), e.g. policies/weights/proposed-train")
+                        "steps, curriculum), e.g. policies/weights/proposed-train (default: start from random initialisation)")
     p.add_argument("--convert-checkpoint", type=Path, metavar="ZIP",
                    help="write the SB3 checkpoint ZIP (+ its .state.json, config from its run's "
-                        "config.json) as a pickle-free resume directory at --out, then exit")
+                        "config.json) as a pickle-free resume directory at --out, then exit (default: train)")
     p.add_argument("--describe", action="store_true", help="print parameter counts as JSON and exit")
     p.add_argument("--diagnose-gradients", type=int, metavar="N", default=None,
                    help="collect one rollout with the config's fresh model and print, as JSON, the "
                         "actor's and the critic's gradient norms over the shared encoder for N "
-                        "minibatches (policies/training/diagnostics.py); no training")
+                        "minibatches (policies/training/diagnostics.py); no training (default: train)")
     p.add_argument("--diagnose-guidance", metavar="BETA[,BETA...]", default=None,
                    help="fly 8 stage-1 episodes per beta with an untrained policy's actions and print, "
-                        "as JSON, what goal guidance alone reaches; no training")
+                        "as JSON, what goal guidance alone reaches; no training (default: train)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--log-level", default="INFO", type=cli_args.log_level, help="logging level")
     return p.parse_args(argv)

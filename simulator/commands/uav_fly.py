@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--policy", default="proposed", choices=["proposed", "goal-shield"], help="which policy flies")
     ap.add_argument("--weights", default=None, help="weights of the proposed policy (default: the shipped ones)")
     ap.add_argument("--realtime", action="store_true", help="pace the sim to the wall clock (default lockstep)")
-    ap.add_argument("--log-dir", type=Path, help="companion logs (flight.tlog, decisions.jsonl)")
+    ap.add_argument("--log-dir", type=Path, help="companion logs (flight.tlog, decisions.jsonl) (default: a temporary folder, deleted after the flight)")
     ap.add_argument("--timeout-s", type=cli_args.finite_float, default=300.0, help="give up after this long")
     args = ap.parse_args(argv)
     try:

@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "in OFFBOARD in the air. Flags override the --config file; a flag left out keeps the "
                     "file's value or the default shown.")
     ap.add_argument("--config", type=Path, help="TOML file (sections links, timing, episode, autopilot); "
-                                                "flags given here override it")
+                                                "flags given here override it (default: the built-in defaults)")
     g = ap.add_argument_group("episode")
     g.add_argument("--scenario", choices=sorted(PRESETS), help="obstacle configuration (default: a); empty = free flight")
     g.add_argument("--instance", type=int, help="static layout seed (default: 0)")
@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream (default: test)")
     g.add_argument("--goal-mission", action="store_true", default=None,
                    help="preload the episode's goal as a one-waypoint mission (companion --goal mission)")
-    g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM)")
+    g.add_argument("--outcome-json", type=Path, help="write the outcome here (also on SIGINT/SIGTERM) (default: logged only)")
     g.add_argument("--exit-after-episode", action="store_true", default=None,
                    help="exit 0 once the outcome (of the last episode) is written")
     g.add_argument("--episodes", type=int, help="back-to-back episodes (seeds episode-seed, episode-seed+1, ...); "
@@ -48,12 +48,12 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "after each outcome (default: 1)")
     g = ap.add_argument_group("links")
     g.add_argument("--mavlink", help="offboard link (default: udpout:127.0.0.1:14540)")
-    g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550")
+    g.add_argument("--gcs", help="optional second link, e.g. udpout:127.0.0.1:14550 (default: none)")
     g.add_argument("--signing-key", type=Path, metavar="FILE",
-                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600)")
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600) (default: unsigned)")
     g.add_argument("--lidar-out", help="HOST:PORT for the LiDAR datagrams (default: 127.0.0.1:14600)")
     g.add_argument("--lidar-key", type=Path, metavar="FILE",
-                   help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): authenticated datagrams (version 2)")
+                   help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): authenticated datagrams (version 2) (default: CRC-checked datagrams, version 1)")
     g = ap.add_argument_group("timing")
     g.add_argument("--lockstep", action="store_true", default=None,
                    help="advance one decision only when its LiDAR frame is answered (setpoint time_boot_ms == "
@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--lidar-dropout", type=cli_args.fraction, metavar="FRACTION", help="rays whose return is lost (default: 0)")
     g.add_argument("--lidar-invalid", type=cli_args.fraction, metavar="FRACTION", help="rays flagged invalid on the wire (default: 0)")
     ap.add_argument("--stream-rate", action="append", metavar="NAME=HZ",
-                    help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable")
+                    help="telemetry rate override, e.g. LOCAL_POSITION_NED=0 (off); repeatable (default: PX4's rates, docs/px4.md)")
     ap.add_argument("--gui", action="store_true", default=None, help="PyBullet window")
     ap.add_argument("--controller", choices=("cascaded", "dsl-pid"),
                     help="what tracks the autopilot's velocity: the cascaded PID or gym-pybullet-drones' "

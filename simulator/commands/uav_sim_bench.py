@@ -102,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
     ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=7,
                     help="start, goal and moving obstacles (test split)")
-    ap.add_argument("--only", choices=("realtime", "lockstep"), help="run one of the two")
-    ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--only", choices=("realtime", "lockstep"), help="run one of the two (default: both)")
+    ap.add_argument("--json", type=Path, help="write the results here (default: printed only)")
     args = ap.parse_args(argv)
     if args.json is not None:
         try:
