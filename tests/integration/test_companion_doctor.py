@@ -33,12 +33,23 @@ def _doctor(tmp_path: Path, *sim_args: str, doctor_args: tuple[str, ...] = (),
 
 @pytest.mark.ci  # the slow group's representative in the default run
 def test_doctor_reports_all_green_against_uav_sim(tmp_path: Path) -> None:
-    rc, text = _doctor(tmp_path)
+    # PX4's default offboard-loss action (COM_OBL_RC_ACT 0, Position mode) is a pilot's mode: the
+    # doctor warns on it (below); with docs/px4.md's setting, Hold, every check passes
+    config = tmp_path / "sim.toml"
+    config.write_text("[autopilot.params]\nCOM_OBL_RC_ACT = 5\n")
+    rc, text = _doctor(tmp_path, "--config", str(config))
     assert rc == 0, text
     lines = [ln for ln in text.splitlines() if ln[:4].strip() in ("OK", "WARN", "FAIL")]
     assert len(lines) == 9 and all(ln.startswith("OK") for ln in lines), text
     assert "OK    mavlink crc" in text and "fastcrc" in text
     assert "all checks passed" in text
+
+
+def test_doctor_warns_on_px4s_default_offboard_loss_action(tmp_path: Path) -> None:
+    rc, text = _doctor(tmp_path)
+    warn = [ln for ln in text.splitlines() if ln.startswith("WARN")]
+    assert len(warn) == 1 and "COM_OBL_RC_ACT" in warn[0], text
+    assert "FAIL" not in text, text
 
 
 def test_doctor_names_a_missing_stream_and_its_px4_fix(tmp_path: Path) -> None:
