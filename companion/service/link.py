@@ -106,9 +106,6 @@ class MavlinkLink:
             except Exception:  # a handler bug must not stop the receive thread
                 log.exception("event=rx_handler_failed type=%s", msg.get_type())
 
-    def _handle(self, msg) -> None:
-        self.telemetry.handle(msg)
-
     # -- queries --------------------------------------------------------------------
     def wait_heartbeat(self, timeout_s: float) -> AutopilotState:
         deadline = time.monotonic() + timeout_s

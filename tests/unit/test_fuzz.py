@@ -137,7 +137,7 @@ def test_nothing_unsigned_or_forged_passes_a_signing_parser(data, kind, f, i) ->
 def link():
     from companion.service.link import MavlinkLink
 
-    lk = MavlinkLink("udpout:127.0.0.1:9")  # never started: _handle is called directly
+    lk = MavlinkLink("udpout:127.0.0.1:9")  # never started: messages go to its telemetry directly
     yield lk
     lk.close()
 
@@ -166,7 +166,7 @@ def test_companion_handler_survives_and_ignores_strangers(link, kind, f, i, src)
         return
     before = (lk.state.position_ned_m.copy(), lk.state.yaw_ned_rad, lk.state.custom_mode)
     for m in mav.MAVLink(None).parse_buffer(buf) or []:
-        lk._handle(m)
+        lk.telemetry.handle(m)
     st_ = lk.state
     assert np.all(np.isfinite(st_.position_ned_m)) and math.isfinite(st_.yaw_ned_rad)
     if src != (1, 1):  # nothing from anyone but the autopilot moves its state, its mode included
@@ -210,7 +210,7 @@ def test_signing_companion_ignores_unsigned_and_forged_frames_from_the_autopilot
     before = (st_.position_ned_m.copy(), st_.yaw_ned_rad, st_.custom_mode, st_.heartbeat_time,
               st_.attitude_time, st_.position_time, st_.mission_current, lk.acks())
     for m in lk.conn.mav.parse_buffer(buf) or []:
-        lk._handle(m)
+        lk.telemetry.handle(m)
     after = (st_.position_ned_m, st_.yaw_ned_rad, st_.custom_mode, st_.heartbeat_time,
              st_.attitude_time, st_.position_time, st_.mission_current, lk.acks())
     assert np.array_equal(before[0], after[0]) and before[1:] == after[1:], kind

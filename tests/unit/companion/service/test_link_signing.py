@@ -29,12 +29,12 @@ def _heartbeat(custom_mode: int, key: bytes | None) -> bytes:
 
 def _feed(link: MavlinkLink, buf: bytes) -> None:
     for msg in link.conn.mav.parse_buffer(buf) or []:
-        link._handle(msg)
+        link.telemetry.handle(msg)
 
 
 @pytest.fixture
 def signed_link():
-    lk = MavlinkLink("udpout:127.0.0.1:9", signing_key=KEY)  # never started: _handle is called directly
+    lk = MavlinkLink("udpout:127.0.0.1:9", signing_key=KEY)  # never started: messages go to its telemetry directly
     yield lk
     lk.close()
 
