@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"one of: {', '.join(EPISODE_SCENARIOS)} (uav-sim's scenarios with an episode; "
                          "its 'empty' is free flight, without one)")
     ap.add_argument("--instance", type=cli_args.non_negative_int, default=0, help="static layout seed")
-    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=0, help="start, goal, moving obstacles (uav-sim's default too)")
+    ap.add_argument("--episode-seed", type=cli_args.non_negative_int, default=0, help="start, goal, moving obstacles, as uav-sim's")
     ap.add_argument("--split", default="test", choices=["train", "validation", "test"], help="seed stream")
     ap.add_argument("--policy", default="proposed", choices=["proposed", "goal-shield"], help="which policy flies")
     ap.add_argument("--weights", default=None, help="weights of the proposed policy (default: the shipped ones)")
