@@ -6,6 +6,7 @@ Examples::
     uav-sim --scenario a --instance 0 --episode-seed 7
     uav-sim --scenario empty                      # open arena, spawn at the centre
     uav-sim --scenario c --lockstep --outcome-json out.json --exit-after-episode
+    uav-sim --scenario large-a --instance 0 --episode-seed 3   # a 3-leg mission for companion --goal mission
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 
 from companion.core import cli_args
 from companion.core.errors import CompanionError, ConfigError
+from simulator.world.large_world import LARGE_PRESETS
 from simulator.world.scenarios import PRESETS
 
 log = logging.getLogger(__name__)
@@ -34,9 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", type=Path, help="TOML file (sections links, timing, episode, autopilot); "
                                                 "flags given here override it (default: the built-in defaults)")
     g = ap.add_argument_group("episode")
-    g.add_argument("--scenario", choices=sorted(PRESETS), help="obstacle configuration (default: a); empty = free flight")
+    g.add_argument("--scenario", choices=sorted([*PRESETS, *LARGE_PRESETS]),
+                   help="obstacle configuration (default: a); empty = free flight; large-a, large-d: the 60 m "
+                        "world of a's or d's density, its mission of --episode-seed preloaded for companion "
+                        "--goal mission, a geofence of 45 m around home (docs/design.md §12)")
     g.add_argument("--instance", type=int, help="static layout seed (default: 0)")
-    g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles (default: 0)")
+    g.add_argument("--episode-seed", type=int, help="start, goal and moving obstacles; in a large world the "
+                                                    "mission seed: its 3 legs and the moving obstacles (default: 0)")
     g.add_argument("--split", choices=("train", "validation", "test"), help="seed stream (default: test)")
     g.add_argument("--goal-mission", action="store_true", default=None,
                    help="preload the episode's goal as a one-waypoint mission (companion --goal mission)")

@@ -261,6 +261,13 @@ class Autopilot:
         if self.mode != AUTO_LOITER:
             self._enter(AUTO_LOITER, now_s, why=f"collision_{what}")
 
+    def hold_after_geofence(self, now_s: float) -> None:
+        """The vehicle left a large world's geofence: hold here, PX4's default GF_ACTION 2 (Hold
+        mode; PX4-Autopilot src/modules/navigator/geofence_params.c)."""
+        self._say(SEV_CRITICAL, "Geofence exceeded: holding position")
+        if self.mode != AUTO_LOITER:
+            self._enter(AUTO_LOITER, now_s, why="geofence")
+
     # -- the tick ---------------------------------------------------------------------
     def update(self, now_s: float, sample: VehicleSample) -> ControlOutput:
         dt = 0.0 if self._last_update_s is None else max(0.0, now_s - self._last_update_s)

@@ -29,6 +29,7 @@ from companion.core.errors import ConfigError
 from simulator.px4.lidar_stream import parse_host_port
 from simulator.px4.mavlink_io import LinkUrl
 from simulator.px4.params import ParamStore
+from simulator.world.large_world import LARGE_PRESETS
 from simulator.world.scenarios import PRESETS
 
 
@@ -79,7 +80,8 @@ class TimingConfig(FrozenModel):
 
 
 class EpisodeConfig(FrozenModel):
-    scenario: str = Field("a", description="a, b, c, d, d-std, empty (free flight), curriculum-*")
+    scenario: str = Field("a", description="a, b, c, d, d-std, empty (free flight), curriculum-*, or a large "
+                                           "world (large-a, large-d): its mission of episode_seed preloaded")
     instance: int = Field(0, ge=0)
     episode_seed: int = Field(0, ge=0)
     split: Literal["train", "validation", "test"] = "test"
@@ -92,14 +94,15 @@ class EpisodeConfig(FrozenModel):
     reset_after_s: float = Field(1.0, ge=0.0, le=60.0, description="sim seconds from an outcome to the reset "
                                                                   "that starts the next episode")
     goal_mission: bool = Field(False, description="preload the episode goal as a one-waypoint mission "
-                                                  "(LOCAL_NED), for `companion --goal mission`")
+                                                  "(LOCAL_NED), for `companion --goal mission` (a large "
+                                                  "world's mission is always preloaded)")
     outcome_json: Path | None = None
 
     @field_validator("scenario")
     @classmethod
     def _known(cls, v: str) -> str:
-        if v not in PRESETS:
-            raise ValueError(f"unknown scenario {v!r}; known: {', '.join(sorted(PRESETS))}")
+        if v not in PRESETS and v not in LARGE_PRESETS:
+            raise ValueError(f"unknown scenario {v!r}; known: {', '.join(sorted([*PRESETS, *LARGE_PRESETS]))}")
         return v
 
     @model_validator(mode="after")

@@ -40,7 +40,9 @@ from simulator.px4.params import ParamStore
 from simulator.px4.sim_config import SimConfig
 from simulator.px4.telemetry import GeoOrigin, Telemetry
 from simulator.world.episode import EpisodeTracker, write_outcome
+from simulator.world.large_world import LARGE_PRESETS, sample_mission
 from simulator.world.lidar import AnalyticLidar
+from simulator.world.mission_episode import MissionTracker
 from simulator.world.obstacles import ObstacleField
 from simulator.world.perturb import LidarPerturbation
 from simulator.world.scenarios import resolve, sample_episode, sample_layout
@@ -69,11 +71,14 @@ class SimRunner:
         t = cfg.timing
         self.dt_s = 1.0 / t.physics_hz
         self.substeps = t.physics_hz // t.decision_hz
-        scen = self.scenario = resolve(cfg.episode.scenario)
-        arena = scen.arena
         e = cfg.episode
+        #: a large world (docs/design.md §12): each episode is the mission of its seed, scored leg by leg
+        self.large = LARGE_PRESETS.get(e.scenario)
+        scen = self.scenario = self.large.scenario() if self.large is not None else resolve(e.scenario)
+        arena = scen.arena
         self.episode_index = 0
-        self.layout = None if scen.name == "empty" else sample_layout(scen, e.instance, e.split)
+        self.layout = None if scen.name == "empty" or self.large is not None else sample_layout(scen, e.instance,
+                                                                                                  e.split)
         self.world = World(arena=arena, physics_hz=t.physics_hz, gui=cfg.gui, mirror_obstacles=cfg.gui,
                            controller=cfg.controller)
         self.episode, spawn, yaw_enu, takeoff_alt = self._place(e.episode_seed)
@@ -88,9 +93,9 @@ class SimRunner:
         self.ap.home_amsl_m = a.origin_alt_amsl_m
         self.origin = GeoOrigin(a.origin_lat_deg, a.origin_lon_deg, a.origin_alt_amsl_m)
         self.mission = MissionServer()
-        if e.goal_mission:
-            if self.episode is None:
-                raise ConfigError("episode.goal_mission: scenario 'empty' has no goal")
+        if e.goal_mission and self.episode is None:
+            raise ConfigError("episode.goal_mission: scenario 'empty' has no goal")
+        if e.goal_mission or self.large is not None:
             self._preload_goal()
         self.mission_runner = MissionRunner(self.mission, self.origin)
         self.ap.mission_runner = self.mission_runner
@@ -107,7 +112,7 @@ class SimRunner:
         self.lidar = LidarStream(cfg.links.lidar_out, AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m),
                                  LidarPerturbation(f.noise_m, f.dropout, f.invalid), key_file=cfg.links.lidar_key)
         self.lidar.reseed(e.episode_seed, e.instance)
-        self.tracker = EpisodeTracker(self.episode, arena, e.max_decisions, t.decision_hz)
+        self.tracker = self._tracker()
         self.tick = 0
         self.stop_reason: str | None = None
         self._pending_ms: int | None = None
@@ -138,7 +143,11 @@ class SimRunner:
         """Sample episode ``episode_seed`` of the run's layout, set its obstacles and put the
         vehicle on the ground below its start: (episode or None, spawn ENU, yaw ENU, takeoff altitude)."""
         scen, e = self.scenario, self.cfg.episode
-        if self.layout is None:
+        if self.large is not None:
+            episode = sample_mission(self.large, e.instance, episode_seed, e.split)
+            spawn_xy, yaw_enu = episode.start_enu_m[:2], episode.start_yaw_enu_rad
+            takeoff_alt, obstacles = float(episode.start_enu_m[2]), episode.obstacles
+        elif self.layout is None:
             episode, spawn_xy, yaw_enu = None, np.zeros(2), FREE_FLIGHT_YAW_ENU_RAD
             takeoff_alt, obstacles = scen.arena.goal_altitude_m, ObstacleField.empty()
         else:
@@ -150,8 +159,30 @@ class SimRunner:
         self.world.reset_vehicle(spawn, yaw_enu)
         return episode, spawn, float(yaw_enu), takeoff_alt
 
+    def _goals_enu(self) -> np.ndarray:
+        """The episode's goal, or a large world's mission items, (n, 3) ENU."""
+        ep = self.episode
+        return ep.items_enu_m if self.large is not None else ep.goal_enu_m[None, :]
+
     def _preload_goal(self) -> None:
-        self.mission.preload_local([tuple(frames.enu_to_ned(self.episode.goal_enu_m))])
+        self.mission.preload_local([tuple(frames.enu_to_ned(g)) for g in self._goals_enu()])
+
+    def _tracker(self) -> EpisodeTracker:
+        e, t = self.cfg.episode, self.cfg.timing
+        if self.large is not None:
+            return MissionTracker(self.episode, self.scenario.arena, decision_hz=t.decision_hz,
+                                  acceptance_m=float(self.params["NAV_ACC_RAD"]))
+        return EpisodeTracker(self.episode, self.scenario.arena, e.max_decisions, t.decision_hz)
+
+    def _goal_log(self) -> str:
+        """The start-up and reset lines' goal: ``goal_enu`` and ``companion_goal_ned`` (``companion
+        --goal``), or a large world's mission items (``mission_ned``, what ``--goal mission`` downloads)."""
+        ep = self.episode
+        if ep is None:
+            return "goal_enu=None companion_goal_ned=None"
+        if self.large is not None:
+            return "mission_ned=" + ";".join(companion_goal(g) for g in ep.items_enu_m)
+        return f"goal_enu={np.round(ep.goal_enu_m, 3).tolist()} companion_goal_ned={companion_goal(ep.goal_enu_m)}"
 
     def _next_episode(self) -> None:
         """Back-to-back mode: the next seed's episode, the vehicle landed and disarmed at its
@@ -170,13 +201,12 @@ class SimRunner:
         self.ap.mission_runner = self.mission_runner
         self.mission.state = None
         self.handler.ap = self.telemetry.ap = self.ap
-        self.tracker = EpisodeTracker(self.episode, self.scenario.arena, e.max_decisions, t.decision_hz)
+        self.tracker = self._tracker()
         self._hit = self._hit_pos = None
-        if e.goal_mission:
+        if e.goal_mission or self.large is not None:
             self._preload_goal()
-        log.info("event=episode_reset index=%d seed=%d start_enu=%s goal_enu=%s companion_goal_ned=%s",
-                 self.episode_index, seed, np.round(self.episode.start_enu_m, 3).tolist(),
-                 np.round(self.episode.goal_enu_m, 3).tolist(), companion_goal(self.episode.goal_enu_m))
+        log.info("event=episode_reset index=%d seed=%d start_enu=%s %s", self.episode_index, seed,
+                 np.round(self.episode.start_enu_m, 3).tolist(), self._goal_log())
         self.links.send(Outgoing(self.telemetry.statustext(6, f"Simulator reset: episode {self.episode_index} "
                                                               f"seed {seed}"), None))
         self._drain_autopilot()
@@ -281,6 +311,9 @@ class SimRunner:
                 if outcome == "collision":
                     self.ap.hold_after_crash(now, tr.collision_kind or "obstacle")
                     self._drain_autopilot()
+                elif outcome == "geofence":
+                    self.ap.hold_after_geofence(now)
+                    self._drain_autopilot()
                 s = tr.summary(pos)
                 self.outcomes.append({k: s.get(k) for k in ("episode_seed", "outcome", "collision_kind",
                                                             "decisions", "path_length_m")})
@@ -322,12 +355,9 @@ class SimRunner:
     def run(self) -> int:
         cfg = self.cfg
         ep = self.episode
-        log.info("event=ready mavlink=%s gcs=%s lidar_out=%s scenario=%s lockstep=%s speed=%g start_enu=%s goal_enu=%s "
-                 "companion_goal_ned=%s",
+        log.info("event=ready mavlink=%s gcs=%s lidar_out=%s scenario=%s lockstep=%s speed=%g start_enu=%s %s",
                  cfg.links.mavlink, cfg.links.gcs, cfg.links.lidar_out, cfg.episode.scenario, cfg.timing.lockstep,
-                 cfg.timing.speed, None if ep is None else np.round(ep.start_enu_m, 3).tolist(),
-                 None if ep is None else np.round(ep.goal_enu_m, 3).tolist(),
-                 None if ep is None else companion_goal(ep.goal_enu_m))
+                 cfg.timing.speed, None if ep is None else np.round(ep.start_enu_m, 3).tolist(), self._goal_log())
         if self.lidar.faults is not None:
             log.info("event=lidar_faults %s", " ".join(f"{k}={v:g}" for k, v in self.lidar.faults.as_dict().items()))
         lockstep = cfg.timing.lockstep

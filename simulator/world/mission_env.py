@@ -10,8 +10,9 @@ NAV_ACC_RAD), and the next leg starts at once, from that item to the next.
 
 A mission ends on its last item (``goal``), on a collision (obstacle, ground, leaving the
 altitude band), on leaving the geofence around home (``geofence``), or when a leg runs past its
-time limit (``timeout``, :func:`simulator.world.large_world.leg_time_budget_s`). The final
-``info`` has ``outcome``, ``legs`` (one row per leg begun: outcome, length, path, time),
+time limit (``timeout``, :func:`simulator.world.large_world.leg_time_budget_s`): the rule of
+:func:`simulator.world.mission_episode.mission_outcome`, which uav-sim's missions are scored by too.
+The final ``info`` has ``outcome``, ``legs`` (one row per leg begun: outcome, length, path, time),
 ``legs_completed``, ``path_length_m`` and ``straight_line_m`` (the legs' lengths summed). Every
 step's ``info`` has ``leg``, the index of the leg being flown (a planner re-plans when it
 changes). The reward is the base env's, toward the goal the policy is given.
@@ -37,6 +38,7 @@ from simulator.world.large_world import (
     resolve_large,
     sample_mission,
 )
+from simulator.world.mission_episode import mission_outcome
 from simulator.world.perturb import LidarPerturbation
 
 YAW_MODES = ("goal", "leg", "hold")
@@ -145,15 +147,12 @@ class MissionEnv(UAVNavEnv):
     def step(self, action: np.ndarray):
         obs, reward, terminated, truncated, info = super().step(action)
         m = self.mission
-        outcome = None
-        if terminated:  # the base env ends only on a collision here
-            outcome = "collision"
-        elif self._leg_goal is None:
-            outcome = "goal"
-        elif math.hypot(*(self._position[:2] - m.home_enu_m[:2])) > m.geofence_m:
-            outcome, info["collision_kind"] = "geofence", None
-        elif self.world.time_s - self._leg_t0 > self._leg_budget_s:
-            outcome = "timeout"
+        # the base env ends only on a collision here
+        outcome = mission_outcome("collision" if terminated else None, self._leg_goal is None,
+                                  math.hypot(*(self._position[:2] - m.home_enu_m[:2])), m.geofence_m,
+                                  self.world.time_s - self._leg_t0, self._leg_budget_s)
+        if outcome == "geofence":
+            info["collision_kind"] = None
         info["leg"] = self.leg
         if outcome is None:
             return obs, reward, False, False, info

@@ -65,3 +65,34 @@ def test_tick_by_tick_stepping_equals_the_envs_decision_step() -> None:
     finally:
         for w in worlds:
             w.close()
+
+
+def test_uav_sim_builds_the_mission_envs_mission_and_preloads_it() -> None:
+    from companion.core import frames
+    from simulator.world.mission_env import MissionEnv
+    from simulator.world.mission_episode import MissionTracker
+
+    env = MissionEnv(scenario="large-a", instance=1, split="test")
+    env.reset(options={"instance": 1, "mission_seed": 4})
+    cfg = SimConfig.load(None, {"episode": {"scenario": "large-a", "instance": 1, "episode_seed": 4},
+                                "links": {"mavlink": "udpout:127.0.0.1:9", "lidar_out": "127.0.0.1:9"}})
+    runner = SimRunner(cfg)
+    try:
+        a, b = env.mission, runner.episode
+        np.testing.assert_array_equal(a.items_enu_m, b.items_enu_m)
+        np.testing.assert_array_equal(a.obstacles.centres_m, b.obstacles.centres_m)
+        np.testing.assert_array_equal(a.obstacles.velocities_m_s, b.obstacles.velocities_m_s)
+        pos = runner.world.snapshot().position_enu_m
+        np.testing.assert_allclose(pos[:2], a.home_enu_m[:2], atol=1e-9)
+        assert pos[2] < 0.05 and runner.params["MIS_TAKEOFF_ALT"] == a.start_enu_m[2]
+        # the mission a client downloads: one NAV_WAYPOINT per item, local NED (x, y in 1e-4 m)
+        items = runner.mission.items
+        assert [(it.seq, it.command, it.frame) for it in items] == [(i, 16, 1) for i in range(3)]
+        ned = np.array([[it.x / 1e4, it.y / 1e4, it.z] for it in items])
+        np.testing.assert_allclose(ned, [frames.enu_to_ned(p) for p in a.items_enu_m], atol=1e-4)
+        assert isinstance(runner.tracker, MissionTracker) and runner.tracker.acceptance_m == 0.3
+    finally:
+        runner.links.close()
+        runner.lidar.close()
+        runner.world.close()
+        env.close()
