@@ -10,7 +10,12 @@ the LiDAR stream (``--lidar udp:127.0.0.1:14600``; a sensor on another host need
 explicit ``udp:0.0.0.0:14600``, best with ``--lidar-source`` and ``--lidar-key``). Exit code
 0 when the goal was reached; otherwise non-zero with the reason printed (3 collision,
 4 timeout, 5 yielded to the pilot, 6 sensor lost, 7 link lost, 8 refused by the autopilot,
-2 bad configuration or a goal or mission item it will not fly).
+9 outside uav-sim's geofence, 2 bad configuration or a goal or mission item it will not fly).
+
+``--goal mission`` flies the autopilot's mission leg by leg: the policy is given a goal along
+the leg never farther than its training goals, faces it, and each item is accepted at its
+acceptance radius, reported with MISSION_ITEM_REACHED and the next one made current
+(docs/design.md §12).
 
 Before a first flight against a real autopilot, ``companion doctor --connect URL --lidar URL``
 checks the link and names the PX4 setting behind every problem (``companion doctor --help``).
@@ -72,6 +77,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="LiDAR key (32 raw bytes or 64 hex digits; chmod 600): accept authenticated frames only (default: unauthenticated datagrams, pinned to one sensor)")
     ap.add_argument("--goal", type=_goal, help="goal in local NED metres, N,E,D (e.g. 0,3.5,-2), or 'mission': fly the "
                          "autopilot's mission waypoints (a new upload moves the goal) (default: the config's [mission] goal_ned_m; one of them is needed)")
+    ap.add_argument("--geofence-radius", type=cli_args.finite_float, metavar="M",
+                    help="how far from the local origin a goal or mission waypoint may lie, horizontally, m "
+                         "(default: 7.5, the 8 m arena's fence; uav-sim's large worlds need 45, their geofence)")
     ap.add_argument("--weights", type=Path, help="policy weights (default: the shipped policy)")
     ap.add_argument("--policy", choices=["proposed", "goal-shield"], help="which policy flies (default proposed)")
     ap.add_argument("--backend", choices=list(BACKENDS),
@@ -102,6 +110,7 @@ _FLAG_FIELDS: dict[str, tuple[str | None, str]] = {
     "lidar_source": ("lidar", "source"),
     "lidar_key": ("lidar", "key"),
     "goal": ("mission", "goal_ned_m"),
+    "geofence_radius": ("mission", "geofence_radius_m"),
     "takeoff_alt": ("mission", "takeoff_altitude_m"),
     "on_goal": ("mission", "on_goal"),
     "flights": ("mission", "flights"),

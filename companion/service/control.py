@@ -33,7 +33,6 @@ from companion.core.decide import DecideStep
 from companion.core.lidar import pool_sectors
 from companion.core.logcount import LogThrottle
 from companion.core.mavlink import mavlink2
-from companion.core.mission import as_array, index_for_current
 from companion.core.obstacle_distance import obstacle_distance
 from companion.core.pipeline import DecisionCore
 from companion.core.policy import Policy
@@ -43,7 +42,7 @@ from companion.service.decision_log import DecisionLog
 from companion.service.judge import TakeoverJudge, link_lost, staleness
 from companion.service.lidar_source import LidarSource, ReceivedFrame
 from companion.service.link import AutopilotState, MavlinkLink
-from companion.service.mission import MissionClient
+from companion.service.mission import MissionClient, MissionFollower
 from companion.service.pacing import RateSchedule
 from companion.service.setup import (
     Finish,
@@ -57,15 +56,16 @@ from companion.service.setup import (
 
 log = logging.getLogger(__name__)
 
-#: how an episode ends in uav-sim's "Episode <outcome>" STATUSTEXT (and the flights that go on)
-EPISODE_OUTCOMES = ("goal", "collision", "timeout")
+#: how an episode ends in uav-sim's "Episode <outcome>" STATUSTEXT (and the flights that go on);
+#: "geofence": a large world's mission left the geofence around home
+EPISODE_OUTCOMES = ("goal", "collision", "timeout", "geofence")
 
 
 #: exit codes by outcome; 0 only for the goal; "refused": a mission item the companion will
 #: not fly (not finite, outside the geofence), the configuration's exit code
 EXIT_CODES = {
     "goal": 0, "error": 1, "refused": 2, "collision": 3, "timeout": 4, "yielded": 5, "lidar_lost": 6,
-    "state_lost": 6, "link_lost": 7, "rejected": 8,
+    "state_lost": 6, "link_lost": 7, "rejected": 8, "geofence": 9,
 }
 
 
@@ -137,13 +137,11 @@ class Companion:
         self.counters = {"zero_setpoints": 0, "invalid_rays": 0, "unusable_frames": 0, "frame_gaps": 0,
                          "stack_resets": 0, "obstacle_distance_sent": 0, "commands_sent": 0}
         self.mission: MissionClient | None = None
+        self.follow: MissionFollower | None = None
         if config.mission.goal_source == "mission":
             self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s,
                                          fence=config.mission.geofence)
-        self._wp_index = 0
-        self._wp_version = -1
-        self._ap_seq: int | None = None
-        self._set_seq_t = -math.inf
+            self.follow = MissionFollower(self.mission, acceptance_m=config.mission.goal_radius_m)
         od = config.obstacle_distance
         self._od_schedule = RateSchedule(1.0 / od.rate_hz) if od.rate_hz > 0 else None
 
@@ -297,7 +295,7 @@ class Companion:
             self._request_hold()
             return self._finish(verdict.outcome, verdict.reason)
         if self.mission is not None:
-            done = self._mission_step(st, now)
+            done = self._mission_step(st, now, rf)
             if done is not None:
                 return done
         elif self.goal_ned is not None and np.linalg.norm(self.goal_ned - st.position_ned_m) < m.goal_radius_m:
@@ -320,9 +318,11 @@ class Companion:
         self._decide(rf, st)
         return None
 
-    def _mission_step(self, st, now: float) -> FlightResult | None:
-        """Pick the waypoint to fly (a new mission or a current item set by someone else moves
-        it), advance on arrival, finish after the last one."""
+    def _mission_step(self, st, now: float, rf: ReceivedFrame | None = None) -> FlightResult | None:
+        """Pick the waypoint to fly (companion/service/mission.py, MissionFollower); on each frame,
+        the leg goal and the yaw facing it for this decision, the item reached and the next one
+        made current; finish after the last one. The leg goal's clock is the frames' capture time
+        (uav-sim's simulation time), so its stall rule runs as in the env."""
         m = self.cfg.mission
         snap = self.mission.snapshot()
         if snap.refused is not None:  # none of its items becomes a goal: hold where we are
@@ -331,33 +331,14 @@ class Companion:
         wps = snap.waypoints
         if not wps:
             return None  # keep the last goal (or hover) until a mission arrives
-        ap_seq = st.mission_current[0] if st.mission_current else None
-        if snap.version != self._wp_version:
-            first = self._wp_version < 0
-            self._wp_version = snap.version
-            self._wp_index = index_for_current(list(wps), ap_seq or 0)
-            log.info("event=mission_goal reason=%s index=%d seq=%d goal_ned=%s", "start" if first else
-                     "mission_changed", self._wp_index, wps[self._wp_index].seq, list(wps[self._wp_index].ned_m))
-        elif ap_seq is not None and ap_seq != self._ap_seq and now - self._set_seq_t > 1.0 \
-                and ap_seq != wps[self._wp_index].seq:
-            self._wp_index = index_for_current(list(wps), ap_seq)
-            log.info("event=mission_goal reason=current_changed index=%d seq=%d goal_ned=%s", self._wp_index,
-                     wps[self._wp_index].seq, list(wps[self._wp_index].ned_m))
-        if ap_seq is not None and now - self._set_seq_t > 1.0:
-            self._ap_seq = ap_seq
-        wp = wps[self._wp_index]
-        self.goal_ned = as_array(wp)
-        radius = wp.acceptance_m or m.goal_radius_m
-        if np.linalg.norm(self.goal_ned - st.position_ned_m) >= radius:
+        self.follow.select(wps, snap.version, st.mission_current[0] if st.mission_current else None, now)
+        if rf is None:
+            return None  # the goal moves with the decisions, one per frame
+        step = self.follow.decide(wps, st.position_ned_m, rf.frame.stamp_us / 1e6, self._hold_yaw, now)
+        if step is not None:
+            self.goal_ned, self._hold_yaw = step.goal_ned_m, step.yaw_ned_rad
             return None
-        if self._wp_index + 1 < len(wps):
-            self._wp_index += 1
-            nxt = wps[self._wp_index]
-            self.mission.set_current(nxt.seq)
-            self._set_seq_t, self._ap_seq = now, nxt.seq
-            self.goal_ned = as_array(nxt)
-            log.info("event=waypoint_reached seq=%d next_seq=%d goal_ned=%s", wp.seq, nxt.seq, list(nxt.ned_m))
-            return None
+        wp = wps[-1]
         if wp.land or m.on_goal == "land":
             self._issue(mavlink2.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), "land")
             return self._finish("goal", f"mission complete ({len(wps)} waypoints); land")

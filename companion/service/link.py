@@ -57,6 +57,7 @@ class MavlinkLink:
         self.send_command = self.commands.send_command
         self.request_param = self.commands.request_param
         self.send_mission = self.commands.send_mission
+        self.send_item_reached = self.commands.send_item_reached
         self.send_velocity = self.offboard.send_velocity
         self.send_obstacle_distance = self.offboard.send_obstacle_distance
         self._stop = threading.Event()

@@ -27,6 +27,12 @@ class AutopilotCommands:
         """PARAM_REQUEST_READ by name; the answer lands in the telemetry's ``params``."""
         self.connection.send("param_request_read", *self.telemetry.target(), name.encode(), -1)
 
+    def send_item_reached(self, seq: int) -> None:
+        """MISSION_ITEM_REACHED(seq), broadcast (the message has no target): the companion flying
+        the mission in OFFBOARD reached item ``seq``, as PX4's navigator reports it in AUTO.MISSION
+        (PX4-Autopilot src/modules/mavlink/mavlink_mission.cpp, ``send_mission_item_reached``)."""
+        self.connection.send("mission_item_reached", int(seq))
+
     def send_mission(self, name: str, *fields) -> None:
         """A mission-protocol message to the autopilot: ``send_mission("mission_request_list", 0)``
         sends MISSION_REQUEST_LIST(target, mission_type 0)."""

@@ -1,4 +1,4 @@
-"""``--goal mission``: the autopilot's mission, kept current in a background thread.
+"""``--goal mission``: the autopilot's mission, kept current in a background thread, and how it is flown.
 
 :class:`MissionClient` downloads the mission (MISSION_REQUEST_LIST → MISSION_COUNT →
 MISSION_REQUEST_INT per item → MISSION_ITEM_INT, then MISSION_ACK), converts it to local
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core.leg_goal import LEG_GOAL, NAV_ACC_RAD_M, LegGoal, LegGoalParams, item_reached, yaw_toward
-from companion.core.mission import Geofence, Home, MissionItem, Waypoint, refusal, waypoints
+from companion.core.mission import Geofence, Home, MissionItem, Waypoint, index_for_current, refusal, waypoints
 from companion.service.link import MavlinkLink
 
 log = logging.getLogger(__name__)
@@ -79,6 +79,10 @@ class MissionClient:
     def set_current(self, seq: int) -> None:
         """Tell the autopilot (and so the ground station) which item we fly now."""
         self.link.send_mission("mission_set_current", int(seq))
+
+    def item_reached(self, seq: int) -> None:
+        """Report item ``seq`` reached (MISSION_ITEM_REACHED), as PX4 does in AUTO.MISSION."""
+        self.link.send_item_reached(int(seq))
 
     # -- the thread -----------------------------------------------------------------
     def _run(self) -> None:
@@ -205,3 +209,60 @@ class MissionLegs:
         goal = self._leg.update(pos, t_s)
         # NED yaw is atan2(east, north): the frame's own y over x, as yaw_toward computes it
         return LegStep(goal, yaw_toward(pos, goal, yaw_ned_rad), index, reached)
+
+
+class MissionFollower:
+    """Which waypoint ``--goal mission`` flies, and the goal and yaw of each decision.
+
+    The waypoint: the autopilot's current item when a mission (or a new version of it) arrives,
+    and again whenever someone else (a ground station) changes the current item; the companion's
+    own MISSION_SET_CURRENT is not mistaken for such a change for a second. Each decision runs
+    :class:`MissionLegs` (the leg goal, the yaw facing it, acceptance at the item's radius). An
+    item reached is reported as PX4's navigator reports one in AUTO.MISSION (PX4-Autopilot
+    src/modules/mavlink/mavlink_mission.cpp, ``MavlinkMissionManager::send``; the navigator moves
+    on after it, src/modules/navigator/mission_base.cpp, ``advance_mission``): MISSION_ITEM_REACHED
+    (seq) first, then the next item made current (MISSION_SET_CURRENT, which the autopilot answers
+    with MISSION_CURRENT), and the next leg flown from that item at the same decision."""
+
+    def __init__(self, client: MissionClient, acceptance_m: float = NAV_ACC_RAD_M,
+                 params: LegGoalParams = LEG_GOAL) -> None:
+        self.client = client
+        self.legs = MissionLegs(params, acceptance_m)
+        self.index = 0
+        self.version = -1
+        self._ap_seq: int | None = None
+        self._set_seq_t = -float("inf")
+
+    def select(self, wps: tuple[Waypoint, ...], version: int, ap_seq: int | None, now: float) -> None:
+        """Pick the waypoint to fly: a new mission, or a current item set by someone else, moves it."""
+        if version != self.version:
+            first = self.version < 0
+            self.version = version
+            self.index = index_for_current(list(wps), ap_seq or 0)
+            log.info("event=mission_goal reason=%s index=%d seq=%d goal_ned=%s", "start" if first else
+                     "mission_changed", self.index, wps[self.index].seq, list(wps[self.index].ned_m))
+        elif ap_seq is not None and ap_seq != self._ap_seq and now - self._set_seq_t > 1.0 \
+                and ap_seq != wps[self.index].seq:
+            self.index = index_for_current(list(wps), ap_seq)
+            log.info("event=mission_goal reason=current_changed index=%d seq=%d goal_ned=%s", self.index,
+                     wps[self.index].seq, list(wps[self.index].ned_m))
+        if ap_seq is not None and now - self._set_seq_t > 1.0:
+            self._ap_seq = ap_seq
+
+    def decide(self, wps: tuple[Waypoint, ...], position_ned_m: np.ndarray, t_s: float, yaw_ned_rad: float,
+               now: float) -> LegStep | None:
+        """This decision's goal and yaw; None once the last waypoint is reached (reported)."""
+        while True:
+            step = self.legs.step(wps, self.index, self.version, position_ned_m, t_s, yaw_ned_rad)
+            if not step.reached:
+                return step
+            wp = wps[self.index]
+            self.client.item_reached(wp.seq)
+            if self.index + 1 >= len(wps):
+                log.info("event=waypoint_reached seq=%d next_seq=none", wp.seq)
+                return None
+            self.index += 1
+            nxt = wps[self.index]
+            self.client.set_current(nxt.seq)
+            self._set_seq_t, self._ap_seq = now, nxt.seq
+            log.info("event=waypoint_reached seq=%d next_seq=%d goal_ned=%s", wp.seq, nxt.seq, list(nxt.ned_m))

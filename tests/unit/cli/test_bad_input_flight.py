@@ -56,6 +56,9 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("companion", C, ["--goal", "1,1,3"], "--goal"),  # below the origin
     ("companion", C, ["--goal", "1,2"], "--goal"),
     ("companion", C, ["--config", "{far_goal}"], "--config"),
+    ("companion", C, ["--goal", "mission", "--geofence-radius", "0"], "--geofence-radius"),
+    ("companion", C, ["--goal", "mission", "--geofence-radius", "nan"], "--geofence-radius"),
+    ("companion", C, ["--goal", "20,0,-2", "--geofence-radius", "10"], "--goal"),
     # companion: the config file
     ("companion", C, ["--config", "{binary}"], "--config"),
     ("companion", C, ["--config", "{dir}"], "--config"),
