@@ -211,6 +211,8 @@ class Companion:
         outcome = self._episode_outcome(st)
         if outcome is not None:
             if outcome[0] == "goal" and self.phase == Phase.OFFBOARD:
+                if self.follow is not None:
+                    self.follow.report_last()
                 self._on_goal()
             return self._finish(*outcome)
         if rf is not None:

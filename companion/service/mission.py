@@ -232,9 +232,22 @@ class MissionFollower:
         self.version = -1
         self._ap_seq: int | None = None
         self._set_seq_t = -float("inf")
+        self._wps: tuple[Waypoint, ...] = ()
+        self._reported: tuple[int, int] | None = None  # (version, seq) of the last item reported reached
+
+    def _reached(self, seq: int) -> None:
+        self._reported = (self.version, seq)
+        self.client.item_reached(seq)
+
+    def report_last(self) -> None:
+        """The autopilot says the mission is done (uav-sim's "Episode goal", scored on the true
+        position a sample before ours): report the item being flown reached, unless it was."""
+        if self._wps and self._reported != (self.version, self._wps[self.index].seq):
+            self._reached(self._wps[self.index].seq)
 
     def select(self, wps: tuple[Waypoint, ...], version: int, ap_seq: int | None, now: float) -> None:
         """Pick the waypoint to fly: a new mission, or a current item set by someone else, moves it."""
+        self._wps = wps
         if version != self.version:
             first = self.version < 0
             self.version = version
@@ -257,7 +270,7 @@ class MissionFollower:
             if not step.reached:
                 return step
             wp = wps[self.index]
-            self.client.item_reached(wp.seq)
+            self._reached(wp.seq)
             if self.index + 1 >= len(wps):
                 log.info("event=waypoint_reached seq=%d next_seq=none", wp.seq)
                 return None

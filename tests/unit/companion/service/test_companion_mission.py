@@ -100,3 +100,23 @@ def test_the_mission_is_flown_leg_by_leg_with_the_leg_goal_and_the_mission_proto
     flown = [y for y, (_v, mode) in zip(vehicle.yaws, vehicle.setpoints, strict=True) if mode == px4.OFFBOARD]
     assert abs(flown[0]) < 1e-6 and abs(flown[-1] - math.pi / 2) < 0.2
     np.testing.assert_allclose(vehicle.state.position_ned_m[:2], WPS[1].ned_m[:2], atol=0.35)
+
+
+def test_the_simulators_mission_goal_reports_the_item_being_flown_reached_once() -> None:
+    vehicle, pilot = YawVehicle(), GoalPilot()
+    vehicle.state.mission_current = (0, len(WPS))
+    cfg = CompanionConfig.load(overrides={"mission": {"goal_source": "mission", "prestream_s": 1.0,
+                                                      "geofence_radius_m": 20.0},
+                                          "link": {"command_timeout_s": 0.1}})
+    comp = Companion(cfg, vehicle, Lidar(), pilot)  # type: ignore[arg-type]
+    mission = comp.mission = comp.follow.client = FakeMission(vehicle)  # type: ignore[assignment]
+
+    def announce(v: Vehicle) -> None:  # uav-sim scores item 1 (on its true position) a little before us
+        if ("MISSION_SET_CURRENT", 1) in mission.sent and not v.state.statustext_count \
+                and np.linalg.norm(v.state.position_ned_m[:2] - WPS[1].ned_m[:2]) < 1.0:
+            v.statustext("Episode goal: 2/2 legs 15.0 m 20 s")
+
+    vehicle.on_setpoint = announce
+    r = comp.run()
+    assert (r.outcome, r.exit_code) == ("goal", 0) and "Episode goal" in r.reason
+    assert mission.sent == [("MISSION_ITEM_REACHED", 0), ("MISSION_SET_CURRENT", 1), ("MISSION_ITEM_REACHED", 1)]
