@@ -4,7 +4,9 @@ outcome. ``uav-fly`` (:mod:`simulator.commands.uav_fly`), ``uav-soak``, ``uav-si
 ``uav-eval --transport mavlink`` fly through it.
 
 The goal handed to the companion (local NED) is the scenario episode's goal; the
-companion arms, takes off, streams setpoints, switches to OFFBOARD and flies there.
+companion arms, takes off, streams setpoints, switches to OFFBOARD and flies there. In a large
+world (``large-a``, ``large-d``) the episode is a 3-leg mission: uav-sim preloads it and the
+companion flies it with ``--goal mission`` (its geofence widened to the world's), leg by leg.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion.core import frames
+from simulator.world.large_world import LARGE_PRESETS
 from simulator.world.scenarios import PRESETS, resolve, sample_episode, sample_layout
 
 
@@ -64,15 +67,20 @@ def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lo
     mav_port, lidar_port = free_udp_port(), free_udp_port()
     work = Path(tempfile.mkdtemp(prefix="uav-fly-"))
     outcome_json = work / "outcome.json"
-    goal = episode_goal_ned(scenario, instance, episode_seed, split)
+    large = LARGE_PRESETS.get(scenario)
+    if large is not None:  # the mission uav-sim preloads, inside the world's geofence
+        goal_args = ["--goal", "mission", "--geofence-radius", f"{large.geofence_m:g}"]
+    else:
+        goal = episode_goal_ned(scenario, instance, episode_seed, split)
+        goal_args = ["--goal=" + ",".join(f"{v:.4f}" for v in goal)]
     sim_cmd = [*_exe("uav-sim"), "--scenario", scenario, "--instance", str(instance),
                "--episode-seed", str(episode_seed), "--split", split,
                "--mavlink", f"udpout:127.0.0.1:{mav_port}", "--lidar-out", f"127.0.0.1:{lidar_port}",
                "--outcome-json", str(outcome_json), "--exit-after-episode", "--log-level", "WARNING",
                *(["--lockstep"] if lockstep else []), *(extra_sim or [])]
     comp_cmd = [*_exe("companion"), "--connect", f"udpin:127.0.0.1:{mav_port}",
-                "--lidar", f"udp:127.0.0.1:{lidar_port}", "--goal=" + ",".join(f"{v:.4f}" for v in goal),
-                "--takeoff", "--policy", policy, "--log-level", "WARNING",
+                "--lidar", f"udp:127.0.0.1:{lidar_port}", *goal_args, "--takeoff", "--policy", policy,
+                "--log-level", "WARNING",
                 *(["--weights", weights] if weights else []),
                 *(["--log-dir", str(log_dir)] if log_dir else []), *(extra_companion or [])]
     env = {**os.environ, "MAVLINK20": "1"}
@@ -104,3 +112,5 @@ def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lo
 
 #: the scenarios uav-sim flies as an episode (start, goal, outcome); ``empty`` is its free flight
 EPISODE_SCENARIOS = sorted(name for name in PRESETS if name != "empty")
+#: the large worlds, whose episode is a mission flown with ``companion --goal mission``
+MISSION_SCENARIOS = sorted(LARGE_PRESETS)

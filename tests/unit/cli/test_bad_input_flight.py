@@ -144,6 +144,8 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("uav-fly", F, ["--log-dir", "{file}"], "--log-dir"),
     ("uav-fly", F, ["--timeout-s", "nan"], "--timeout-s"),
     ("uav-fly", F, ["--timeout-s", "0"], "--timeout-s"),
+    ("uav-fly", F, ["--mission", "--scenario", "a"], "--mission"),
+    ("uav-fly", F, ["--mission", "--timeout-s", "0.5"], "--timeout-s"),
     # uav-soak: checked before either process starts; --warmup-s's check (against the run's
     # length) comes after every flag's own, so it masks none of them
     ("uav-soak", K, ["--scenario", "zz"], "--scenario"),
