@@ -51,6 +51,12 @@ def episode_goal_ned(scenario: str, instance: int, episode_seed: int, split: str
     return float(n), float(e), float(d)
 
 
+#: wall-clock limits of one flight (s): an arena episode, and a mission (three legs of up to 143 s
+#: each, flown in lockstep on a loaded machine)
+EPISODE_TIMEOUT_S = 300.0
+MISSION_TIMEOUT_S = 1800.0
+
+
 @dataclass(frozen=True)
 class FlightOutcome:
     sim: dict
@@ -61,13 +67,16 @@ class FlightOutcome:
 
 def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lockstep: bool = True,
         policy: str = "proposed", weights: str | None = None, log_dir: Path | None = None,
-        timeout_s: float = 300.0, extra_sim: list[str] | None = None,
+        timeout_s: float | None = None, extra_sim: list[str] | None = None,
         extra_companion: list[str] | None = None) -> FlightOutcome:
-    """Run one HIL episode end to end and collect both processes' views of it."""
+    """Run one HIL episode (or a large world's mission) end to end and collect both processes'
+    views of it; ``timeout_s`` None: EPISODE_TIMEOUT_S, a mission MISSION_TIMEOUT_S."""
+    large = LARGE_PRESETS.get(scenario)
+    if timeout_s is None:
+        timeout_s = MISSION_TIMEOUT_S if large is not None else EPISODE_TIMEOUT_S
     mav_port, lidar_port = free_udp_port(), free_udp_port()
     work = Path(tempfile.mkdtemp(prefix="uav-fly-"))
     outcome_json = work / "outcome.json"
-    large = LARGE_PRESETS.get(scenario)
     if large is not None:  # the mission uav-sim preloads, inside the world's geofence
         goal_args = ["--goal", "mission", "--geofence-radius", f"{large.geofence_m:g}"]
     else:

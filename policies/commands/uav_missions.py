@@ -2,11 +2,15 @@
 
     uav-missions --methods proposed,rrt-dwa,goal-shield --scenarios large-a,large-d --missions 20
     uav-missions --missions 5 --json -
+    uav-missions --methods proposed --scenarios large-a --missions 5 --transport inprocess,mavlink
 
 Each mission is fixed by (large scenario, instance, mission seed) on the ``test`` split
 (instances 0..I-1, seeds 0, 1, ... until N missions), so every method sees the same legs and
 obstacle motion (policies/evaluation/missions.py). Printed: success per mission and per leg,
-collisions, geofence exits, timeouts, path length over the straight-line length.
+collisions, geofence exits, timeouts, path length over the straight-line length. With
+``--transport inprocess,mavlink`` every mission is flown both in the env and by the real
+processes (``uav-sim --lockstep`` and ``companion --goal mission``), and the share of missions
+that end the same way with the same legs reached is printed (HIL agreement, as uav-eval's).
 """
 
 from __future__ import annotations
@@ -40,13 +44,23 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     ap.add_argument("--yaw-mode", choices=["goal", "leg", "hold"], default=None,
                     help="what the vehicle faces: the goal it is given (PX4's MIS_YAWMODE 0), each leg's item "
                          "from the leg's start, or its start yaw all mission; default: goal, planners hold")
-    ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout)")
-    ap.add_argument("--out", type=Path, help="directory for missions.csv, summary.json and summary.md")
+    ap.add_argument("--transport", default="inprocess",
+                    help="inprocess, mavlink (uav-sim + companion --goal mission, one flight per mission), or "
+                         "both comma-separated (then the transport agreement is printed)")
+    ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout; with two transports "
+                                                   "{summary, agreement}) (default: not written)")
+    ap.add_argument("--out", type=Path, help="directory for missions.csv, summary.json and summary.md (default: "
+                                             "only the table is printed)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    transports = [t.strip() for t in args.transport.split(",") if t.strip()]
     try:
+        bad = [t for t in transports if t not in ("inprocess", "mavlink")]
+        if bad or not transports:
+            raise CompanionError(f"--transport: unknown transport {', '.join(map(repr, bad)) or '(none given)'}; "
+                                 "inprocess, mavlink or both")
         if args.out is not None:
             cli_args.output_dir(args.out, "--out")
         if args.json not in (None, "-"):
@@ -68,21 +82,36 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                 make_policy(m, args.weights, args.backend)
             except CompanionError as exc:
                 raise CompanionError(f"--methods: {str(exc).removeprefix('--policy: ')}") from exc
+        if "mavlink" in transports:
+            from policies.net.netspec import VARIANTS
+
+            flyable = ("goal-shield", *VARIANTS)  # what the companion runs: goal-shield, any learned variant
+            unsupported = [m for m in methods if m not in flyable]
+            if unsupported:
+                raise CompanionError(f"--transport mavlink flies {', '.join(flyable)}; not {', '.join(unsupported)} "
+                                     "(the planners run in-process only)")
+            if args.yaw_mode not in (None, "goal"):
+                raise CompanionError(f"--yaw-mode {args.yaw_mode}: over MAVLink (--transport mavlink) the companion "
+                                     "faces its goal; only goal")
     except CompanionError as exc:
         print(f"uav-missions: {exc}", file=sys.stderr)
         return 2
     from tqdm import tqdm
 
-    from policies.evaluation.missions import plan, run_all, summarize, table
+    from policies.evaluation.missions import agreement, plan, run_all, summarize, table
 
     calls = plan(methods, scenarios, args.instances, args.missions, args.workers, args.weights, args.backend,
-                 args.yaw_mode)
+                 args.yaw_mode, transports)
     bar = tqdm(total=sum(len(c[3]) for c in calls), unit="mission", disable=args.no_progress, file=sys.stderr)
     rows = run_all(calls, args.workers, bar.update)
     bar.close()
     summary = summarize(rows)
+    agree = agreement(rows) if len(transports) > 1 else []
     report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone
     print(table(summary), file=report, end="")
+    for a in agree:
+        print(f"agreement {a['method']} {a['scenario']}: the same outcome and legs reached in both transports in "
+              f"{100 * a['agreement']:.1f}% of {a['missions']} missions", file=report)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         with open(args.out / "missions.csv", "w", newline="") as f:
@@ -91,9 +120,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             for r in rows:
                 w.writerow(r.as_dict())
         (args.out / "summary.md").write_text(table(summary))
-        (args.out / "summary.json").write_text(json.dumps({"summary": summary}, indent=2))
+        (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree}, indent=2))
     if args.json:
-        payload = json.dumps(summary, indent=2)
+        payload = json.dumps(summary if not agree else {"summary": summary, "agreement": agree}, indent=2)
         if args.json == "-":
             print(payload, file=out)
         else:

@@ -1,5 +1,5 @@
 """The mission benchmark (``uav-missions``): N seeded 3-leg missions per large scenario, every
-method on the same missions.
+method on the same missions, in-process or over MAVLink.
 
 A mission is fixed by (large scenario, instance, mission seed) on the ``test`` split
 (:func:`simulator.world.large_world.sample_mission`). Learned policies and goal-shield fly
@@ -8,14 +8,24 @@ leg goal (:class:`companion.core.leg_goal.LegGoal`) with the vehicle facing it. 
 (those with ``begin_episode``: RRT-DWA) are given each leg as an episode when it begins — the
 leg's item and the *static* cylinders — plan it themselves and are shown the item itself, the
 yaw held (RRT-DWA reads its position from the goal vector at the held yaw).
+
+Over MAVLink (``mavlink``) each mission is one flight of the real processes
+(:func:`simulator.flight.fly`): ``uav-sim --lockstep`` serves the large world and scores the
+mission by the same rule (:mod:`simulator.world.mission_episode`), ``companion --goal mission``
+flies it with the shared leg goal (:class:`companion.service.mission.MissionLegs`); only the
+methods the companion runs (goal-shield and the learned variants) fly this way. A mission's two
+rows agree when they end the same way with the same legs reached (:func:`agreement`, uav-eval's
+transport comparison).
 """
 
 from __future__ import annotations
 
+import tempfile
 import time
 from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -109,15 +119,54 @@ def run_chunk(method: str, scenario: str, missions: list[tuple[int, int]], weigh
     return [run_mission(env, policy, i, s) for i, s in missions]
 
 
+def mavlink_row(method: str, sim: dict[str, Any], decision_ms: float) -> MissionRow:
+    """A mission flown over MAVLink, from uav-sim's outcome (its MissionTracker summary)."""
+    legs = sim.get("legs") or []
+    return MissionRow(
+        method=method, transport="mavlink", scenario=str(sim.get("scenario")), instance=int(sim.get("instance", -1)),
+        seed=int(sim.get("mission_seed", -1)), outcome=str(sim.get("outcome")), legs=int(sim.get("legs_total", 0)),
+        legs_begun=len(legs), legs_completed=int(sim.get("legs_completed", 0)),
+        leg_outcomes=",".join(r["outcome"] for r in legs), path_length_m=float(sim.get("path_length_m", float("nan"))),
+        straight_line_m=float(sim.get("straight_line_m", float("nan"))),
+        time_s=float(sum(r["time_s"] for r in legs)), steps=int(sim.get("decisions", 0)), decision_ms=decision_ms,
+    )
+
+
+def run_mavlink_chunk(method: str, scenario: str, missions: list[tuple[int, int]], weights: str | None = None,
+                      backend: str = DEFAULT_BACKEND, yaw_mode: str | None = None) -> list[MissionRow]:
+    """One method's missions on one scenario over MAVLink, one uav-sim + companion flight each;
+    ``decision_ms`` is the companion's median decision latency (uav-eval's). The companion faces
+    its goal (``yaw_mode`` "goal" or None only)."""
+    from policies.evaluation.runs import companion_flags, decision_latency_ms
+    from simulator.flight import fly
+
+    if yaw_mode not in (None, "goal"):
+        raise ValueError(f"yaw_mode {yaw_mode!r}: over MAVLink the companion faces its goal")
+    policy, path, extra = companion_flags(method, weights, backend)
+    rows = []
+    for instance, seed in missions:
+        with tempfile.TemporaryDirectory(prefix="uav-missions-") as tmp:
+            out = fly(scenario, instance, seed, policy=policy, weights=path, log_dir=Path(tmp), extra_companion=extra)
+            ms = decision_latency_ms(Path(tmp))
+        sim = {"scenario": scenario, "instance": instance, "mission_seed": seed, **out.sim}
+        rows.append(mavlink_row(method, sim, ms))
+    return rows
+
+
+CHUNKS = {"inprocess": run_chunk, "mavlink": run_mavlink_chunk}
+
+
 def plan(methods: list[str], scenarios: list[str], instances: int, missions: int, workers: int,
-         weights: str | None = None, backend: str = DEFAULT_BACKEND, yaw_mode: str | None = None) -> list[tuple]:
-    """Chunk calls ``(run_chunk, method, scenario, [(instance, seed), ...], weights, backend, yaw_mode)``:
+         weights: str | None = None, backend: str = DEFAULT_BACKEND, yaw_mode: str | None = None,
+         transports: tuple[str, ...] | list[str] = ("inprocess",)) -> list[tuple]:
+    """Chunk calls ``(fn, method, scenario, [(instance, seed), ...], weights, backend, yaw_mode)``, per
+    transport (``fn``: :func:`run_chunk` in-process, :func:`run_mavlink_chunk` over MAVLink):
     instances 0..I-1 × seeds 0..ceil(N/I)-1, the first N, cut so every worker has work."""
     per = -(-missions // instances)
     grid = [(i, s) for s in range(per) for i in range(instances)][:missions]
     size = max(1, min(10, -(-len(grid) // max(1, 2 * workers))))
-    return [(run_chunk, m, sc, grid[k:k + size], weights, backend, yaw_mode)
-            for m in methods for sc in scenarios for k in range(0, len(grid), size)]
+    return [(CHUNKS[t], m, sc, grid[k:k + size], weights, backend, yaw_mode)
+            for t in transports for m in methods for sc in scenarios for k in range(0, len(grid), size)]
 
 
 def run_all(calls: list[tuple], workers: int, progress=None) -> list[MissionRow]:
@@ -169,18 +218,14 @@ def summarize(rows: list[MissionRow]) -> list[dict[str, Any]]:
 
 
 def agreement(rows: list[MissionRow]) -> list[dict[str, Any]]:
-    """Per (method, scenario): the share of missions with the same outcome and legs reached in-process
-    and over MAVLink (only missions flown by both)."""
-    by: dict[tuple, dict[str, MissionRow]] = defaultdict(dict)
-    for r in rows:
-        by[(r.method, r.scenario, r.instance, r.seed)][r.transport] = r
-    groups: dict[tuple, list[bool]] = defaultdict(list)
-    for (m, sc, _i, _s), t in by.items():
-        if "inprocess" in t and "mavlink" in t:
-            a, b = t["inprocess"], t["mavlink"]
-            groups[(m, sc)].append(a.outcome == b.outcome and a.legs_completed == b.legs_completed)
-    return [{"method": m, "scenario": sc, "missions": len(v), "agreement": sum(v) / len(v)}
-            for (m, sc), v in sorted(groups.items())]
+    """Per (method, scenario): the share of missions flown both in-process and over MAVLink that
+    end the same way with the same legs reached — uav-eval's transport agreement
+    (:func:`policies.evaluation.report.agreement`) on (outcome, legs reached)."""
+    from policies.evaluation.report import agreement as transport_agreement
+
+    out = transport_agreement(rows, lambda r: (r.outcome, r.legs_completed))
+    return [{"method": a["method"], "scenario": a["scenario"], "missions": a["episodes"], "agreement": a["agreement"]}
+            for a in out]
 
 
 def table(summary: list[dict[str, Any]]) -> str:

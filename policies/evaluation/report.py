@@ -62,11 +62,12 @@ def summarize(rows: list[Row]) -> list[dict]:
     return out
 
 
-def agreement(rows: list[Row]) -> list[dict]:
-    """Per (method, scenario): fraction of matched episodes whose outcomes agree across transports."""
-    by_key: dict[tuple, dict[str, str]] = defaultdict(dict)
+def agreement(rows: list[Row], result=lambda r: r.outcome) -> list[dict]:
+    """Per (method, scenario): fraction of matched episodes whose outcomes agree across transports
+    (``result``: what must agree; uav-missions compares a mission's outcome and legs reached)."""
+    by_key: dict[tuple, dict[str, object]] = defaultdict(dict)
     for r in rows:
-        by_key[(r.method, r.scenario, r.instance, r.seed)][r.transport] = r.outcome
+        by_key[(r.method, r.scenario, r.instance, r.seed)][r.transport] = result(r)
     acc: dict[tuple, list[bool]] = defaultdict(list)
     for (method, scenario, _i, _s), outs in by_key.items():
         if len(outs) >= 2:

@@ -109,6 +109,26 @@ def _companion_args(method: str, weights: str | None) -> tuple[str, str | None, 
     return "proposed", path, ["--no-shield"] if method == "no-shield" else []
 
 
+def companion_flags(method: str, weights: str | None, backend: str = DEFAULT_BACKEND) -> tuple[str, str | None,
+                                                                                            list[str]]:
+    """``companion``'s policy, weights and further options for ``method`` over MAVLink (uav-eval's and
+    uav-missions' flights): :func:`_companion_args`, and a network's inference backend."""
+    policy, weights, extra = _companion_args(method, weights)
+    if policy == "proposed":
+        extra = [*extra, "--backend", backend]
+    return policy, weights, extra
+
+
+def decision_latency_ms(log_dir: Path) -> float:
+    """The median latency of a flight's policy decisions (``decisions.jsonl`` rows the watchdog
+    passed, ``ok``), ms; NaN without any."""
+    dec = Path(log_dir) / "decisions.jsonl"
+    if not dec.exists():
+        return float("nan")
+    lat = [r["latency_ms"] for r in map(json.loads, dec.read_text().splitlines()) if r["watchdog"] == "ok"]
+    return float(np.median(lat)) if lat else float("nan")
+
+
 #: uav-eval's LiDAR perturbations as uav-sim flags (the same faults, simulator.world.perturb)
 _SIM_FAULT_FLAGS = {"lidar_noise_m": "--lidar-noise", "lidar_dropout": "--lidar-dropout",
                     "lidar_invalid": "--lidar-invalid"}
@@ -119,9 +139,7 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
     from simulator.flight import fly
 
     rows = []
-    policy, weights, extra = _companion_args(method, weights)
-    if policy == "proposed":
-        extra = [*extra, "--backend", backend]
+    policy, weights, extra = companion_flags(method, weights, backend)
     sim_flags = [a for key, flag in _SIM_FAULT_FLAGS.items() if (perturb or {}).get(key)
                  for a in (flag, repr(float(perturb[key])))]
     if (perturb or {}).get("controller"):
@@ -131,15 +149,10 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
         with tempfile.TemporaryDirectory(prefix="uav-eval-") as tmp:
             out = fly(scenario, instance, seed, policy=policy, weights=weights, log_dir=Path(tmp),
                       extra_sim=sim_flags, extra_companion=extra)
-            lat = []
-            dec = Path(tmp) / "decisions.jsonl"
-            if dec.exists():
-                logged = map(json.loads, dec.read_text().splitlines())
-                lat = [r["latency_ms"] for r in logged if r["watchdog"] == "ok"]  # policy decisions only
+            ms = decision_latency_ms(Path(tmp))
         sim = out.sim
         rows.append(Row(label, "mavlink", scenario, instance, seed, str(sim.get("outcome")),
-                        float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)),
-                        -1, float(np.median(lat)) if lat else float("nan")))
+                        float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)), -1, ms))
     return rows
 
 

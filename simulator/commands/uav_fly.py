@@ -19,11 +19,7 @@ from pathlib import Path
 
 from companion.core import cli_args
 from companion.core.errors import ConfigError
-from simulator.flight import EPISODE_SCENARIOS, MISSION_SCENARIOS, fly
-
-#: wall-clock limits (s): an arena episode, and a mission (three legs of up to 143 s each, flown
-#: in lockstep on a loaded machine)
-TIMEOUT_S = {"episode": 300.0, "mission": 1800.0}
+from simulator.flight import EPISODE_SCENARIOS, EPISODE_TIMEOUT_S, MISSION_SCENARIOS, MISSION_TIMEOUT_S, fly
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--realtime", action="store_true", help="pace the sim to the wall clock (default lockstep)")
     ap.add_argument("--log-dir", type=Path, help="companion logs (flight.tlog, decisions.jsonl) (default: a temporary folder, deleted after the flight)")
     ap.add_argument("--timeout-s", type=cli_args.finite_float, default=None,
-                    help=f"give up after this long (default: {TIMEOUT_S['episode']:g} s, a mission "
-                         f"{TIMEOUT_S['mission']:g} s)")
+                    help=f"give up after this long (default: {EPISODE_TIMEOUT_S:g} s, a mission "
+                         f"{MISSION_TIMEOUT_S:g} s)")
     args = ap.parse_args(argv)
     try:
         if args.mission and args.scenario is not None and args.scenario not in MISSION_SCENARIOS:
@@ -54,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                               f"--scenario {args.scenario} is an arena episode")
         scenario = args.scenario or ("large-a" if args.mission else "a")
         mission = scenario in MISSION_SCENARIOS
-        timeout_s = args.timeout_s if args.timeout_s is not None else TIMEOUT_S["mission" if mission else "episode"]
+        timeout_s = (args.timeout_s if args.timeout_s is not None
+                     else MISSION_TIMEOUT_S if mission else EPISODE_TIMEOUT_S)
         if args.weights is not None:
             if args.policy != "proposed":
                 raise ConfigError(f"--weights: does nothing for --policy {args.policy} (it has no network)")

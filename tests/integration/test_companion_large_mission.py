@@ -3,7 +3,7 @@ preloads the mission of its seed, ``companion --goal mission`` downloads it and 
 leg (18 m, past the training goals' 7 m) through the leg goal with the shipped policy, and a
 ground station on uav-sim's second link sees the mission protocol as PX4 reports it:
 MISSION_ITEM_REACHED for item 0 (the companion's, forwarded) before MISSION_CURRENT moves to
-item 1."""
+item 1. And ``uav-missions --transport inprocess,mavlink`` flying one whole mission both ways."""
 
 from __future__ import annotations
 
@@ -67,3 +67,29 @@ def test_the_first_leg_of_a_large_world_mission_is_flown_and_reported(tmp_path: 
     sim_log = (tmp_path / "sim.log").read_text()
     assert "event=mission_leg_reached leg=0" in sim_log  # uav-sim scored the same leg as reached
     assert "scenario=large-a" in sim_log and "mission_ned=" in sim_log
+
+
+def test_uav_missions_flies_a_mission_in_both_transports_and_reports_their_agreement(tmp_path: Path) -> None:
+    import csv
+    import io
+    import json
+
+    from policies.commands import uav_missions
+
+    out = io.StringIO()
+    rc = uav_missions.main(["--methods", "proposed", "--scenarios", "large-a", "--missions", "1", "--instances", "1",
+                            "--workers", "1", "--transport", "inprocess,mavlink", "--no-progress",
+                            "--out", str(tmp_path)], out=out)
+    assert rc == 0, out.getvalue()
+    with open(tmp_path / "missions.csv", newline="") as f:
+        rows = {r["transport"]: r for r in csv.DictReader(f)}
+    assert set(rows) == {"inprocess", "mavlink"}
+    for r in rows.values():
+        assert (r["scenario"], r["instance"], r["seed"], r["legs"]) == ("large-a", "0", "0", "3")
+        assert r["outcome"] in ("goal", "collision", "geofence", "timeout"), r
+        assert len(r["leg_outcomes"].split(",")) == int(r["legs_begun"]) >= 1
+    (agree,) = json.loads((tmp_path / "summary.json").read_text())["agreement"]
+    same = (rows["inprocess"]["outcome"], rows["inprocess"]["legs_completed"]) == \
+        (rows["mavlink"]["outcome"], rows["mavlink"]["legs_completed"])
+    assert agree == {"method": "proposed", "scenario": "large-a", "missions": 1, "agreement": float(same)}
+    assert "agreement proposed large-a: the same outcome and legs reached in both transports" in out.getvalue()

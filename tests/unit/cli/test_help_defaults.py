@@ -10,14 +10,23 @@ from collections.abc import Callable
 import pytest
 
 from companion.commands import companion
-from policies.commands import uav_bench, uav_episode, uav_eval, uav_plot, uav_pretrain, uav_ship, uav_train
+from policies.commands import (
+    uav_bench,
+    uav_episode,
+    uav_eval,
+    uav_missions,
+    uav_plot,
+    uav_pretrain,
+    uav_ship,
+    uav_train,
+)
 from simulator.commands import uav_fly, uav_sim, uav_sim_bench, uav_soak
 
 COMMANDS: dict[str, Callable] = {
     "companion": companion.main, "uav-sim": uav_sim.main, "uav-fly": uav_fly.main, "uav-soak": uav_soak.main,
     "uav-sim-bench": uav_sim_bench.main, "uav-eval": uav_eval.main, "uav-episode": uav_episode.main,
     "uav-train": uav_train.main, "uav-pretrain": uav_pretrain.main, "uav-ship": uav_ship.main,
-    "uav-bench": uav_bench.main, "uav-plot": uav_plot.main,
+    "uav-bench": uav_bench.main, "uav-plot": uav_plot.main, "uav-missions": uav_missions.main,
 }
 _FLAGS = (argparse._StoreTrueAction, argparse._StoreFalseAction, argparse._CountAction,
           argparse._AppendConstAction, argparse._StoreConstAction, argparse._HelpAction,

@@ -9,7 +9,17 @@ import pytest
 
 from policies.baselines.goal_shield import GoalShieldPolicy
 from policies.commands import uav_missions
-from policies.evaluation.missions import MissionRow, agreement, plan, run_mission, summarize, table
+from policies.evaluation.missions import (
+    MissionRow,
+    agreement,
+    mavlink_row,
+    plan,
+    run_chunk,
+    run_mavlink_chunk,
+    run_mission,
+    summarize,
+    table,
+)
 from simulator.world.large_world import LargeWorldConfig
 from simulator.world.mission_env import MissionEnv
 
@@ -28,6 +38,28 @@ def test_plan_spreads_n_missions_over_the_instances_and_every_method_gets_the_sa
     assert set(per) == {(m, s) for m in ("proposed", "goal-shield") for s in ("large-a", "large-d")}
     for v in per.values():
         assert v == [(0, 0), (1, 0), (0, 1), (1, 1), (0, 2)]
+
+
+def test_plan_gives_every_transport_the_same_missions() -> None:
+    calls = plan(["proposed"], ["large-a"], instances=2, missions=3, workers=1, transports=["inprocess", "mavlink"])
+    by = {}
+    for fn, _m, _sc, missions, *_ in calls:
+        by.setdefault(fn, []).extend(missions)
+    assert by == {run_chunk: [(0, 0), (1, 0), (0, 1)], run_mavlink_chunk: [(0, 0), (1, 0), (0, 1)]}
+
+
+def test_a_mavlink_row_is_read_from_uav_sims_mission_outcome() -> None:
+    sim = {"scenario": "large-a", "instance": 1, "mission_seed": 4, "outcome": "collision", "legs_total": 3,
+           "legs_completed": 1, "decisions": 2400, "path_length_m": 31.5, "straight_line_m": 62.0,
+           "legs": [{"leg": 0, "outcome": "goal", "time_s": 50.0}, {"leg": 1, "outcome": "collision", "time_s": 30.0}]}
+    r = mavlink_row("proposed", sim, 0.4)
+    assert (r.transport, r.scenario, r.instance, r.seed, r.outcome) == ("mavlink", "large-a", 1, 4, "collision")
+    assert (r.legs, r.legs_begun, r.legs_completed, r.leg_outcomes) == (3, 2, 1, "goal,collision")
+    assert (r.time_s, r.steps, r.decision_ms, r.path_length_m) == (80.0, 2400, 0.4, 31.5)
+    # a flight that never produced an outcome is a row too, and disagrees with any in-process one
+    lost = mavlink_row("proposed", {"scenario": "large-a", "instance": 0, "mission_seed": 0, "outcome": "unknown"},
+                       float("nan"))
+    assert (lost.outcome, lost.legs_begun, lost.legs_completed) == ("unknown", 0, 0)
 
 
 def test_summary_counts_missions_legs_and_the_path_ratio() -> None:
@@ -77,6 +109,10 @@ def test_json_dash_prints_only_json() -> None:
     (["--methods", ""], "--methods"),
     (["--weights", "/nonexistent/w.safetensors"], "--weights"),
     (["--yaw-mode", "spin"], "--yaw-mode"),
+    (["--transport", "carrier-pigeon"], "--transport"),
+    (["--transport", ""], "--transport"),
+    (["--transport", "mavlink", "--methods", "proposed,rrt-dwa"], "--transport"),
+    (["--transport", "inprocess,mavlink", "--methods", "proposed", "--yaw-mode", "hold"], "--yaw-mode"),
     (["--json", "{file}/x.json"], "--json"),
     (["--out", "{file}"], "--out"),
 ])
