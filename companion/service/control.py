@@ -43,7 +43,7 @@ from companion.service.judge import TakeoverJudge, link_lost, staleness
 from companion.service.lidar_source import LidarSource, ReceivedFrame
 from companion.service.link import AutopilotState, MavlinkLink
 from companion.service.mission import MissionClient, MissionFollower
-from companion.service.pacing import RateSchedule
+from companion.service.pacing import CommandTries, RateSchedule, Verdict
 from companion.service.setup import (
     Finish,
     Observation,
@@ -82,26 +82,6 @@ class FlightResult:
         return EXIT_CODES.get(self.outcome, 1)
 
 
-class _Pending:
-    """A final command (Hold, Land) in flight: sent, re-sent each ``timeout_s``, until acknowledged."""
-
-    def __init__(self, link: MavlinkLink, command: int, params: tuple, what: str, timeout_s: float) -> None:
-        self.link, self.command, self.params, self.what, self.timeout_s = link, command, params, what, timeout_s
-        self.sent = 0.0
-        self.tries = 0
-
-    def send(self) -> None:
-        self.sent = time.monotonic()
-        self.link.send_command(self.command, self.params, self.tries)
-        self.tries += 1
-
-    def result(self) -> int | None:
-        ack = self.link.acks().get(self.command)
-        if ack is not None and ack[1] >= self.sent and ack[0] != mavlink2.MAV_RESULT_IN_PROGRESS:
-            return ack[0]
-        return None
-
-
 class Companion:
     """Flies one mission; :meth:`run` returns a :class:`FlightResult`.
 
@@ -126,7 +106,8 @@ class Companion:
         self.t0 = time.monotonic() if t0 is None else t0
         self.setup = SetupSequencer(config.mission, pace_s=config.link.command_timeout_s,
                                     max_tries=config.link.command_retries, after_flight=after_flight)
-        self._pending: _Pending | None = None
+        # a final command (Hold, Land) in flight: (command, params, its tries)
+        self._pending: tuple[int, tuple, CommandTries] | None = None
         self._offboard_t: float | None = None
         self._takeover: TakeoverJudge | None = None
         self._hold_yaw = 0.0
@@ -158,24 +139,26 @@ class Companion:
             log.warning(msg, *args)
 
     def _issue(self, command: int, params: tuple, what: str) -> None:
-        self._pending = _Pending(self.link, command, params, what, self.cfg.link.command_timeout_s)
-        self._pending.send()
+        """Send a final command (Hold, Land), then re-send it at the link's pace until answered."""
+        self._pending = (command, params, CommandTries(what, self.cfg.link.command_timeout_s,
+                                                       self.cfg.link.command_retries))
+        self._poll_pending()
 
     def _poll_pending(self) -> int | str | None:
         """The pending command's MAV_RESULT, None while waiting, "timeout" when out of tries."""
-        p = self._pending
-        if p is None:
+        if self._pending is None:
             return None
-        r = p.result()
-        if r is not None:
-            self._pending = None
-            return r
-        if time.monotonic() - p.sent > p.timeout_s:
-            if p.tries >= self.cfg.link.command_retries:
-                self._pending = None
-                return "timeout"
-            p.send()
-        return None
+        command, params, tries = self._pending
+        verdict = tries.step(time.monotonic(), self.link.acks().get(command), False)
+        if verdict is Verdict.SEND:
+            self.link.send_command(command, params, tries.confirmation)
+            return None
+        if verdict is Verdict.WAITING:
+            return None
+        self._pending = None
+        if verdict is Verdict.ACCEPTED:
+            return mavlink2.MAV_RESULT_ACCEPTED
+        return tries.last_result if verdict is Verdict.REFUSED else "timeout"
 
     def _set_mode(self, mode: int) -> None:
         main, sub = px4.split_custom_mode(mode)
