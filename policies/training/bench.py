@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -104,9 +105,10 @@ class _PhaseTimer:
     """Sums the wall time of a model's ``collect_rollouts`` and ``train`` calls.
 
     The model's class is swapped for a subclass that times both (closures, not attributes:
-    the checkpoints ``uav-train`` writes pickle the model's attributes)."""
+    the checkpoints ``uav-train`` writes pickle the model's attributes). With ``label``, each
+    finished update is reported on stderr (a run takes minutes, with nothing else to show)."""
 
-    def __init__(self, model: Any) -> None:
+    def __init__(self, model: Any, label: str | None = None, updates: int = 0) -> None:
         self.rollout_s: list[float] = []
         self.update_s: list[float] = []
         rollout_s, update_s = self.rollout_s, self.update_s
@@ -126,6 +128,10 @@ class _PhaseTimer:
                     super().train()
                 finally:
                     update_s.append(time.perf_counter() - t0)
+                if label is not None:
+                    print(f"uav-bench train: {label}: update {len(update_s)}/{updates} done (rollout "
+                          f"{rollout_s[-1] if rollout_s else 0.0:.1f} s, update {update_s[-1]:.1f} s)",
+                          file=sys.stderr, flush=True)
 
         Timed.__name__ = Timed.__qualname__ = base.__name__
         model.__class__ = Timed
@@ -154,7 +160,7 @@ def _run_ours(cfg: Any, run_dir: Path) -> dict[str, Any]:
     holder: dict[str, Any] = {}
 
     def hook(model: Any) -> None:
-        holder["timer"] = _PhaseTimer(model)
+        holder["timer"] = _PhaseTimer(model, "ours", cfg.total_timesteps // cfg.rollout_steps)
         holder["params"] = count_parameters(model.policy)
 
     t0 = time.perf_counter()
@@ -192,7 +198,7 @@ def _run_stock(cfg: Any) -> dict[str, Any]:
                            "lstm_hidden_size": spec.lstm_hidden, "enable_critic_lstm": True,
                            "shared_lstm": False},
             **ppo_kwargs(cfg))
-        timer = _PhaseTimer(model)
+        timer = _PhaseTimer(model, "stock", cfg.total_timesteps // cfg.rollout_steps)
         t0 = time.perf_counter()
         model.learn(total_timesteps=cfg.total_timesteps,
                     callback=CallbackList([CurriculumCallback(cfg.curriculum, cfg.total_timesteps)]))
@@ -222,6 +228,9 @@ def bench_train(config: Path | None, overrides: list[str], updates: int,
         "peak": theoretical_peak_flop_s(threads),
         "matmul_flop_s": measured_matmul_flop_s(threads),
     }
+    runs_named = ["ours", "stock"] if stock else ["ours"]
+    print(f"uav-bench train: {' then '.join(runs_named)}, {updates} update{'s' * (updates != 1)} of {cfg.rollout_steps:,} env "
+          f"steps each; a line per update", file=sys.stderr, flush=True)
     with tempfile.TemporaryDirectory(prefix="uav-bench-train-") as tmp:
         runs = [_run_ours(cfg, Path(run_dir or tmp) / "ours")]
     if stock:

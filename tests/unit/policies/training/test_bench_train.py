@@ -29,9 +29,12 @@ def test_forward_macs_match_the_papers_actor_pass() -> None:
 
 
 @pytest.mark.slow
-def test_tiny_run_of_ours_and_stock() -> None:
+def test_tiny_run_of_ours_and_stock(capsys: pytest.CaptureFixture[str]) -> None:
     buf = io.StringIO()
     assert main(["train", "--updates", "1", "--json", "-", *TINY], out=buf) == 0
+    err = capsys.readouterr().err  # each run takes minutes at the default size: a line per update
+    assert "uav-bench train: ours then stock, 1 update of 128 env steps each" in err, err
+    assert "uav-bench train: ours: update 1/1 done" in err and "uav-bench train: stock: update 1/1 done" in err, err
     result = json.loads(buf.getvalue())
     ours, stock = result["runs"]
     assert (ours["name"], stock["name"]) == ("ours", "stock")
