@@ -160,12 +160,14 @@ def load_methods(methods: list[str], weights: str | None, backend: str = DEFAULT
     """Build every method's policy once, before any worker starts: a bad name or weights file
     fails here as a CompanionError naming the method (``--methods NAME: ...``), and workers
     forked afterwards inherit the imports."""
-    from companion.core.errors import CompanionError
+    from companion.core.errors import CompanionError, PolicyLoadError
     from policies.evaluation.methods import make_policy
 
     for m in methods:
         try:
             make_policy(m, weights, backend)
+        except PolicyLoadError as exc:  # the file given by --weights, when there is one
+            raise CompanionError(f"--methods {m}{'' if weights is None else ' --weights'}: {exc}") from exc
         except CompanionError as exc:
             raise CompanionError(f"--methods {m}: {exc}") from exc
 

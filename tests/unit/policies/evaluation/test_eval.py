@@ -110,7 +110,7 @@ def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
     # a missing file is a clear error before any worker starts
     rc = main(["--methods", "ppo", "--weights", str(tmp_path / "none.safetensors"), "--scenarios", "a",
                "--instances", "1", "--episodes", "1", "--no-progress"], out=io.StringIO())
-    assert rc == 2 and "policy weights missing" in capsys.readouterr().err
+    assert rc == 2 and "uav-eval: --methods ppo --weights: policy weights missing" in capsys.readouterr().err
     import policies.runtime.runner
 
     assert (WEIGHTS_DIR / "no-lstm.safetensors").exists()  # shipped: the ablations load by name
