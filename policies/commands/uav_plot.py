@@ -66,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         cli_args.output_file(args.out, "--out")
+        if args.cmd in ("lidar", "trajectories"):
+            from simulator.world.scenarios import scenario_names
+
+            if args.scenario not in scenario_names():
+                raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; "
+                                     f"known: {', '.join(scenario_names())}")
         if args.cmd == "lidar":
             tr = fly_traced(args.method, args.scenario, args.instance, args.seed, split=args.split,
                             weights=args.weights, keep_observations=True)

@@ -7,13 +7,14 @@ import argparse
 import sys
 from pathlib import Path
 
+from companion.core import cli_args
 from companion.core.errors import PolicyLoadError
 from policies.training import ship as ship_mod
 from policies.training.ship import ship
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="uav-ship", description=ship_mod.__doc__.split("\n\n")[0],
+    p = cli_args.ArgumentParser(prog="uav-ship", description=ship_mod.__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=ship_mod.__doc__.split("\n\n", 1)[1])  # (the description is its first paragraph)
     p.add_argument("--run", type=Path, required=True, help="uav-train run directory (its best.safetensors)")

@@ -73,7 +73,10 @@ def ship(run: Path, to: Path | None, warm_start: Path | None, commands: list[str
     """Ship ``run``'s best actor to ``to`` (default: the shipped file of its variant); returns
     the path and the metadata written."""
     source = run / "best.safetensors"
-    best = PolicyRunner.load(source).metadata  # SHA-256, network and observation version checked
+    try:
+        best = PolicyRunner.load(source).metadata  # SHA-256, network and observation version checked
+    except PolicyLoadError as exc:
+        raise PolicyLoadError(f"--run: {exc}") from exc
     if best.get("sha256") is None:
         raise PolicyLoadError(f"{source} has no SHA-256 in its metadata")
     to = to or WEIGHTS_DIR / f"{best['variant']}.safetensors"
