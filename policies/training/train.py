@@ -183,10 +183,10 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
     run_dir = args.out
     source = args.convert_checkpoint or args.resume
     if args.convert_checkpoint is not None and args.out is None:
-        raise ConfigError("train.convert_checkpoint: --out DIR (the directory to write) is required")
+        raise ConfigError("--convert-checkpoint: --out DIR (the directory to write) is required")
     if source is not None and source.is_dir():
         if args.convert_checkpoint is not None:
-            raise ConfigError(f"train.convert_checkpoint: expects an SB3 zip, got a directory: {source}")
+            raise ConfigError(f"--convert-checkpoint: expects an SB3 zip, got a directory: {source}")
         meta = read_train_state_meta(source)
         if run_dir is None and source.resolve().name == "resume" and (
                 source.resolve().parent / "config.json").is_file():
@@ -195,8 +195,8 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
             base = meta.get("config")
     elif source is not None:
         if not source.is_file():
-            what = "convert_checkpoint" if args.convert_checkpoint is not None else "resume"
-            raise ConfigError(f"train.{what}: checkpoint not found: {source} "
+            what = "--convert-checkpoint" if args.convert_checkpoint is not None else "--resume"
+            raise ConfigError(f"{what}: checkpoint not found: {source} "
                               f"(expected an SB3 zip or a directory with {META_FILE})")
         ckpt_run = source.resolve().parent.parent
         run_dir = run_dir or ckpt_run
@@ -204,7 +204,7 @@ def resolve_config(args: argparse.Namespace) -> tuple[TrainConfig, Path]:
         if args.config is None and saved.is_file():
             base = json.loads(saved.read_text())
         elif args.config is None and args.convert_checkpoint is not None:
-            raise ConfigError(f"train.convert_checkpoint: {saved} not found; pass the run's --config")
+            raise ConfigError(f"--convert-checkpoint: {saved} not found; pass the run's --config")
     cfg = load_config(args.config, overrides, base=base)
     if meta is not None and meta.get("variant") != cfg.variant:  # before anything is written
         raise ConfigError(f"train.variant: {cfg.variant!r} requested but {source} holds "

@@ -377,7 +377,7 @@ def convert_checkpoint(zip_path: Path | str, out_dir: Path | str, cfg: TrainConf
     """
     zip_path = Path(zip_path)
     if not zip_path.is_file():
-        raise ConfigError(f"train.convert_checkpoint: checkpoint not found: {zip_path}")
+        raise ConfigError(f"--convert-checkpoint: checkpoint not found: {zip_path}")
     model = algorithm_class(variant_spec(cfg.variant)).load(zip_path, env=None, device="cpu")
     expected = ppo_kwargs(cfg)
     for key in _CHECKED:
