@@ -44,10 +44,15 @@ def _train(args: argparse.Namespace, out: TextIO) -> int:
         print(f"uav-bench train: --config: no such file: {args.config}", file=sys.stderr)
         return 2
     try:
-        result = bench_train(args.config, args.overrides, args.updates, stock=not args.no_stock)
+        with cli_args.stop_on_sigterm():
+            result = bench_train(args.config, args.overrides, args.updates, stock=not args.no_stock)
     except (ConfigError, ValueError) as exc:
         print(f"uav-bench train: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("uav-bench train: interrupted; nothing written (the comparison needs both runs whole: try "
+              "fewer --updates, or --no-stock)", file=sys.stderr)
+        return 130
     emit(result, args.json, out, train_table)
     return 0
 

@@ -47,6 +47,20 @@ def test_tiny_run_of_ours_and_stock(capsys: pytest.CaptureFixture[str]) -> None:
         ours["env_steps_per_s"] / stock["env_steps_per_s"])
 
 
+def test_interrupted_says_nothing_was_written(capsys: pytest.CaptureFixture[str],
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    import policies.training.bench
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(policies.training.bench, "bench_train", stopped)
+    assert main(["train", "--updates", "1"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == ("uav-bench train: interrupted; nothing written (the comparison needs both runs "
+                           "whole: try fewer --updates, or --no-stock)"), err
+
+
 def test_bad_updates_and_config(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["train", "--updates", "0"])
