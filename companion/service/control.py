@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -298,7 +299,7 @@ class Companion:
         if stale:
             self._warn("stale", "event=watchdog_zero lidar_age_s=%.3f state_age_s=%.3f", lidar_age, state_age)
             self._send_zero(rf.frame.stamp_us // 1000, self._hold_yaw)
-            self._log_decision(rf, "stale")
+            self._log_decision(rf, st, "stale")
             return None
         self._decide(rf, st)
         return None
@@ -344,7 +345,7 @@ class Companion:
             self.counters["unusable_frames"] += 1
             self._warn("invalid", "event=lidar_unusable invalid_rays=%d of %d", n_bad, frame.ranges_m.size)
             self._send_zero(frame.stamp_us // 1000, self._hold_yaw)
-            self._log_decision(rf, "invalid", invalid_rays=n_bad)
+            self._log_decision(rf, st, "invalid", invalid_rays=n_bad)
             return
         if rf.gap > 1:
             self.counters["frame_gaps"] += 1
@@ -353,23 +354,32 @@ class Companion:
         cmd = d.command
         self.link.send_velocity(d.velocity_ned_m_s, self._hold_yaw, frame.stamp_us // 1000)
         self._n_decisions += 1
-        self._log_decision(rf, "ok", action=d.action, velocity_ned_m_s=d.velocity_ned_m_s,
+        self._log_decision(rf, st, "ok", action=d.action, velocity_ned_m_s=d.velocity_ned_m_s,
                            shield_correction_m_s=cmd.shield_correction_m_s, shield_sectors=cmd.shield_sectors,
                            invalid_rays=n_bad)
 
-    def _log_decision(self, rf: ReceivedFrame, watchdog: str, *, action: np.ndarray | None = None,
-                      velocity_ned_m_s: np.ndarray | list[float] | None = None, shield_correction_m_s: float = 0.0,
-                      shield_sectors: int = 0, invalid_rays: int = 0) -> None:
+    def _log_decision(self, rf: ReceivedFrame, st: AutopilotState, watchdog: str, *,
+                      action: np.ndarray | None = None, velocity_ned_m_s: np.ndarray | list[float] | None = None,
+                      shield_correction_m_s: float = 0.0, shield_sectors: int = 0, invalid_rays: int = 0) -> None:
         """One decisions-log row per frame answered in OFFBOARD: a policy decision ("ok"), or a
-        watchdog's zero-velocity answer ("stale" state or LiDAR, an "invalid" scan; action null)."""
+        watchdog's zero-velocity answer ("stale" state or LiDAR, an "invalid" scan; action null).
+        The row names the decision's inputs exactly: the scan's CRC-32, the LOCAL_POSITION_NED
+        sample (its ``time_boot_ms``, position and velocity, unrounded) and the goal."""
         if self.decisions is None:
             return
-        self.decisions.write(t_s=time.monotonic() - self.t0, seq=rf.frame.sequence, stamp_us=rf.frame.stamp_us,
+        frame = rf.frame
+        goal = self.goal_ned if self.goal_ned is not None else st.position_ned_m
+        self.decisions.write(t_s=time.monotonic() - self.t0, seq=frame.sequence, stamp_us=frame.stamp_us,
                              action=action,
                              velocity_ned_m_s=[0.0, 0.0, 0.0] if velocity_ned_m_s is None else velocity_ned_m_s,
                              shield_correction_m_s=shield_correction_m_s, shield_sectors=shield_sectors,
                              latency_ms=(time.monotonic() - rf.received_s) * 1e3, watchdog=watchdog,
-                             invalid_rays=invalid_rays, gap=rf.gap)
+                             invalid_rays=invalid_rays, gap=rf.gap,
+                             scan_crc32=zlib.crc32(np.ascontiguousarray(frame.ranges_m).tobytes()),
+                             yaw_ned_rad=float(frame.yaw_ned_rad), state_ms=st.position_boot_ms,
+                             position_ned_m=st.position_ned_m.tolist(),
+                             state_velocity_ned_m_s=st.velocity_ned_m_s.tolist(),
+                             goal_ned_m=np.asarray(goal, dtype=np.float64).tolist())
 
     def _publish_obstacles(self, rf: ReceivedFrame) -> None:
         """OBSTACLE_DISTANCE from this frame's middle layer (invalid rays count as unknown)."""

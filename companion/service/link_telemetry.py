@@ -58,6 +58,8 @@ class AutopilotState:
     landed_state_time: float = -math.inf
     #: when anything from the autopilot last arrived (HEARTBEAT or any other message)
     last_rx_time: float = -math.inf
+    #: the autopilot's ``time_boot_ms`` of the LOCAL_POSITION_NED held (-1: none yet)
+    position_boot_ms: int = -1
 
     @property
     def mode(self) -> str:
@@ -99,7 +101,7 @@ class Telemetry:
                                   st.position_ned_m.copy(), st.velocity_ned_m_s.copy(), st.position_time,
                                   st.landed_state, deque(st.statustext, maxlen=64), st.home,
                                   st.mission_current, st.statustext_count, st.landed_state_time,
-                                  st.last_rx_time)
+                                  st.last_rx_time, st.position_boot_ms)
 
     def acks(self) -> dict[int, tuple[int, float]]:
         """The latest COMMAND_ACK per command: (MAV_RESULT, received)."""
@@ -144,6 +146,7 @@ class Telemetry:
                     st.position_ned_m = np.array(vals[:3], dtype=np.float64)
                     st.velocity_ned_m_s = np.array(vals[3:], dtype=np.float64)
                     st.position_time = now
+                    st.position_boot_ms = int(msg.time_boot_ms)
         elif t == "EXTENDED_SYS_STATE":
             with self._state_lock:
                 st.landed_state = int(msg.landed_state)
