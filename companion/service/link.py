@@ -10,8 +10,9 @@
   OBSTACLE_DISTANCE (``offboard``).
 
 :class:`MavlinkLink` runs two threads over them: a receive thread that hands every message to
-the telemetry, and a heartbeat thread that announces us as an onboard computer (compid 191,
-type ONBOARD_CONTROLLER, autopilot INVALID) at 1 Hz.
+the telemetry (:meth:`MavlinkLink.catch_up` lets the control loop take what has arrived before it
+decides), and a heartbeat thread that announces us as an onboard computer (compid 191, type
+ONBOARD_CONTROLLER, autopilot INVALID) at 1 Hz.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ from companion.service.tlog import TlogWriter
 __all__ = ["AutopilotState", "MavlinkLink"]
 
 log = logging.getLogger(__name__)
+
+#: messages :meth:`MavlinkLink.catch_up` handles at most per call (a flood is left to the thread)
+CATCH_UP_LIMIT = 1000
 
 
 class MavlinkLink:
@@ -61,6 +65,7 @@ class MavlinkLink:
         self.send_velocity = self.offboard.send_velocity
         self.send_obstacle_distance = self.offboard.send_obstacle_distance
         self._stop = threading.Event()
+        self._rx_lock = threading.Lock()
         self._threads: list[threading.Thread] = []
 
     @property
@@ -99,13 +104,34 @@ class MavlinkLink:
 
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
-            msg = self.connection.receive(0.05)
+            if not self._receive_one():
+                self.connection.wait(0.05)
+
+    def _receive_one(self) -> bool:
+        """Read and handle one message already received (or count one unreadable); False if there
+        is none. Reading and handling are one step under the receive lock, so :meth:`catch_up`
+        never finds a message read but not yet in the state."""
+        with self._rx_lock:
+            errors = self.connection.rx_errors
+            msg = self.connection.receive(0.0)
             if msg is None:
-                continue
+                return self.connection.rx_errors != errors  # an unreadable one: on to the next
             try:
                 self.telemetry.handle(msg)
             except Exception:  # a handler bug must not stop the receive thread
                 log.exception("event=rx_handler_failed type=%s", msg.get_type())
+            return True
+
+    def catch_up(self, limit: int = CATCH_UP_LIMIT) -> int:
+        """Handle now every message that has already arrived (at most ``limit``), as the receive
+        thread would a moment later; returns how many. The control loop calls it on each LiDAR
+        frame, so the decision sees everything the autopilot sent before the frame arrived —
+        its state of the frame's time when the two come from one simulator — not whatever the
+        receive thread happened to have handled by then."""
+        n = 0
+        while n < limit and self._receive_one():
+            n += 1
+        return n
 
     # -- queries --------------------------------------------------------------------
     def wait_heartbeat(self, timeout_s: float) -> AutopilotState:

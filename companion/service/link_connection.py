@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -86,10 +87,11 @@ class LinkConnection:
 
     # -- in ---------------------------------------------------------------------------
     def receive(self, timeout_s: float) -> Any:
-        """The next message (copied to the tlog unless BAD_DATA), or None within ``timeout_s``;
-        a read or parse error is counted and logged (rate-limited) and returns None."""
+        """The next message (copied to the tlog unless BAD_DATA), or None within ``timeout_s``
+        (0: only one already received, never waiting); a read or parse error is counted and
+        logged (rate-limited) and returns None."""
         try:
-            msg = self.conn.recv_match(blocking=True, timeout=timeout_s)
+            msg = self.conn.recv_match(blocking=timeout_s > 0, timeout=timeout_s if timeout_s > 0 else None)
         except Exception as exc:  # malformed input must never kill the link
             self.rx_errors += 1
             if self.rx_errors < 5 or self.rx_errors % 1000 == 0:
@@ -98,6 +100,18 @@ class LinkConnection:
         if msg is not None and self.tlog is not None and msg.get_type() != "BAD_DATA":
             self.tlog.write(msg.get_msgbuf())
         return msg
+
+    def wait(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for input to arrive (a connection without ``select``: sleep a
+        little)."""
+        select = getattr(self.conn, "select", None)
+        if select is None:
+            time.sleep(min(timeout_s, 0.01))
+            return
+        try:
+            select(timeout_s)
+        except Exception:  # a closed or broken connection: the next receive reports it
+            time.sleep(min(timeout_s, 0.01))
 
     def close(self) -> None:
         try:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 import numpy as np
@@ -299,3 +300,38 @@ def test_the_link_runs_its_parts_over_one_connection() -> None:
     assert conn.closed
     kinds = [m.get_type() for m in conn.sent()]
     assert "HEARTBEAT" in kinds and "COMMAND_LONG" in kinds
+
+
+def test_catch_up_puts_every_message_already_received_into_the_state_before_it_returns() -> None:
+    """What the control loop does on a LiDAR frame: the state sent before the frame is the state
+    it decides on, not whatever the receive thread has got to."""
+    conn = FakeConn()
+    link = MavlinkLink("fake:", conn=conn)  # no receive thread: only catch_up reads
+    conn.inbox += [_from(_heartbeat(px4.OFFBOARD)), ValueError("bad bytes"),
+                   _from(mav.MAVLink_local_position_ned_message(4321, 1.0, 2.0, -3.0, 0.5, 0.0, -0.1)),
+                   _from(mav.MAVLink_local_position_ned_message(4354, 1.5, 2.0, -3.0, 0.5, 0.0, -0.1))]
+    assert link.catch_up() == 4 and link.connection.rx_errors == 1
+    st = link.snapshot()
+    assert st.custom_mode == px4.OFFBOARD and st.position_ned_m.tolist() == [1.5, 2.0, -3.0]
+    assert st.position_boot_ms == 4354  # which LOCAL_POSITION_NED: the autopilot's time_boot_ms
+    assert link.catch_up() == 0
+    link.close()
+
+
+def test_the_receive_thread_and_catch_up_share_the_messages_without_losing_one() -> None:
+    conn = FakeConn()
+    conn.inbox.append(_from(_heartbeat()))
+    link = MavlinkLink("fake:", conn=conn)
+    link.start()
+    try:
+        link.wait_heartbeat(2.0)
+        for i in range(300):
+            conn.inbox.append(_from(mav.MAVLink_local_position_ned_message(i, float(i), 0, 0, 0, 0, 0)))
+            if i % 7 == 0:
+                link.catch_up()
+        deadline = time.monotonic() + 2.0
+        while link.snapshot().position_boot_ms != 299 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert link.snapshot().position_boot_ms == 299 and not conn.inbox
+    finally:
+        link.close()
