@@ -62,6 +62,11 @@ log = logging.getLogger(__name__)
 EPISODE_OUTCOMES = ("goal", "collision", "timeout", "geofence")
 
 
+#: in the setup phases, while LiDAR frames come (the last one, or the start of the loop, within
+#: this many seconds), the sequencer steps on each frame, on the state received before it;
+#: between frames only once they have stopped (a sensor not streaming yet)
+SETUP_FRAME_WAIT_S = 0.5
+
 #: exit codes by outcome; 0 only for the goal; "refused": a mission item the companion will
 #: not fly (not finite, outside the geofence), the configuration's exit code
 EXIT_CODES = {
@@ -113,6 +118,7 @@ class Companion:
         self._takeover: TakeoverJudge | None = None
         self._hold_yaw = 0.0
         self._last_frame: ReceivedFrame | None = None
+        self._loop_t = -math.inf  # when the control loop started
         self._warned = LogThrottle(1.0)
         self._n_decisions = 0
         self._seen_status = link.snapshot().statustext_count  # earlier flights' texts are not ours
@@ -175,6 +181,7 @@ class Companion:
         log.info("event=connected sysid=%d compid=%d mode=%s armed=%s", st.sysid, st.compid, st.mode, st.armed)
         if self.mission is not None:
             self.mission.start()
+        self._loop_t = time.monotonic()
         while True:
             rf = self.lidar.poll(0.02)
             try:
@@ -187,6 +194,8 @@ class Companion:
                 return result
 
     def _tick(self, rf: ReceivedFrame | None) -> FlightResult | None:
+        if rf is not None:  # decide on everything the autopilot sent before this frame
+            self.link.catch_up()
         now = time.monotonic()
         st = self.link.snapshot()
         lost = link_lost(now, st.heartbeat_time, st.last_rx_time, self.cfg.watchdog)
@@ -205,9 +214,10 @@ class Companion:
                 self._publish_obstacles(rf)
         if self.phase == Phase.OFFBOARD:
             return self._tick_offboard(rf, st, now)
-        if rf is not None:  # answer every frame, in every phase (lockstep), zero velocity
-            self._send_zero(rf.frame.stamp_us // 1000, st.yaw_ned_rad)
-        return self._tick_setup(st, now)
+        last_frame_t = self._last_frame.received_s if self._last_frame else self._loop_t
+        if rf is None and now - last_frame_t < SETUP_FRAME_WAIT_S:
+            return None  # while frames come, the setup steps on each one (after its state), not between
+        return self._tick_setup(st, now, rf)
 
     def _episode_outcome(self, st) -> tuple[str, str] | None:
         """uav-sim announces the end of an episode as STATUSTEXT "Episode <outcome>…: …"
@@ -240,10 +250,15 @@ class Companion:
                            altitude_m=-float(st.position_ned_m[2]), position_time=st.position_time,
                            acks=self.link.acks(), takeoff_alt_param_m=None if alt is None else float(alt[0]),
                            home_amsl_m=None if st.home is None else float(st.home[2]), mission_wait=wait,
-                           mission_refused=refused, mission_checked=checked)
+                           mission_refused=refused, mission_checked=checked,
+                           stream_s=None if self._last_frame is None else self._last_frame.frame.stamp_us / 1e6)
 
-    def _tick_setup(self, st: AutopilotState, now: float) -> FlightResult | None:
-        """Carry out what the setup sequencer asks for (companion/service/setup.py)."""
+    def _tick_setup(self, st: AutopilotState, now: float, rf: ReceivedFrame | None) -> FlightResult | None:
+        """Carry out what the setup sequencer asks for (companion/service/setup.py), then answer
+        the frame (every frame, in every phase, so a lockstep simulator never waits on us) with
+        zero velocity: after the commands this frame's state called for, so that a simulator
+        reading its link in order has them before the answer that lets its time go on."""
+        result = None
         for action in self.setup.step(self._observe(st, now)):
             if isinstance(action, SendCommand):
                 self.counters["commands_sent"] += 1
@@ -254,8 +269,11 @@ class Companion:
             elif isinstance(action, StartOffboard):
                 self._start_offboard(st, now)
             elif isinstance(action, Finish):
-                return self._finish(action.outcome, action.reason)
-        return None
+                result = action
+                break
+        if rf is not None:
+            self.link.send_velocity(np.zeros(3), st.yaw_ned_rad, rf.frame.stamp_us // 1000)
+        return None if result is None else self._finish(result.outcome, result.reason)
 
     def _start_offboard(self, st: AutopilotState, now: float) -> None:
         self._offboard_t = now

@@ -5,7 +5,8 @@ MISSION_REQUEST_INT per item → MISSION_ITEM_INT, then MISSION_ACK), converts i
 NED waypoints with the home position (:mod:`companion.core.mission`), and downloads it again
 whenever MISSION_CURRENT's item count changes and every ``refresh_s`` (an upload of the same
 length is caught by the periodic check), so a mission uploaded in flight moves the goal.
-The control loop reads :meth:`snapshot` and never waits on the link.
+The first download is made when the client starts, before the control loop runs; after that
+the control loop reads :meth:`snapshot` and never waits on the link.
 
 A mission with an item that is not finite or lies outside the geofence
 (:func:`companion.core.mission.refusal`) is refused whole: its snapshot has no waypoints and
@@ -61,9 +62,14 @@ class MissionClient:
         self._home_used: tuple | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._last_total: int | None = None  # MISSION_CURRENT's item count at the last download
+        self._next_refresh = 0.0
         self.downloads = 0
 
     def start(self) -> None:
+        """The first download now, before the control loop answers a frame (so its first frame
+        already knows the mission, whenever the download took), then the thread keeps it current."""
+        self._refresh()
         self._thread = threading.Thread(target=self._run, name="mission", daemon=True)
         self._thread.start()
 
@@ -86,26 +92,29 @@ class MissionClient:
 
     # -- the thread -----------------------------------------------------------------
     def _run(self) -> None:
-        last_total: int | None = None
-        next_refresh = 0.0
         while not self._stop.is_set():
-            st = self.link.snapshot()
-            total = st.mission_current[1] if st.mission_current else None
-            now = time.monotonic()
-            due = now >= next_refresh or (total is not None and total != last_total) or (
-                st.home is not None and st.home != self._home_used and self._items is not None)
-            if st.sysid and due:
-                last_total = total
-                next_refresh = now + self.refresh_s
-                try:
-                    items = self.download()
-                    self._publish(items, st.home)
-                except MissionDownloadError as exc:
-                    log.warning("event=mission_download_failed error=%s", exc)
-                    with self._lock:
-                        s = self._snap
-                        self._snap = MissionSnapshot(s.version, s.waypoints, s.notes, str(exc), s.refused, True)
+            self._refresh()
             self._stop.wait(0.1)
+
+    def _refresh(self) -> None:
+        """Download the mission when due: every ``refresh_s``, on a new item count, on a new home."""
+        st = self.link.snapshot()
+        total = st.mission_current[1] if st.mission_current else None
+        now = time.monotonic()
+        due = now >= self._next_refresh or (total is not None and total != self._last_total) or (
+            st.home is not None and st.home != self._home_used and self._items is not None)
+        if not (st.sysid and due):
+            return
+        self._last_total = total
+        self._next_refresh = now + self.refresh_s
+        try:
+            items = self.download()
+            self._publish(items, st.home)
+        except MissionDownloadError as exc:
+            log.warning("event=mission_download_failed error=%s", exc)
+            with self._lock:
+                s = self._snap
+                self._snap = MissionSnapshot(s.version, s.waypoints, s.notes, str(exc), s.refused, True)
 
     def _publish(self, items: list[MissionItem], home_raw: tuple | None) -> None:
         home = None if home_raw is None else Home(home_raw[0], home_raw[1], home_raw[2], tuple(home_raw[3]))

@@ -19,6 +19,10 @@ control loop to carry out (:class:`SendCommand`, :class:`ReadParam`, :class:`Sta
   pre-takeoff mode.
 * DO_SET_MODE is ACKed ACCEPTED when the transition happened, TEMPORARILY_REJECTED when denied
   (OFFBOARD without a setpoint stream).
+* OFFBOARD is asked for after ``mission.prestream_s`` of setpoints, one per LiDAR frame, timed by
+  the frames' capture times (the stream's own clock, which the autopilot's matches: the wall
+  clock on a vehicle, simulation time in a lockstep simulation), by the wall clock until a frame
+  has come, and at most :data:`PRESTREAM_STALL_S` late by it.
 
 With ``--goal mission`` the first ARM waits for the first mission download (at most
 ``mission.wait_mission_s``), and a mission the companion refuses (an item not finite or outside
@@ -61,6 +65,9 @@ HOME_WAIT_S = 3.0
 ARM_REFUSALS = 15      # pre-arm checks may take a while to pass: ~15 s at a 1 s pace
 OFFBOARD_REFUSALS = 10  # the setpoint stream may not be seen yet
 CLIMB_LIMIT_S = 60.0
+#: the prestream asks for OFFBOARD anyway this long (wall clock) after its prestream_s when the
+#: frames' clock has not covered prestream_s (a stalled sensor: the autopilot judges the stream)
+PRESTREAM_STALL_S = 5.0
 
 
 class Phase(StrEnum):
@@ -99,6 +106,9 @@ class Observation:
     mission_refused: str | None = None
     #: --goal mission: a download has completed or failed (True when no mission is flown)
     mission_checked: bool = True
+    #: the capture time (s) of the latest LiDAR frame answered, so of the setpoint stream (one
+    #: setpoint per frame) on its own clock; None before the first frame
+    stream_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -152,6 +162,7 @@ class SetupSequencer:
         self._requested_alt_m: float | None = None  # --takeoff-alt as sent (None: not sent)
         self._reached_t: float | None = None
         self._takeoff_hb_t: float | None = None  # a heartbeat after the command showed AUTO.TAKEOFF
+        self._stream_t0: float | None = None  # the phase's first frame's capture time (s)
         #: altitude above the takeoff point when OFFBOARD was first asked for (None: not yet)
         self.offboard_request_alt_m: float | None = None
         #: what each phase does on a step (CONNECT, OFFBOARD and DONE: nothing)
@@ -163,6 +174,7 @@ class SetupSequencer:
     def _enter(self, phase: Phase, now: float) -> None:
         log.info("event=phase from=%s to=%s", self.phase.value, phase.value)
         self.phase, self.phase_t, self._cmd = phase, now, None
+        self._stream_t0 = None
 
     def _command(self, o: Observation, command: int, params: tuple[float, ...], what: str, effect: bool,
                  refusals: int) -> tuple[Verdict, list[Action]]:
@@ -297,8 +309,19 @@ class SetupSequencer:
                                        f"(at {above:.2f} m of {target:.2f} m)")]
         return []
 
+    def _streamed_s(self, o: Observation, in_phase: float) -> float:
+        """How long setpoints have streamed in this phase: on the frames' clock (one setpoint
+        answers each frame) from the phase's first frame, as the autopilot counts them on its own
+        clock; by the wall clock until a frame has come."""
+        if o.stream_s is None:
+            return in_phase
+        if self._stream_t0 is None or o.stream_s < self._stream_t0:  # the first frame, or a restart
+            self._stream_t0 = o.stream_s
+        return o.stream_s - self._stream_t0
+
     def _step_prestream(self, o: Observation, in_phase: float) -> list[Action]:
-        if in_phase < self.m.prestream_s:
+        streamed = self._streamed_s(o, in_phase)
+        if streamed < self.m.prestream_s and in_phase < self.m.prestream_s + PRESTREAM_STALL_S:
             return []
         if o.mission_wait is not None:
             if in_phase > self.m.prestream_s + self.m.wait_mission_s:

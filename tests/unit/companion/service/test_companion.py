@@ -16,7 +16,7 @@ from companion.service.config import CompanionConfig
 from companion.service.control import Companion, FlightResult
 from companion.service.lidar_source import LidarStats, ReceivedFrame
 from companion.service.link import AutopilotState
-from companion.service.setup import MAV_CMD_DO_SET_MODE
+from companion.service.setup import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_TAKEOFF
 
 MAV_LANDED_STATE_IN_AIR = 2
 
@@ -42,9 +42,14 @@ class Vehicle:
         self.obstacle_distances = 0
         self.on_setpoint = None
         self._acks: dict[int, tuple[int, float]] = {}
+        self.caught_up = 0  # catch_up calls: one per frame
 
     def wait_heartbeat(self, timeout_s: float) -> AutopilotState:
         return self.snapshot()
+
+    def catch_up(self) -> int:
+        self.caught_up += 1
+        return 0
 
     def snapshot(self) -> AutopilotState:
         now, st = time.monotonic(), self.state
@@ -238,3 +243,57 @@ def test_a_refused_offboard_is_rejected_after_its_tries() -> None:
     r = _fly(vehicle)
     assert (r.outcome, r.exit_code) == ("rejected", 8) and "OFFBOARD refused" in r.reason
     assert r.decisions == 0 and all(not v.any() for v, _mode in vehicle.setpoints)
+
+
+class GappyLidar(Lidar):
+    """A frame on every third poll only (a lockstep simulator between its frames)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.polls = 0
+        self.last_stamp_us: int | None = None
+
+    def poll(self, timeout_s: float) -> ReceivedFrame | None:
+        self.polls += 1
+        if self.polls % 3:
+            time.sleep(0.01)
+            return None
+        rf = super().poll(timeout_s)
+        self.last_stamp_us = None if rf is None else rf.frame.stamp_us
+        return rf
+
+
+def test_setup_commands_go_out_on_a_frame_before_its_answer() -> None:
+    """A lockstep simulator reads its link in order and goes on when a frame is answered: each
+    command the setup sends is decided on a frame (never between frames) and precedes that
+    frame's answer, so the simulator handles it at that frame whatever the wall clock did."""
+    lidar, sent = GappyLidar(), []
+
+    class Recording(Vehicle):
+        """Acknowledges at once (the ack is there at the next tick, frame or not); climbs 2 m on
+        the takeoff and reports itself in the air."""
+
+        def send_command(self, command: int, params: tuple, confirmation: int = 0) -> None:
+            sent.append(("command", command, lidar.last_stamp_us))
+            super().send_command(command, params, confirmation)
+            if command == MAV_CMD_NAV_TAKEOFF:
+                self.state.position_ned_m = self.state.position_ned_m + [0.0, 0.0, -2.0]
+
+        def send_velocity(self, v, yaw: float, time_boot_ms: int) -> None:
+            sent.append(("setpoint", time_boot_ms, None))
+            super().send_velocity(v, yaw, time_boot_ms)
+
+        def snapshot(self) -> AutopilotState:
+            self.state.landed_state_time = time.monotonic()
+            return super().snapshot()
+
+    vehicle = Recording()
+    vehicle.params["MIS_TAKEOFF_ALT"] = (2.0, 0.0)
+    r = _fly(vehicle, lidar, mission={"goal_ned_m": (2.0, 0.0, -4.0), "prestream_s": 1.0, "takeoff": True})
+    assert r.outcome == "goal" and vehicle.caught_up >= lidar.sent - 1  # the link caught up on each frame
+    commands = [i for i, s in enumerate(sent) if s[0] == "command"]
+    assert [sent[i][1] for i in commands] == [MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, MAV_CMD_DO_SET_MODE,
+                                              MAV_CMD_DO_SET_MODE]  # the last: Hold at the goal
+    for i in commands[:3]:
+        stamp_us = sent[i][2]
+        assert stamp_us is not None and sent[i + 1] == ("setpoint", stamp_us // 1000, None), sent[i - 1:i + 2]

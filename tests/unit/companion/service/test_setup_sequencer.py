@@ -208,3 +208,49 @@ def test_takeoff_alt_is_sent_once_the_home_position_arrives() -> None:
     assert _sends(seq.step(_obs(0.2)), MAV_CMD_NAV_TAKEOFF) == []
     (cmd,) = _sends(seq.step(_obs(1.5, home_amsl_m=488.0)), MAV_CMD_NAV_TAKEOFF)
     assert cmd.params[6] == 491.0
+
+
+def _to_prestream(seq: SetupSequencer) -> float:
+    """Arm, take off and climb to 2 m; the time the prestream began."""
+    t = _to_climb(seq)
+    while seq.phase == Phase.CLIMB and t < 10:
+        t += 1 / 30
+        seq.step(_obs(t, heartbeat_time=math.floor(t) + 0.001, custom_mode=px4.AUTO_TAKEOFF, altitude_m=2.0,
+                      landed_state=IN_AIR, landed_state_time=t))
+    assert seq.phase == Phase.PRESTREAM
+    return t
+
+
+def test_the_prestream_is_timed_by_the_frames_it_answers_not_the_wall_clock() -> None:
+    """A lockstep simulation running 4 times faster or 4 times slower than real time: OFFBOARD
+    is asked for on the same frame, once the frames' capture times cover 1.2 s."""
+    asked_on = []
+    for wall_per_frame in (1 / 120, 4 / 30):
+        seq = _seq(prestream_s=1.2)
+        t = _to_prestream(seq)
+        t_in = t
+        frames = 0
+        while frames < 60:
+            t += wall_per_frame
+            frames += 1
+            stamp_us = 100_000_000 + frames * 1_000_000 // 30  # the sensor's clock, unrelated to ours
+            acts = seq.step(_obs(t, custom_mode=px4.AUTO_LOITER, altitude_m=2.0, stream_s=stamp_us / 1e6))
+            if _sends(acts, MAV_CMD_DO_SET_MODE):
+                break
+        asked_on.append(frames)
+        assert (frames - 1) / 30 >= 1.2 - 1e-4 and (frames - 2) / 30 < 1.2, frames  # 1.2 s after the first frame
+        assert abs((t - t_in) - frames * wall_per_frame) < 1e-6  # 0.3 s and 4.9 s of wall clock
+    assert asked_on[0] == asked_on[1]
+
+
+def test_a_prestream_whose_frames_stop_asks_for_offboard_after_its_stall_allowance() -> None:
+    from companion.service.setup import PRESTREAM_STALL_S
+
+    seq = _seq(prestream_s=1.2)
+    t0 = t = _to_prestream(seq)
+    asked = None
+    while t < t0 + 10 and asked is None:
+        t += 1 / 30
+        acts = seq.step(_obs(t, custom_mode=px4.AUTO_LOITER, altitude_m=2.0, stream_s=50.0))  # one frame, no more
+        asked = t if _sends(acts, MAV_CMD_DO_SET_MODE) else None
+    assert asked is not None and 1.2 + PRESTREAM_STALL_S <= asked - t0 < 1.2 + PRESTREAM_STALL_S + 0.1
