@@ -6,9 +6,8 @@ It answers every LiDAR frame at once with a SET_POSITION_TARGET_LOCAL_NED whose
 prestreams, switches to OFFBOARD and flies straight at ``--goal-ned`` at 0.6 m/s (no
 avoidance: it is a load generator, not a policy). Commands are sent only just before
 an answer, telemetry is drained before each decision, and the script moves on only on
-what simulation time orders (COMMAND_ACK, EXTENDED_SYS_STATE, LOCAL_POSITION_NED; never on
-HEARTBEAT, which keeps PX4's 1 Hz of wall-clock time), so a lockstep run with this responder
-is deterministic.
+what simulation time orders (COMMAND_ACK, EXTENDED_SYS_STATE, LOCAL_POSITION_NED; HEARTBEAT only
+to begin), so a lockstep run with this responder is deterministic.
 
     python -m simulator.px4.lockstep_responder --mode fly --goal-ned 0 3.5 -2
 """

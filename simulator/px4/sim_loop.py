@@ -5,12 +5,15 @@ send the telemetry that is due. Every 8th tick is a decision boundary: the episo
 scored and a LiDAR frame goes out. Real-time mode paces ticks to the wall clock
 (``speed`` × real time, waiting on the sockets so input is handled at once); lockstep
 mode runs unpaced and, at each boundary, waits for the setpoint whose ``time_boot_ms``
-equals the frame's ``stamp_us // 1000`` (or ``lockstep_timeout_s`` of wall time).
-Every autopilot timer runs on simulation time, so a lockstep run is deterministic. The one
-stream on the wall clock is HEARTBEAT: PX4 sends it at a constant 1 Hz
-(PX4-Autopilot src/modules/mavlink/streams/HEARTBEAT.hpp, ``const_rate()``) as the link's
-sign of life, and it stays 1 Hz of real time while a lockstep run waits for answers (and
-simulation time crawls) or races ahead of the clock.
+equals the frame's ``stamp_us // 1000`` (or ``lockstep_timeout_s`` of wall time), and reads
+its links only then: input that arrives while the physics steps takes effect at the next
+boundary, wherever in the step it arrived. Every autopilot timer runs on simulation time, and
+each boundary's telemetry goes out before its frame, so what a companion has received when a
+frame arrives is fixed by simulation time. HEARTBEAT is PX4's constant 1 Hz
+(PX4-Autopilot src/modules/mavlink/streams/HEARTBEAT.hpp, ``const_rate()``): of real time in
+real-time mode; in lockstep of simulation time, as PX4 SITL's clock is the simulation's, with
+one more whenever ``HEARTBEAT_FLOOR_S`` of wall time pass without (a run that waits for its
+companion, or runs slower than half real time, keeps its link alive).
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ def companion_goal(goal_enu_m: np.ndarray) -> str:
 
 HEARTBEAT_ID = 0
 HEARTBEAT_PERIOD_S = 1.0  # PX4: a constant 1 Hz on every link
+HEARTBEAT_FLOOR_S = 2.0  # lockstep: the most wall time between two heartbeats
 RESYNC_LAG_S = 0.25  # further behind the wall clock than this: stop catching up, drop the lag
 FREE_FLIGHT_YAW_ENU_RAD = float(np.pi / 2)  # facing north
 LATENCY_WINDOW = 65_536  # answer latencies kept (~36 min at 30 Hz); the summary's percentiles cover these
@@ -100,8 +104,10 @@ class SimRunner:
         self.mission_runner = MissionRunner(self.mission, self.origin)
         self.ap.mission_runner = self.mission_runner
         self.telemetry = Telemetry(self.ap, self.origin, a.stream_rates_hz, mission=self.mission)
-        self.telemetry.detach(HEARTBEAT_ID)  # sent by _heartbeat on the wall clock
+        if not t.lockstep:
+            self.telemetry.detach(HEARTBEAT_ID)  # sent by _heartbeat on the wall clock
         self._next_heartbeat_s = -math.inf
+        self._heartbeat_wall_s = -math.inf  # when the last heartbeat went out (wall clock)
         self.rejects = RejectLog()
         self.handler = MessageHandler(self.ap, self.params, self.telemetry, self.rejects, a.origin_alt_amsl_m,
                                       on_setpoint=self._on_setpoint, mission=self.mission)
@@ -231,13 +237,27 @@ class SimRunner:
             self._answers += 1
 
     def _heartbeat(self) -> float:
-        """Send the 1 Hz HEARTBEAT when due (wall clock); seconds until the next one."""
+        """Send a HEARTBEAT when one is due on the wall clock (real time: 1 Hz; lockstep, where
+        the telemetry sends them on simulation time: after HEARTBEAT_FLOOR_S without one);
+        seconds until the next one would be."""
         wall = self.clock()
+        if self.cfg.timing.lockstep:
+            if wall - self._heartbeat_wall_s >= HEARTBEAT_FLOOR_S:
+                self._heartbeat_wall_s = wall
+                self.links.send(Outgoing(self.telemetry.heartbeat(self.now_s), None))
+            return self._heartbeat_wall_s + HEARTBEAT_FLOOR_S - wall
         if wall >= self._next_heartbeat_s:
             nxt = self._next_heartbeat_s + HEARTBEAT_PERIOD_S
             self._next_heartbeat_s = nxt if nxt > wall else wall + HEARTBEAT_PERIOD_S
             self.links.send(Outgoing(self.telemetry.heartbeat(self.now_s), None))
         return self._next_heartbeat_s - wall
+
+    def _send_telemetry(self) -> None:
+        """The streams due at this tick (in lockstep HEARTBEAT among them)."""
+        for m in self.telemetry.due(self.now_s):
+            if m.get_msgId() == HEARTBEAT_ID:
+                self._heartbeat_wall_s = self.clock()
+            self.links.send(Outgoing(m, None))
 
     def _service(self, timeout_s: float) -> None:
         """Handle whatever input arrives within ``timeout_s`` (0: what is there now)."""
@@ -362,17 +382,17 @@ class SimRunner:
             log.info("event=lidar_faults %s", " ".join(f"{k}={v:g}" for k, v in self.lidar.faults.as_dict().items()))
         lockstep = cfg.timing.lockstep
         world = self.world
-        self._heartbeat()  # a udpin peer can only answer once it has heard us
-        for m in self.telemetry.due(self.now_s):
-            self.links.send(Outgoing(m, None))
+        if not lockstep:  # in lockstep the telemetry's first heartbeat goes out now
+            self._heartbeat()  # a udpin peer can only answer once it has heard us
+        self._send_telemetry()
         self._frame()
         self._wall0 = self.clock()  # after the first scan: numba's cache load is not a late tick
         try:
             while self.stop_reason is None:
-                if lockstep and self._pending_ms is not None:
-                    self._wait_answer()
-                else:
+                if not lockstep:
                     self._service(0.0)
+                elif self._pending_ms is not None:  # lockstep reads its links at the boundary only
+                    self._wait_answer()
                 out = self.ap.update(self.now_s, self.sample)
                 self._drain_autopilot()
                 v_enu = self._apply(out)
@@ -383,9 +403,7 @@ class SimRunner:
                 if hit is not None and tr.running and self._hit is None:
                     self._hit, self._hit_pos = hit, world.snapshot().position_enu_m.copy()
                 self.sample = self._sample()
-                now = self.now_s
-                for m in self.telemetry.due(now):
-                    self.links.send(Outgoing(m, None))
+                self._send_telemetry()
                 if self.tick % self.substeps == 0:
                     self._boundary()
                 if not lockstep:

@@ -71,7 +71,9 @@ def _deg_e7(deg: float) -> int:
 
 
 def _ms(now_s: float) -> int:
-    return int(now_s * 1000.0) & 0xFFFFFFFF
+    """``time_boot_ms`` of simulation time ``now_s``: the tick's millisecond, as the LiDAR frame of
+    the same tick has it (``stamp_us // 1000``), not one less where ``tick / 240`` rounds down."""
+    return int(now_s * 1000.0 + 1e-6) & 0xFFFFFFFF
 
 
 class Telemetry:
