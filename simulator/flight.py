@@ -4,7 +4,9 @@ outcome. ``uav-fly`` (:mod:`simulator.commands.uav_fly`), ``uav-soak``, ``uav-si
 ``uav-eval --transport mavlink`` fly through it.
 
 The goal handed to the companion (local NED) is the scenario episode's goal; the
-companion arms, takes off, streams setpoints, switches to OFFBOARD and flies there. In a large
+companion arms, takes off, streams setpoints, switches to OFFBOARD and flies there. In lockstep
+uav-sim starts once the companion listens on both ports, so the simulation's first frame and
+heartbeat reach it and simulation time starts with the companion. In a large
 world (``large-a``, ``large-d``) the episode is a 3-leg mission: uav-sim preloads it and the
 companion flies it with ``--goal mission`` (its geofence widened to the world's), leg by leg.
 """
@@ -51,6 +53,32 @@ def episode_goal_ned(scenario: str, instance: int, episode_seed: int, split: str
     return float(n), float(e), float(d)
 
 
+def _udp_ports_bound() -> set[int] | None:
+    """Local ports of this machine's UDP sockets (Linux ``/proc/net/udp``), None where unknown."""
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    return {int(line.split()[1].rsplit(":", 1)[1], 16) for line in lines if line.strip()}
+
+
+def wait_listening(proc: subprocess.Popen, ports: tuple[int, ...], timeout_s: float) -> bool:
+    """Wait until UDP sockets are bound on all ``ports`` (True), ``proc`` exits or ``timeout_s``
+    pass, or the ports cannot be seen (False)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        bound = _udp_ports_bound()
+        if bound is None:
+            return False
+        if set(ports) <= bound:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+#: how long a lockstep flight waits for the companion to listen before starting uav-sim (s)
+COMPANION_START_S = 60.0
+
 #: wall-clock limits of one flight (s): an arena episode, and a mission (three legs of up to 143 s
 #: each, flown in lockstep on a loaded machine)
 EPISODE_TIMEOUT_S = 300.0
@@ -95,6 +123,8 @@ def fly(scenario: str, instance: int, episode_seed: int, split: str = "test", lo
     env = {**os.environ, "MAVLINK20": "1"}
     t0 = time.monotonic()
     comp = subprocess.Popen(comp_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    if lockstep:  # the sim's first frame and heartbeat find the companion listening
+        wait_listening(comp, (mav_port, lidar_port), COMPANION_START_S)
     sim = subprocess.Popen(sim_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
         c_out, c_err = comp.communicate(timeout=timeout_s)
