@@ -53,6 +53,10 @@ def test_full_flight_to_goal_lockstep_with_logs(tmp_path: Path) -> None:
     assert len(ok) >= 0.95 * len(rows) and all(r["watchdog"] in ("ok", "stale") for r in rows)
     assert all(r["action"] is None and r["velocity_ned_m_s"] == [0.0, 0.0, 0.0] for r in rows if r not in ok)
     assert all(np.linalg.norm(r["velocity_ned_m_s"]) <= 0.6 + 1e-4 for r in rows)  # log keeps 5 decimals
+    # each decision on the LOCAL_POSITION_NED of its frame's own tick (the link caught up on the
+    # frame), not a sample a frame or two older (tests/integration/test_lockstep_repeats.py: the
+    # same episode twice gives the same decisions)
+    assert all(r["state_ms"] == r["stamp_us"] // 1000 for r in rows)
     # the tlog is a standard one: pymavlink's mavlogdump reads it back
     dump = subprocess.run([str(Path(sys.executable).parent / "mavlogdump.py"), "--types",
                            "SET_POSITION_TARGET_LOCAL_NED,HEARTBEAT", str(tmp_path / "flight.tlog")],
