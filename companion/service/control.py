@@ -64,8 +64,10 @@ EPISODE_OUTCOMES = ("goal", "collision", "timeout", "geofence")
 
 #: in the setup phases, while LiDAR frames come (the last one, or the start of the loop, within
 #: this many seconds), the sequencer steps on each frame, on the state received before it;
-#: between frames only once they have stopped (a sensor not streaming yet)
-SETUP_FRAME_WAIT_S = 0.5
+#: between frames only once they have stopped (a sensor not streaming yet). Longer than the
+#: first frame takes: the LiDAR source delivers a sender's third frame first (lidar_guard's
+#: pin), which uav-sim in lockstep sends after two unanswered frames' timeouts (1 s)
+SETUP_FRAME_WAIT_S = 2.0
 
 #: exit codes by outcome; 0 only for the goal; "refused": a mission item the companion will
 #: not fly (not finite, outside the geofence), the configuration's exit code
