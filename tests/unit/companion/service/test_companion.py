@@ -277,7 +277,7 @@ def test_setup_commands_go_out_on_a_frame_before_its_answer() -> None:
             sent.append(("command", command, lidar.last_stamp_us))
             super().send_command(command, params, confirmation)
             if command == MAV_CMD_NAV_TAKEOFF:
-                self.state.position_ned_m = self.state.position_ned_m + [0.0, 0.0, -2.0]
+                self.state.position_ned_m = self.state.position_ned_m + np.array([0.0, 0.0, -2.0])
 
         def send_velocity(self, v, yaw: float, time_boot_ms: int) -> None:
             sent.append(("setpoint", time_boot_ms, None))
