@@ -105,8 +105,8 @@ def _resume_note(run_dir: Path, cfg: Any) -> str:
     try:
         steps = read_train_state_meta(resume)["num_timesteps"]
     except Exception:  # noqa: BLE001 - none written yet, or one being written when stopped
-        return (f"No resume state yet in {resume}: the first is written after the first update "
-                f"({cfg.rollout_steps:,} steps).")
+        return (f"No resume state yet in {resume}: the first is written when this run's first update "
+                f"ends, {cfg.rollout_steps:,} steps after it started or resumed.")
     return (f"Resume state of step {steps:,} in {resume}; continue with "
             f"uav-train --resume {resume} --out {run_dir}")
 
