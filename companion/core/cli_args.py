@@ -240,7 +240,8 @@ class ProgressLine:
     """A long command's progress on stderr, one line at a time (never stdout, which may carry
     ``--json -``): ``uav-soak: flying 120/1800 s (7 %, ~28 min left)``, the first at once and
     then at most one every ``interval_s``. ``done`` and ``total`` count ``unit``; the time left
-    is the elapsed time scaled by what remains (a rough figure, and said to be one)."""
+    is the elapsed time scaled by what remains (a rough figure, and said to be one), given once
+    a thousandth is done (before that it would scale a few milliseconds' noise)."""
 
     def __init__(self, prog: str, what: str, total: float, unit: str = "", interval_s: float = 15.0,
                  stream: Any = None, clock: Any = None) -> None:
@@ -265,7 +266,7 @@ class ProgressLine:
         text = f"{self.prog}: {self.what} {done:,.0f}/{self.total:,.0f}{unit}"
         if self.total > 0:
             text += f" ({100.0 * min(done, self.total) / self.total:.0f} %"
-            if 0 < done < self.total and elapsed > 0:
+            if self.total / 1000.0 <= done < self.total and done > 0 and elapsed > 0:
                 text += f", ~{_duration(elapsed * (self.total - done) / done)} left"
             text += ")"
         if note:

@@ -19,7 +19,8 @@ class _Clock:
 def test_progress_line_says_what_how_far_and_how_long_at_most_once_per_interval() -> None:
     out, clock = io.StringIO(), _Clock()
     bar = ProgressLine("uav-soak", "flying", 1800, "s", interval_s=15.0, stream=out, clock=clock)
-    assert bar.update(0)  # the first line at once: the command is alive
+    clock.t = 0.006
+    assert bar.update(0.004)  # the first line at once: the command is alive; no estimate from 4 ms
     clock.t = 5.0
     assert not bar.update(5)  # within the interval: quiet
     clock.t = 60.0
