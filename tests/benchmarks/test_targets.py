@@ -1,8 +1,9 @@
 """The project's speed and latency targets, measured as docs/benchmarks.md does.
 
-    .venv/bin/python -m pytest tests/benchmarks -s      # ~4 minutes on 2 cores, nothing else running
+    .venv/bin/python -m pytest tests/benchmarks -s -m benchmark   # ~4 minutes on 2 cores, nothing else running
 
-Not part of the default test run (``testpaths``). Each benchmark runs the documented command
+Not part of the default test run (``testpaths``); ``-m benchmark`` because the default ``-m``
+(pyproject's addopts) leaves out the ``slow`` tests, and these are. Each benchmark runs the documented command
 (``uav-bench``, or ``simulator.flight`` for the two real processes) in its own process, a few
 times: speed and latency take the best round (noise on a shared VM only ever slows a run
 down), worker scaling the median of alternated 1-worker / 2-worker pairs. With ``-s`` the
