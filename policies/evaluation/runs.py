@@ -257,6 +257,10 @@ def ray_map(calls: list[tuple], address: str, workers: int):
     try:
         ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False, **kw)
     except (ConnectionError, ValueError, RuntimeError) as exc:
+        if address == "auto" and "Could not find any running Ray instance" in str(exc):
+            # Ray's own advice names its --address flag and RAY_ADDRESS, not uav-eval's
+            raise RuntimeError("--ray auto: no Ray cluster runs on this machine (start one with ray start "
+                               "--head, or use --ray local or --ray HOST:PORT)") from exc
         raise RuntimeError(f"--ray {address}: cannot reach the cluster: {exc}") from exc
     try:
         task = ray.remote(num_cpus=1)(_call)

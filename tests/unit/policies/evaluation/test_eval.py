@@ -99,6 +99,25 @@ def test_unreachable_ray_cluster_is_a_clear_error(capsys: pytest.CaptureFixture[
     assert "--ray 127.0.0.1:1" in capsys.readouterr().err
 
 
+def test_ray_auto_without_a_cluster_says_so_in_uav_evals_terms() -> None:
+    """A fresh process (a cluster that an earlier test started in this one would be found)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pytest.importorskip("ray")
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    proc = subprocess.run([str(Path(sys.executable).parent / "uav-eval"), "--methods", "goal-shield", "--scenarios",
+                           "empty", "--instances", "1", "--episodes", "1", "--ray", "auto", "--no-progress"],
+                          capture_output=True, text=True, env=env, timeout=120)
+    if proc.returncode == 0:
+        pytest.skip("a Ray cluster runs on this machine")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == ("uav-eval: --ray auto: no Ray cluster runs on this machine (start one with "
+                                   "ray start --head, or use --ray local or --ray HOST:PORT)"), proc.stderr
+
+
 def test_learned_variants_load_their_own_weights_and_no_shield_flies_without_it(
         tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     from companion.core.errors import PolicyLoadError
