@@ -25,6 +25,14 @@ from policies.evaluation.plots import (
 )
 
 
+def _flown(flag: str, method: str, *args, **kwargs):
+    """:func:`fly_traced`, a method that does not load named with its flag (``--methods nope: ...``)."""
+    try:
+        return fly_traced(method, *args, **kwargs)
+    except CompanionError as exc:
+        raise CompanionError(f"{flag} {method}: {exc}") from exc
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = cli_args.ArgumentParser(prog="uav-plot", description=plots.__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -73,15 +81,15 @@ def main(argv: list[str] | None = None) -> int:
                 raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; "
                                      f"known: {', '.join(scenario_names())}")
         if args.cmd == "lidar":
-            tr = fly_traced(args.method, args.scenario, args.instance, args.seed, split=args.split,
-                            weights=args.weights, keep_observations=True)
+            tr = _flown("--method", args.method, args.scenario, args.instance, args.seed, split=args.split,
+                        weights=args.weights, keep_observations=True)
             k = min(max(args.step, 0), len(tr.observations) - 1)
             path = plot_lidar(tr.observations[k], args.out,
                               f"{args.scenario} instance {args.instance} seed {args.seed}, step {k} ({tr.method})")
         elif args.cmd == "trajectories":
             methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-            traces = [fly_traced(m, args.scenario, args.instance, args.seed, split=args.split,
-                                 weights=args.weights) for m in methods]
+            traces = [_flown("--methods", m, args.scenario, args.instance, args.seed, split=args.split,
+                             weights=args.weights) for m in methods]
             path = plot_trajectories(traces, args.out,
                                      f"scenario {args.scenario}, instance {args.instance}, seed {args.seed}")
             for tr in traces:

@@ -74,6 +74,8 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("uav-plot", uav_plot.main, ["training", "--logs", "{missing}", "--out", "{dir}/x.png"], "{missing}"),
     ("uav-plot", uav_plot.main, ["bars", "--summary", "{binary}", "--out", "{dir}/x.png"], "{binary}"),
     ("uav-plot", uav_plot.main, ["trajectories", "--scenario", "zz", "--out", "{dir}/x.png"], "--scenario"),
+    ("uav-plot", uav_plot.main, ["trajectories", "--methods", "nope", "--out", "{dir}/x.png"], "--methods nope"),
+    ("uav-plot", uav_plot.main, ["lidar", "--method", "nope", "--out", "{dir}/x.png"], "--method nope"),
     ("uav-plot", uav_plot.main, ["bars", "--summary", "{binary}", "--out", "{under_file}"], "--out"),
     ("uav-plot", uav_plot.main, ["checkpoints", "--actors", "{missing}", "--out", "{dir}/x.png"], "--actors"),
     ("uav-plot", uav_plot.main, ["checkpoints", "--actors", "{dir}", "--count", "x", "--out", "{dir}/x.png"],
