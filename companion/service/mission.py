@@ -25,7 +25,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.core.leg_goal import LEG_GOAL, NAV_ACC_RAD_M, LegGoal, LegGoalParams, item_reached, yaw_toward
-from companion.core.mission import Geofence, Home, MissionItem, Waypoint, index_for_current, refusal, waypoints
+from companion.core.mission import (
+    Geofence,
+    Home,
+    MissionItem,
+    Waypoint,
+    index_for_current,
+    refusal,
+    waypoints,
+)
 from companion.service.link import MavlinkLink
 
 log = logging.getLogger(__name__)

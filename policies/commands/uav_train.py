@@ -104,7 +104,7 @@ def _resume_note(run_dir: Path, cfg: Any) -> str:
     resume = run_dir / "resume"
     try:
         steps = read_train_state_meta(resume)["num_timesteps"]
-    except Exception:  # noqa: BLE001 - none written yet, or one being written when stopped
+    except Exception:
         return (f"No resume state yet in {resume}: the first is written when this run's first update "
                 f"ends, {cfg.rollout_steps:,} steps after it started or resumed.")
     return (f"Resume state of step {steps:,} in {resume}; continue with "

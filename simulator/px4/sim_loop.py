@@ -194,7 +194,7 @@ class SimRunner:
         """Back-to-back mode: the next seed's episode, the vehicle landed and disarmed at its
         start, a fresh autopilot (modes, failsafes, setpoint stream) and tracker; the mission
         becomes the new goal when ``goal_mission`` is set."""
-        e, t = self.cfg.episode, self.cfg.timing
+        e = self.cfg.episode
         self.episode_index += 1
         seed = e.episode_seed + self.episode_index
         self.episode, _spawn, _yaw, takeoff_alt = self._place(seed)

@@ -145,7 +145,7 @@ class MissionEnv(UAVNavEnv):
         return frames.ned_to_enu(self._goal_ned)
 
     def step(self, action: np.ndarray):
-        obs, reward, terminated, truncated, info = super().step(action)
+        obs, reward, terminated, _truncated, info = super().step(action)
         m = self.mission
         # the base env ends only on a collision here
         outcome = mission_outcome("collision" if terminated else None, self._leg_goal is None,

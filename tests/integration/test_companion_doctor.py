@@ -46,7 +46,7 @@ def test_doctor_reports_all_green_against_uav_sim(tmp_path: Path) -> None:
 
 
 def test_doctor_warns_on_px4s_default_offboard_loss_action(tmp_path: Path) -> None:
-    rc, text = _doctor(tmp_path)
+    _rc, text = _doctor(tmp_path)
     warn = [ln for ln in text.splitlines() if ln.startswith("WARN")]
     assert len(warn) == 1 and "COM_OBL_RC_ACT" in warn[0], text
     assert "FAIL" not in text, text

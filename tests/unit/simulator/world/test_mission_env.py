@@ -71,11 +71,11 @@ def test_the_policy_is_given_the_leg_goal_and_the_legs_follow_each_other(env: Mi
 
 
 def test_a_leg_past_its_time_limit_times_out_and_the_vehicle_faces_its_goal(env: MissionEnv) -> None:
-    obs, _ = env.reset(options={"mission_seed": 1})
+    _obs, _ = env.reset(options={"mission_seed": 1})
     budget = leg_time_budget_s(float(env.mission.leg_lengths_m[0]))
     steps = 0
     while True:  # hover: the leg never progresses
-        obs, _r, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
+        _obs, _r, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
         steps += 1
         if term or trunc:
             break
