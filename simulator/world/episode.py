@@ -103,8 +103,15 @@ class EpisodeTracker:
         kind = f" ({self.collision_kind})" if self.collision_kind else ""
         return f"Episode {self.outcome}{kind}: {self.path_length_m:.2f} m {self.decisions / self.decision_hz:.1f} s"[:50]
 
-    def summary(self, final_position_enu_m: np.ndarray | None = None) -> dict[str, Any]:
+    def _identity(self) -> dict[str, Any]:
+        """The summary's fields that say which episode this was."""
         ep = self.episode
+        if ep is None:
+            return {"scenario": "empty", "free_flight": True}
+        return {"scenario": ep.scenario, "instance": ep.instance, "episode_seed": ep.seed,
+                "start_enu_m": ep.start_enu_m.tolist(), "goal_enu_m": ep.goal_enu_m.tolist()}
+
+    def summary(self, final_position_enu_m: np.ndarray | None = None) -> dict[str, Any]:
         out: dict[str, Any] = {
             "outcome": self.outcome if self.outcome is not None else "aborted",
             "collision_kind": self.collision_kind,
@@ -115,11 +122,7 @@ class EpisodeTracker:
             # the shield runs in the companion; the simulator cannot tell whether it acted
             "shield_free": None,
         }
-        if ep is not None:
-            out.update(scenario=ep.scenario, instance=ep.instance, episode_seed=ep.seed,
-                       start_enu_m=ep.start_enu_m.tolist(), goal_enu_m=ep.goal_enu_m.tolist())
-        else:
-            out.update(scenario="empty", free_flight=True)
+        out.update(self._identity())
         if final_position_enu_m is not None:
             out["final_position_enu_m"] = np.asarray(final_position_enu_m).tolist()
             out["goal_distance_m"] = self.goal_distance_m(final_position_enu_m)

@@ -120,23 +120,11 @@ class MissionTracker(EpisodeTracker):
         return (f"Episode {self.outcome}{kind}: {self.legs_completed}/{len(self.mission.items_enu_m)} legs "
                 f"{self.path_length_m:.1f} m {self.decisions / self.decision_hz:.0f} s")[:50]
 
-    def summary(self, final_position_enu_m: np.ndarray | None = None) -> dict[str, Any]:
+    def _identity(self) -> dict[str, Any]:
+        """The mission's fields of the summary: which mission, its items and how each leg ended."""
         m = self.mission
-        out: dict[str, Any] = {
-            "outcome": self.outcome if self.outcome is not None else "aborted",
-            "collision_kind": self.collision_kind,
-            "episode_started": self.state != "waiting",
-            "decisions": self.decisions,
-            "episode_time_s": self.decisions / self.decision_hz,
-            "path_length_m": self.path_length_m,
-            "shield_free": None,
-            "scenario": m.scenario, "instance": m.instance, "episode_seed": m.seed, "mission_seed": m.seed,
-            "start_enu_m": m.start_enu_m.tolist(), "items_enu_m": m.items_enu_m.tolist(),
-            "geofence_m": m.geofence_m, "legs": [dict(r) for r in self.legs], "legs_completed": self.legs_completed,
-            "legs_total": len(m.items_enu_m), "leg": self.leg, "straight_line_m": m.straight_line_m,
-        }
-        if final_position_enu_m is not None:
-            out["final_position_enu_m"] = np.asarray(final_position_enu_m).tolist()
-            out["goal_distance_m"] = self.goal_distance_m(final_position_enu_m)
-        out.update(self.extra)
-        return out
+        return {"scenario": m.scenario, "instance": m.instance, "episode_seed": m.seed, "mission_seed": m.seed,
+                "start_enu_m": m.start_enu_m.tolist(), "items_enu_m": m.items_enu_m.tolist(),
+                "geofence_m": m.geofence_m, "legs": [dict(r) for r in self.legs],
+                "legs_completed": self.legs_completed, "legs_total": len(m.items_enu_m), "leg": self.leg,
+                "straight_line_m": m.straight_line_m}
