@@ -117,14 +117,17 @@ class MissionClient:
         self._next_refresh = now + self.refresh_s
         try:
             items = self.download()
-            self._publish(items, st.home)
+            self.publish(items, st.home)
         except MissionDownloadError as exc:
             log.warning("event=mission_download_failed error=%s", exc)
             with self._lock:
                 s = self._snap
                 self._snap = MissionSnapshot(s.version, s.waypoints, s.notes, str(exc), s.refused, True)
 
-    def _publish(self, items: list[MissionItem], home_raw: tuple | None) -> None:
+    def publish(self, items: list[MissionItem], home_raw: tuple | None) -> None:
+        """Make a downloaded mission (``items``, with HOME_POSITION's fields ``home_raw``) the
+        snapshot: its waypoints, or none and the refusal's reason when an item is not finite or
+        outside the geofence. The version moves only when the waypoints or the refusal change."""
         home = None if home_raw is None else Home(home_raw[0], home_raw[1], home_raw[2], tuple(home_raw[3]))
         if items == self._items and home_raw == self._home_used:
             return

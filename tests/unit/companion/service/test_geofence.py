@@ -4,9 +4,7 @@ arms; a mission refused in flight never becomes a goal (Hold, exit 2)."""
 from __future__ import annotations
 
 import math
-import time
 
-import numpy as np
 import pytest
 
 from companion.core import px4
@@ -23,15 +21,16 @@ from companion.core.mission import (
 )
 from companion.service.config import CompanionConfig, MissionConfig
 from companion.service.control import EXIT_CODES, Companion
-from companion.service.link import AutopilotState
 from companion.service.mission import MissionClient, MissionSnapshot
 from companion.service.setup import (
     MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
     Finish,
     Observation,
     SetupSequencer,
 )
+
+from .test_companion import Lidar, Vehicle
+from .test_companion_mission import FakeMission
 
 FENCE = MissionConfig().geofence
 HOME = Home(47.397742, 8.545594, 488.0, (0.0, 0.0, 0.0))
@@ -96,14 +95,14 @@ def test_mission_refusal_names_the_item() -> None:
 
 
 def test_the_mission_client_publishes_a_refused_mission_without_waypoints() -> None:
-    client = MissionClient(link=None, fence=FENCE)  # type: ignore[arg-type]  # _publish needs no link
-    client._publish([_local(0, 2, 0, -2)], None)
+    client = MissionClient(link=None, fence=FENCE)  # type: ignore[arg-type]  # publish needs no link
+    client.publish([_local(0, 2, 0, -2)], None)
     first = client.snapshot()
     assert len(first.waypoints) == 1 and first.refused is None and first.checked
-    client._publish([_local(0, 2, 0, -2), _local(1, 1e6, 0, -2)], None)
+    client.publish([_local(0, 2, 0, -2), _local(1, 1e6, 0, -2)], None)
     refused = client.snapshot()
     assert refused.waypoints == () and "mission item 1" in refused.refused and refused.version == first.version + 1
-    client._publish([_local(0, -1, -1, -2)], None)  # a good upload after it is flown again
+    client.publish([_local(0, -1, -1, -2)], None)  # a good upload after it is flown again
     again = client.snapshot()
     assert again.refused is None and again.waypoints[0].ned_m == (-1.0, -1.0, -2.0)
 
@@ -122,52 +121,36 @@ def test_the_sequencer_never_arms_for_a_refused_mission() -> None:
     assert [a.command for a in acts if hasattr(a, "command")] == [MAV_CMD_COMPONENT_ARM_DISARM]
 
 
-class _Link:
-    """Enough of MavlinkLink for a flight in OFFBOARD: records commands, acks each at once."""
+class _RefusedInFlight(FakeMission):
+    """The mission client's surface: a good mission until the vehicle has flown
+    ``good_setpoints`` OFFBOARD setpoints toward it, then a re-upload refused (an item 1,000 km
+    out) as MissionClient.publish makes it."""
 
-    def __init__(self) -> None:
-        self.commands: list[tuple[int, tuple]] = []
-        self.velocities: list[np.ndarray] = []
-        self.state = AutopilotState(sysid=1, heartbeat_time=time.monotonic(), custom_mode=px4.OFFBOARD, armed=True)
-
-    def snapshot(self) -> AutopilotState:
-        return self.state
-
-    def send_command(self, command: int, params: tuple, confirmation: int = 0) -> None:
-        self.commands.append((command, params))
-
-    def acks(self) -> dict[int, tuple[int, float]]:
-        return {c: (0, time.monotonic() + 1.0) for c, _p in self.commands}
-
-    def send_velocity(self, v, yaw, t_ms) -> None:
-        self.velocities.append(np.asarray(v))
-
-
-class _Mission:
-    def __init__(self, snap: MissionSnapshot) -> None:
-        self.snap = snap
+    good_setpoints = 5
 
     def snapshot(self) -> MissionSnapshot:
-        return self.snap
-
-    def close(self) -> None:
-        pass
+        flown = sum(mode == px4.OFFBOARD for _v, mode in self.vehicle.setpoints)
+        if flown < self.good_setpoints:
+            return super().snapshot()
+        return MissionSnapshot(2, (), (), None, "mission item 0: (1e+06, 0, -2) is far", True)
 
 
 def test_a_mission_refused_in_flight_holds_and_never_becomes_the_goal() -> None:
-    cfg = CompanionConfig.load(overrides={"mission": {"goal_source": "mission", "takeoff": True},
+    vehicle = Vehicle()
+    vehicle.state.mission_current = (0, 2)
+    cfg = CompanionConfig.load(overrides={"mission": {"goal_source": "mission", "prestream_s": 1.0,
+                                                      "geofence_radius_m": 20.0},
+                                          "link": {"command_timeout_s": 0.1},
                                           "policy": {"name": "goal-shield"}})
-    link = _Link()
     from policies.baselines.goal_shield import GoalShieldPolicy
 
-    lidar = type("Lidar", (), {"stats": type("Stats", (), {})()})()
-    comp = Companion(cfg, link, lidar=lidar, policy=GoalShieldPolicy())  # type: ignore[arg-type]
-    comp.mission = _Mission(MissionSnapshot(1, (), (), None, "mission item 0: (1e+06, 0, -2) is far", True))
-    comp.goal_ned = np.array([2.0, 0.0, -2.0])  # the previous mission's waypoint
-    result = comp._mission_step(link.state, time.monotonic())
-    assert result is not None and result.outcome == "refused" and result.exit_code == 2
-    assert "mission item 0" in result.reason
-    assert link.commands and link.commands[0][0] == MAV_CMD_DO_SET_MODE  # Hold asked for
-    main, sub = px4.split_custom_mode(px4.AUTO_LOITER)
-    assert link.commands[0][1][1:] == (main, sub)
-    assert not link.velocities  # no setpoint toward anything after the refusal
+    comp = Companion(cfg, vehicle, Lidar(), GoalShieldPolicy())  # type: ignore[arg-type]
+    mission = comp.mission = comp.follow.client = _RefusedInFlight(vehicle)  # type: ignore[assignment]
+    r = comp.run()
+    assert (r.outcome, r.exit_code) == ("refused", 2) and "mission item 0" in r.reason
+    assert EXIT_CODES["refused"] == 2
+    assert vehicle.modes_asked() == [px4.OFFBOARD, px4.AUTO_LOITER]  # Hold asked for on the refusal
+    flown = [v for v, mode in vehicle.setpoints if mode == px4.OFFBOARD]
+    # no setpoint toward anything after the refusal: the flight ends on the snapshot that shows it
+    assert len(flown) == mission.good_setpoints
+    assert not any(name == "MISSION_ITEM_REACHED" for name, _seq in mission.sent)
