@@ -163,10 +163,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        return runner.run()
+        rc = runner.run()
     except Exception:
         log.exception("event=crashed")
         return 1
+    # stopped by Ctrl-C or SIGTERM: the outcome ("aborted") is written, and the exit status says
+    # it was interrupted, as the companion's and uav-eval's do
+    return 130 if (runner.stop_reason or "").startswith("signal ") else rc
 
 
 if __name__ == "__main__":

@@ -67,7 +67,7 @@ def test_sigint_writes_an_aborted_outcome(tmp_path) -> None:
         if p.poll() is None:
             p.kill()
         lidar.close()
-    assert p.returncode == 0
+    assert p.returncode == 130  # interrupted, as the companion and uav-eval exit on Ctrl-C
     out = json.loads(outcome.read_text())
     assert out["outcome"] == "aborted" and out["stop_reason"] == "signal SIGINT"
     assert out["scenario"] == "b" and out["episode_seed"] == 3 and not out["episode_started"]
