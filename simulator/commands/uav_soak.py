@@ -144,7 +144,11 @@ def soak(minutes: float, out: Path, scenario: str = "a", instance: int = 0, epis
             w.writerow([f"{t:.1f}", "" if a is None else f"{a:.2f}", "" if b is None else f"{b:.2f}"])
     sim_sum = json.loads(sim_json.read_text()) if sim_json.exists() else {}
     comp_res = json.loads(comp_json.read_text()) if comp_json.exists() else {}
-    memory = {name: {"start_mb": next((v for _, v in s if v is not None), None), **memory_growth(s, warmup_s)}
+    # "start": the first sample a whole sample period in (t = 0 is the fork, before the interpreter
+    # has loaded anything), then warm-up, growth and end
+    first = {name: next(((t, v) for t, v in s if t >= sample_s and v is not None), (None, None))
+             for name, s in samples.items()}
+    memory = {name: {"start_t_s": first[name][0], "start_mb": first[name][1], **memory_growth(s, warmup_s)}
               for name, s in samples.items()}
     errors = {"uav-sim": _errors(sim_log), "companion": _errors(comp_log)}
     late = sim_sum.get("late_tick_fraction")
@@ -218,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
         return "n/a" if v is None else f"{v:.1f}"
 
     for name, m in r["memory"].items():
-        print(f"{name}: rss start {fmt(m['start_mb'])} MiB, after warm-up {fmt(m['warm_mb'])}, "
+        at = "" if m["start_t_s"] is None else f" (at {m['start_t_s']:.0f} s)"
+        print(f"{name}: rss start{at} {fmt(m['start_mb'])} MiB, after warm-up {fmt(m['warm_mb'])}, "
               f"end {fmt(m['end_mb'])}, growth {fmt(m['growth_mb'])} MiB")
     late = r["late_tick_fraction"]
     print(f"late ticks: {r['late_ticks']} of {r['ticks']} ({'n/a' if late is None else f'{late:.3%}'}), "

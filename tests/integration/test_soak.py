@@ -48,6 +48,7 @@ def test_uav_soak_reports_memory_late_ticks_and_errors(tmp_path: Path) -> None:
     for name in ("uav-sim", "companion"):
         m = rep["memory"][name]
         assert m["warm_mb"] > 50 and m["growth_mb"] >= 0  # real processes, sampled after warm-up
+        assert m["start_t_s"] >= 1 and m["start_mb"] > 5  # a running interpreter, not the fork
         assert rep["checks"]["memory"] == (max(v["growth_mb"] for v in rep["memory"].values()) <= 20)
     assert rep["ticks"] > 0.75 * 60 * 240 * 0.8 and 0 <= rep["late_tick_fraction"] < 1
     # late ticks are reported, not asserted: a loaded CI machine is not a flight computer
