@@ -57,7 +57,8 @@ def _silent(parser: argparse.ArgumentParser) -> list[str]:
     for a in parser._actions:
         if not a.option_strings or isinstance(a, _FLAGS) or a.help == argparse.SUPPRESS or a.required:
             continue
-        if a.default is None and "default" not in (a.help or ""):
+        # argparse prints no "(default: X)" for an option without help; None has no default to show
+        if not (a.help or "").strip() or (a.default is None and "default" not in a.help):
             gaps.append(a.option_strings[-1])
     return gaps
 
