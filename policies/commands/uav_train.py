@@ -29,7 +29,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--variant", choices=VARIANTS, help="network/env variant (same as --set variant=) (default: the config's, proposed)")
     p.add_argument("--out", type=Path,
                    help="run directory (default runs/<variant>-<time>); with --convert-checkpoint "
-                        "the resume directory to write")
+                        "the resume directory to write, which must not exist or be empty")
     p.add_argument("--resume", type=Path, metavar="CKPT",
                    help="continue from a checkpoint zip or a resume directory (model, optimizer, "
                         "steps, curriculum), e.g. policies/weights/proposed-train (default: start from random initialisation)")
@@ -77,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(guided_flight(cfg, betas), indent=1))
             return 0
         if args.convert_checkpoint is not None:
+            if run_dir.is_dir() and any(run_dir.iterdir()):  # never overwrite a resume state
+                raise ConfigError(f"--out: exists and is not empty: {run_dir}; --convert-checkpoint writes "
+                                  "a new folder (remove this one first to replace it)")
             out = convert_checkpoint(args.convert_checkpoint, run_dir, cfg)
             meta = read_train_state_meta(out)
             size = sum(f.stat().st_size for f in out.iterdir())

@@ -206,7 +206,7 @@ def test_save_refuses_a_directory_it_did_not_write(saved: Any, tmp_path: Path) -
     assert (tmp_path / "notes.txt").read_text() == "keep me"
 
 
-def test_sb3_zip_conversion_round_trips(saved: Any, tmp_path: Path) -> None:
+def test_sb3_zip_conversion_round_trips(saved: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     model, cfg, _ = saved
     run = tmp_path / "run"
     zip_path = run / "checkpoints" / "ckpt_000000128.zip"
@@ -222,6 +222,11 @@ def test_sb3_zip_conversion_round_trips(saved: Any, tmp_path: Path) -> None:
     _same_optimizer(from_zip, loaded)
     assert loaded.num_timesteps == 128 and state == STATE and cfg2 == cfg
     assert json.loads((out / "train_state.json").read_text())["source"] == str(zip_path)
+    # a second conversion into the same folder is refused before anything is written
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    assert main(["--convert-checkpoint", str(zip_path), "--out", str(out), "--log-level", "WARNING"]) == 2
+    assert "--out: exists and is not empty" in capsys.readouterr().err
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
     # a config that disagrees with the zip's hyperparameters is refused, naming the field
     (run / "config.json").write_text(cfg.model_copy(update={"n_epochs": 5}).model_dump_json())
     assert main(["--convert-checkpoint", str(zip_path), "--out", str(tmp_path / "x"),
