@@ -176,10 +176,15 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         scenarios = sorted({r.scenario for r in rows})
     from tqdm import tqdm
 
+    try:  # a cluster that cannot be joined is reported before the progress bar starts
+        parts = ray_map(calls, args.ray, args.workers) if args.ray and calls else pool_map(calls, args.workers)
+    except RuntimeError as exc:
+        print(f"uav-eval: {exc}", file=sys.stderr)
+        return 2
     bar = tqdm(total=sum(len(c[4]) for c in calls), unit="ep", disable=args.no_progress, file=sys.stderr)
     try:
         with stop_on_sigterm():
-            for part in (ray_map(calls, args.ray, args.workers) if args.ray else pool_map(calls, args.workers)):
+            for part in parts:
                 rows += part
                 bar.update(len(part))
     except RuntimeError as exc:

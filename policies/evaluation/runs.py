@@ -236,9 +236,15 @@ def pool_map(calls: list[tuple], workers: int):
 
 
 def ray_map(calls: list[tuple], address: str, workers: int):
-    """Run chunk calls as Ray tasks (one CPU each); yields each chunk's rows as it finishes.
+    """Run chunk calls as Ray tasks (one CPU each); the iterator it returns yields each chunk's
+    rows as it finishes. The cluster is joined here, before anything runs: a missing Ray or an
+    unreachable cluster raises RuntimeError from this call, not from the first iteration.
 
     Every chunk is fixed by its seeds, so the rows are the same as from the process pool."""
+    return _ray_rows(_ray_join(address, workers), calls)
+
+
+def _ray_join(address: str, workers: int):
     try:
         import ray
     except ImportError as exc:
@@ -262,6 +268,10 @@ def ray_map(calls: list[tuple], address: str, workers: int):
             raise RuntimeError("--ray auto: no Ray cluster runs on this machine (start one with ray start "
                                "--head, or use --ray local or --ray HOST:PORT)") from exc
         raise RuntimeError(f"--ray {address}: cannot reach the cluster: {exc}") from exc
+    return ray
+
+
+def _ray_rows(ray, calls: list[tuple]):
     try:
         task = ray.remote(num_cpus=1)(_call)
         pending = [task.remote(fn, *a) for fn, *a in calls]

@@ -100,7 +100,8 @@ def test_unreachable_ray_cluster_is_a_clear_error(capsys: pytest.CaptureFixture[
 
 
 def test_ray_auto_without_a_cluster_says_so_in_uav_evals_terms() -> None:
-    """A fresh process (a cluster that an earlier test started in this one would be found)."""
+    """A fresh process (a cluster that an earlier test started in this one would be found). The
+    progress bar is on: the error is all of stderr, with no bar drawn before it."""
     import os
     import subprocess
     import sys
@@ -109,7 +110,7 @@ def test_ray_auto_without_a_cluster_says_so_in_uav_evals_terms() -> None:
     pytest.importorskip("ray")
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
     proc = subprocess.run([str(Path(sys.executable).parent / "uav-eval"), "--methods", "goal-shield", "--scenarios",
-                           "empty", "--instances", "1", "--episodes", "1", "--ray", "auto", "--no-progress"],
+                           "empty", "--instances", "1", "--episodes", "1", "--ray", "auto"],
                           capture_output=True, text=True, env=env, timeout=120)
     if proc.returncode == 0:
         pytest.skip("a Ray cluster runs on this machine")
