@@ -125,7 +125,10 @@ class MissionConfig(FrozenModel):
         "fixed", description="fixed: goal_ned_m; mission: the autopilot's mission waypoints, kept current")
     wait_mission_s: float = Field(15.0, gt=0, le=3600, description="mission: wait this long for waypoints before offboard")
     mission_refresh_s: float = Field(2.0, gt=0, le=600, description="mission: download again this often")
-    goal_radius_m: float = Field(0.3, gt=0, le=100)
+    goal_radius_m: float = Field(0.3, gt=0, le=100, description="fixed goal: reached within this (m)")
+    acceptance_radius_m: float | None = Field(
+        None, gt=0, le=1000, description="mission: a waypoint without its own radius (param 2) is reached "
+        "within this (m); None: the autopilot's NAV_ACC_RAD, read before OFFBOARD, as PX4's missions use it")
     takeoff: bool = Field(False, description="arm, take off, then start offboard")
     takeoff_altitude_m: float | None = Field(None, gt=0, description="None: the autopilot's MIS_TAKEOFF_ALT; "
                                              "at most geofence_max_alt_m; only with takeoff")

@@ -131,7 +131,9 @@ class Companion:
         if config.mission.goal_source == "mission":
             self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s,
                                          fence=config.mission.geofence)
-            self.follow = MissionFollower(self.mission, acceptance_m=config.mission.goal_radius_m)
+            # the acceptance radius: mission.acceptance_radius_m, else NAV_ACC_RAD once OFFBOARD starts
+            self.follow = MissionFollower(self.mission, acceptance_m=config.mission.acceptance_radius_m
+                                          or config.mission.goal_radius_m)
         od = config.obstacle_distance
         self._od_schedule = RateSchedule(1.0 / od.rate_hz) if od.rate_hz > 0 else None
 
@@ -240,6 +242,7 @@ class Companion:
     # -- setup phases ---------------------------------------------------------------
     def _observe(self, st: AutopilotState, now: float) -> Observation:
         alt = self.link.params.get("MIS_TAKEOFF_ALT")
+        acc = self.link.params.get("NAV_ACC_RAD")
         wait = refused = None
         checked = True
         if self.mission is not None:
@@ -251,6 +254,7 @@ class Companion:
                            landed_state=st.landed_state, landed_state_time=st.landed_state_time,
                            altitude_m=-float(st.position_ned_m[2]), position_time=st.position_time,
                            acks=self.link.acks(), takeoff_alt_param_m=None if alt is None else float(alt[0]),
+                           acceptance_param_m=None if acc is None else float(acc[0]),
                            home_amsl_m=None if st.home is None else float(st.home[2]), mission_wait=wait,
                            mission_refused=refused, mission_checked=checked,
                            stream_s=None if self._last_frame is None else self._last_frame.frame.stamp_us / 1e6)
@@ -279,6 +283,9 @@ class Companion:
 
     def _start_offboard(self, st: AutopilotState, now: float) -> None:
         self._offboard_t = now
+        if self.follow is not None and self.setup.reads_acceptance:  # known: the setup waited for it
+            self.follow.legs.acceptance_m = float(self.link.params.get("NAV_ACC_RAD", (self.follow.legs.acceptance_m,))[0])
+            log.info("event=mission_acceptance radius_m=%.3f source=NAV_ACC_RAD", self.follow.legs.acceptance_m)
         self._takeover = TakeoverJudge(now)
         self._hold_yaw = st.yaw_ned_rad
         self.step.reset()

@@ -27,7 +27,11 @@ control loop to carry out (:class:`SendCommand`, :class:`ReadParam`, :class:`Sta
 With ``--goal mission`` the first ARM waits for the first mission download (at most
 ``mission.wait_mission_s``), and a mission the companion refuses (an item not finite or outside
 the geofence) ends the flight in any phase before OFFBOARD with outcome ``refused`` (exit 2),
-so a vehicle on the ground never arms for it.
+so a vehicle on the ground never arms for it. Its waypoints are reached within the autopilot's
+NAV_ACC_RAD, as PX4's own missions are (``mission_block.cpp``, ``is_mission_item_reached``;
+an item's own radius, param 2, where it has one), unless ``mission.acceptance_radius_m`` is
+set: the parameter is read from the start of the setup, and OFFBOARD is not asked for until it
+is known (a vehicle that never answers it ends the flight, ``rejected``).
 
 Every command is re-sent at ``pace_s`` (the link's ``command_timeout_s``), ``max_tries`` times
 without an answer, never every tick (:class:`~companion.service.pacing.CommandTries`).
@@ -56,7 +60,8 @@ MAV_LANDED_STATE_TAKEOFF = 3
 
 #: the takeoff has completed at this fraction of its altitude (and PX4 says so after it)
 TAKEOFF_DONE_FRACTION = 0.9
-#: MIS_TAKEOFF_ALT read this many times (1 s apart) before the takeoff gives up on it
+#: a parameter (MIS_TAKEOFF_ALT, NAV_ACC_RAD) read this many times (pace_s apart) before the
+#: setup gives up on it
 PARAM_TRIES = 5
 #: with --takeoff-alt, how long the takeoff waits for HOME_POSITION (NAV_TAKEOFF's param 7 is
 #: AMSL): uav-sim sends it every 2 s, as PX4's stream sets do (0.5 Hz, mavlink_main.cpp
@@ -98,6 +103,8 @@ class Observation:
     acks: Mapping[int, tuple[int, float]] = field(default_factory=dict)
     #: MIS_TAKEOFF_ALT as read from the autopilot, None until answered
     takeoff_alt_param_m: float | None = None
+    #: NAV_ACC_RAD as read from the autopilot, None until answered
+    acceptance_param_m: float | None = None
     #: HOME_POSITION altitude AMSL, None until received
     home_amsl_m: float | None = None
     #: --goal mission: None when waypoints are there (or no mission is flown), else why not
@@ -155,8 +162,7 @@ class SetupSequencer:
         self._first_phase = Phase.WAIT_DISARMED if after_flight else (
             Phase.ARM if mission.takeoff else Phase.WAIT_AIRBORNE)
         self._cmd: CommandTries | None = None
-        self._param_tries = 0
-        self._param_sent = -math.inf
+        self._reads: dict[str, list[float]] = {}  # parameter -> [reads sent, when the last was]
         self.ground_alt_m = 0.0
         self.target_alt_m: float | None = None
         self._requested_alt_m: float | None = None  # --takeoff-alt as sent (None: not sent)
@@ -197,14 +203,22 @@ class SetupSequencer:
             return Finish("rejected", f"{what} refused (MAV_RESULT {c.last_result}, {c.refusals} times)")
         return Finish("rejected", f"no answer to {what} after {c.tries} tries {c.pace_s:g} s apart")
 
-    def _param_read(self, o: Observation) -> list[Action]:
-        if o.takeoff_alt_param_m is not None or self._param_tries >= PARAM_TRIES:
+    @property
+    def reads_acceptance(self) -> bool:
+        """The mission's acceptance radius comes from the autopilot's NAV_ACC_RAD."""
+        return self.m.goal_source == "mission" and self.m.acceptance_radius_m is None
+
+    def _param_read(self, name: str, known: bool, o: Observation) -> list[Action]:
+        tries, sent = self._reads.setdefault(name, [0, -math.inf])
+        if known or tries >= PARAM_TRIES or o.now - sent < self.pace_s:
             return []
-        if o.now - self._param_sent < self.pace_s:
-            return []
-        self._param_tries += 1
-        self._param_sent = o.now
-        return [ReadParam("MIS_TAKEOFF_ALT")]
+        self._reads[name] = [tries + 1, o.now]
+        return [ReadParam(name)]
+
+    def _param_given_up(self, name: str, o: Observation) -> bool:
+        """``PARAM_TRIES`` reads of ``name`` sent and the last one's pace gone by unanswered."""
+        tries, sent = self._reads.get(name, (0, -math.inf))
+        return tries >= PARAM_TRIES and o.now - sent >= self.pace_s
 
     def _target_alt(self, o: Observation) -> float | None:
         """PX4 climbs to max(the requested altitude, MIS_TAKEOFF_ALT) above the takeoff point."""
@@ -214,7 +228,8 @@ class SetupSequencer:
     # -- the step -----------------------------------------------------------------------
     def step(self, o: Observation) -> list[Action]:
         """The actions for one observation: what every phase checks (a refused mission ends the
-        flight before OFFBOARD; MIS_TAKEOFF_ALT is read while arming, taking off and climbing),
+        flight before OFFBOARD; MIS_TAKEOFF_ALT is read while arming, taking off and climbing,
+        NAV_ACC_RAD in every phase before OFFBOARD when the mission's radius is the autopilot's),
         then the current phase's own step."""
         if self.phase == Phase.CONNECT:
             self._enter(self._first_phase, o.now)
@@ -223,7 +238,9 @@ class SetupSequencer:
         if o.mission_refused is not None and self.phase not in (Phase.OFFBOARD, Phase.DONE):
             return [Finish("refused", f"{o.mission_refused}; not flown")]
         if self.phase in (Phase.ARM, Phase.TAKEOFF, Phase.CLIMB):
-            out += self._param_read(o)
+            out += self._param_read("MIS_TAKEOFF_ALT", o.takeoff_alt_param_m is not None, o)
+        if self.reads_acceptance and self.phase not in (Phase.OFFBOARD, Phase.DONE):
+            out += self._param_read("NAV_ACC_RAD", o.acceptance_param_m is not None, o)
         step = self._steps.get(self.phase)
         if step is not None:
             out += step(o, in_phase)
@@ -287,7 +304,7 @@ class SetupSequencer:
                                       "not commanding")]
         target = self._target_alt(o)
         if target is None:
-            if self._param_tries >= PARAM_TRIES and o.now - self._param_sent >= self.pace_s:
+            if self._param_given_up("MIS_TAKEOFF_ALT", o):
                 return [Finish("rejected", f"takeoff altitude unknown: MIS_TAKEOFF_ALT not answered after "
                                            f"{PARAM_TRIES} reads; pass --takeoff-alt")]
             return []
@@ -327,6 +344,15 @@ class SetupSequencer:
             if in_phase > self.m.prestream_s + self.m.wait_mission_s:
                 return [Finish("rejected", f"no mission waypoints after {self.m.wait_mission_s:.0f} s: "
                                            f"{o.mission_wait}")]
+            return []
+        if self.reads_acceptance and o.acceptance_param_m is not None and not (
+                math.isfinite(o.acceptance_param_m) and o.acceptance_param_m > 0):
+            return [Finish("rejected", f"NAV_ACC_RAD from the autopilot is {o.acceptance_param_m:g}, not a "
+                                       "radius; set mission.acceptance_radius_m")]
+        if self.reads_acceptance and o.acceptance_param_m is None:
+            if self._param_given_up("NAV_ACC_RAD", o):
+                return [Finish("rejected", f"mission acceptance radius unknown: NAV_ACC_RAD not answered after "
+                                           f"{PARAM_TRIES} reads; set mission.acceptance_radius_m")]
             return []
         if self.offboard_request_alt_m is None:
             self.offboard_request_alt_m = o.altitude_m - self.ground_alt_m

@@ -35,6 +35,8 @@ class Vehicle:
                                     position_ned_m=np.array([0.0, 0.0, -2.0]), attitude_time=now,
                                     position_time=now, last_rx_time=now)
         self.params: dict = {}
+        #: what PARAM_REQUEST_READ gets: the value lands in ``params`` as the link's receive thread puts it
+        self.answers: dict[str, float] = {"NAV_ACC_RAD": 0.3}
         self.heartbeats = self.telemetry = True
         self.refuse_offboard = False
         self.commands: list[tuple[int, tuple]] = []
@@ -75,7 +77,8 @@ class Vehicle:
         self._acks[command] = (result, time.monotonic())
 
     def request_param(self, name: str) -> None:
-        pass
+        if name in self.answers:
+            self.params[name] = (self.answers[name], time.monotonic())
 
     def send_velocity(self, v, yaw: float, time_boot_ms: int) -> None:
         v = np.asarray(v, dtype=np.float64)

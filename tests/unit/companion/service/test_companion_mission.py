@@ -120,3 +120,25 @@ def test_the_simulators_mission_goal_reports_the_item_being_flown_reached_once()
     r = comp.run()
     assert (r.outcome, r.exit_code) == ("goal", 0) and "Episode goal" in r.reason
     assert mission.sent == [("MISSION_ITEM_REACHED", 0), ("MISSION_SET_CURRENT", 1), ("MISSION_ITEM_REACHED", 1)]
+
+
+def test_waypoints_are_reached_within_the_autopilots_nav_acc_rad() -> None:
+    """Without mission.acceptance_radius_m the radius is NAV_ACC_RAD as the vehicle answers it
+    (2 m here): item 0 is reported reached about 2 m short of it, where 0.3 m would not."""
+    for answer, configured, lo, hi in ((2.0, None, 1.5, 2.0), (2.0, 0.5, 0.0, 0.5)):
+        vehicle, pilot = YawVehicle(), GoalPilot()
+        vehicle.answers["NAV_ACC_RAD"] = answer
+        vehicle.state.mission_current = (0, len(WPS))
+        cfg = CompanionConfig.load(overrides={"mission": {"goal_source": "mission", "prestream_s": 1.0,
+                                                          "geofence_radius_m": 20.0,
+                                                          "acceptance_radius_m": configured},
+                                              "link": {"command_timeout_s": 0.1}})
+        comp = Companion(cfg, vehicle, Lidar(), pilot)  # type: ignore[arg-type]
+        mission = comp.mission = comp.follow.client = FakeMission(vehicle)  # type: ignore[assignment]
+        at: list[float] = []
+        mission.item_reached = lambda seq, m=mission, v=vehicle, at=at: (  # type: ignore[method-assign]
+            at.append(float(np.linalg.norm(v.state.position_ned_m - np.array(WPS[seq].ned_m)))),
+            m.sent.append(("MISSION_ITEM_REACHED", seq)))
+        r = comp.run()
+        assert (r.outcome, r.exit_code) == ("goal", 0), r.reason
+        assert lo < at[0] <= hi, (answer, configured, at)

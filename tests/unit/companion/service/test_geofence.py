@@ -109,7 +109,8 @@ def test_the_mission_client_publishes_a_refused_mission_without_waypoints() -> N
 
 def test_the_sequencer_never_arms_for_a_refused_mission() -> None:
     seq = SetupSequencer(MissionConfig(takeoff=True, goal_source="mission"), pace_s=1.0, max_tries=3)
-    base = {"heartbeat_time": 0.0, "custom_mode": px4.AUTO_LOITER, "takeoff_alt_param_m": 2.0}
+    base = {"heartbeat_time": 0.0, "custom_mode": px4.AUTO_LOITER, "takeoff_alt_param_m": 2.0,
+            "acceptance_param_m": 0.3}
     acts = seq.step(Observation(now=0.0, mission_checked=False, **base))
     assert not acts  # the first ARM waits for the first download
     acts = seq.step(Observation(now=0.1, mission_checked=True, mission_refused="mission item 1: far", **base))

@@ -254,3 +254,37 @@ def test_a_prestream_whose_frames_stop_asks_for_offboard_after_its_stall_allowan
         acts = seq.step(_obs(t, custom_mode=px4.AUTO_LOITER, altitude_m=2.0, stream_s=50.0))  # one frame, no more
         asked = t if _sends(acts, MAV_CMD_DO_SET_MODE) else None
     assert asked is not None and 1.2 + PRESTREAM_STALL_S <= asked - t0 < 1.2 + PRESTREAM_STALL_S + 0.1
+
+
+def _prestream_until_offboard(seq: SetupSequencer, **kw) -> tuple[list, list[Finish], list[ReadParam]]:
+    """From the prestream, frames 1/30 s apart for up to 10 s: the OFFBOARD requests, the
+    finish (if any) and the parameter reads, each observation with ``kw``."""
+    t0 = t = _to_prestream(seq)
+    asked, fin, reads = [], [], []
+    while t < t0 + 10 and not asked and not fin:
+        t += 1 / 30
+        acts = seq.step(_obs(t, custom_mode=px4.AUTO_LOITER, altitude_m=2.0, stream_s=t - t0, **kw))
+        asked += _sends(acts, MAV_CMD_DO_SET_MODE)
+        fin += [a for a in acts if isinstance(a, Finish)]
+        reads += [a for a in acts if isinstance(a, ReadParam)]
+    return asked, fin, reads
+
+
+def test_a_mission_reads_nav_acc_rad_before_offboard_and_waits_for_it() -> None:
+    seq = _seq(goal_source="mission")
+    reads = [a for a in seq.step(_obs(0.0, mission_checked=False)) if isinstance(a, ReadParam)]
+    assert reads == [ReadParam("NAV_ACC_RAD")]  # from the first step, while the mission downloads
+    asked, fin, reads = _prestream_until_offboard(seq)  # never answered
+    assert not asked and fin and fin[0].outcome == "rejected"
+    assert "NAV_ACC_RAD not answered after 5 reads" in fin[0].reason and "mission.acceptance_radius_m" in fin[0].reason
+    asked, fin, _ = _prestream_until_offboard(_seq(goal_source="mission"), acceptance_param_m=10.0)
+    assert asked and not fin  # PX4's default, known: OFFBOARD after the prestream
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        asked, fin, _ = _prestream_until_offboard(_seq(goal_source="mission"), acceptance_param_m=bad)
+        assert not asked and fin[0].outcome == "rejected" and "NAV_ACC_RAD from the autopilot is" in fin[0].reason
+
+
+def test_nav_acc_rad_is_not_read_for_a_fixed_goal_or_a_configured_radius() -> None:
+    for kw in ({}, {"goal_source": "mission", "acceptance_radius_m": 1.5}):
+        asked, fin, reads = _prestream_until_offboard(_seq(**kw))
+        assert asked and not fin and not [r for r in reads if r.name == "NAV_ACC_RAD"], kw
