@@ -104,6 +104,11 @@ PARAMS: tuple[ParamSpec, ...] = (
     _int("MAV_1_FORWARD", 1, 0, 1, "forward messages received on link 1 (--gcs); on, as PX4 SITL starts its links"),
     _int("MAV_HB_FORW_EN", 1, 0, 1, "forward heartbeats too (PX4 default 1)"),
     _real("NAV_ACC_RAD", 0.3, 0.05, 200.0, "mission acceptance radius, m (PX4 10 m; scaled to the arena)"),
+    # geofence_params.c: GF_MAX_HOR_DIST 0 (disabled), GF_ACTION 2 (Hold)
+    _real("GF_MAX_HOR_DIST", 0.0, 0.0, 10_000.0, "geofence: horizontal distance from home, m; 0 disabled "
+          "(PX4's default); a large world's run starts with its fence, 45 m"),
+    _int("GF_ACTION", 2, 0, 5, "geofence breach action (PX4's default 2, Hold); uav-sim flies Hold only",
+         modelled=(2,)),
 )
 
 

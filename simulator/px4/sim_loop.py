@@ -90,7 +90,8 @@ class SimRunner:
         # live tick (~0.4 s, which would delay the first COMMAND_ACK); then start clean.
         self.world.step(np.zeros(3), 1, move_obstacles=False, thrust_enabled=False)
         self.world.reset_vehicle(spawn, yaw_enu)
-        self.params = ParamStore({"MIS_TAKEOFF_ALT": takeoff_alt, **cfg.autopilot.params})
+        fence = {} if self.large is None else {"GF_MAX_HOR_DIST": self.large.geofence_m}
+        self.params = ParamStore({"MIS_TAKEOFF_ALT": takeoff_alt, **fence, **cfg.autopilot.params})
         self.sample = self._sample()
         self.ap = Autopilot(self.params, self.sample)
         a = cfg.autopilot
@@ -176,8 +177,10 @@ class SimRunner:
     def _tracker(self) -> EpisodeTracker:
         e, t = self.cfg.episode, self.cfg.timing
         if self.large is not None:
+            fence = float(self.params["GF_MAX_HOR_DIST"])  # PX4: 0 disables the fence
             return MissionTracker(self.episode, self.scenario.arena, decision_hz=t.decision_hz,
-                                  acceptance_m=float(self.params["NAV_ACC_RAD"]))
+                                  acceptance_m=float(self.params["NAV_ACC_RAD"]),
+                                  geofence_m=fence if fence > 0 else math.inf)
         return EpisodeTracker(self.episode, self.scenario.arena, e.max_decisions, t.decision_hz)
 
     def _goal_log(self) -> str:

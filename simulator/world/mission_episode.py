@@ -55,6 +55,8 @@ class MissionTracker(EpisodeTracker):
     leg 0 from the mission's start above home, each later leg from the item before it."""
 
     acceptance_m: float = NAV_ACC_RAD_M
+    #: the fence around home (m; math.inf: none); None: the mission's own (uav-sim passes GF_MAX_HOR_DIST)
+    geofence_m: float | None = None
     leg: int = 0
     legs: list[dict[str, Any]] = field(default_factory=list)
     _leg_t0: float = 0.0
@@ -68,6 +70,9 @@ class MissionTracker(EpisodeTracker):
         super().begin(position_enu_m, sim_s)
         if self.running:
             self._leg_t0, self._leg_path0 = sim_s, 0.0
+
+    def _fence_m(self) -> float:
+        return self.mission.geofence_m if self.geofence_m is None else self.geofence_m
 
     def goal_distance_m(self, position_enu_m: np.ndarray) -> float | None:
         """Distance to the item being flown to (the last one once the mission is done)."""
@@ -97,7 +102,7 @@ class MissionTracker(EpisodeTracker):
             self._leg_t0, self._leg_path0 = sim_s, self.path_length_m
         done = self.leg >= n
         budget = leg_time_budget_s(float(m.leg_lengths_m[min(self.leg, n - 1)]))
-        outcome = mission_outcome(hit, done, math.hypot(*(pos[:2] - m.home_enu_m[:2])), m.geofence_m,
+        outcome = mission_outcome(hit, done, math.hypot(*(pos[:2] - m.home_enu_m[:2])), self._fence_m(),
                                   sim_s - self._leg_t0, budget)
         if outcome is not None:
             if outcome != "goal":
@@ -122,9 +127,9 @@ class MissionTracker(EpisodeTracker):
 
     def _identity(self) -> dict[str, Any]:
         """The mission's fields of the summary: which mission, its items and how each leg ended."""
-        m = self.mission
+        m, fence = self.mission, self._fence_m()
         return {"scenario": m.scenario, "instance": m.instance, "episode_seed": m.seed, "mission_seed": m.seed,
                 "start_enu_m": m.start_enu_m.tolist(), "items_enu_m": m.items_enu_m.tolist(),
-                "geofence_m": m.geofence_m, "legs": [dict(r) for r in self.legs],
+                "geofence_m": fence if math.isfinite(fence) else None, "legs": [dict(r) for r in self.legs],
                 "legs_completed": self.legs_completed, "legs_total": len(m.items_enu_m), "leg": self.leg,
                 "straight_line_m": m.straight_line_m}

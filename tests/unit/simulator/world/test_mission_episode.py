@@ -3,6 +3,8 @@ share, and uav-sim's MissionTracker scoring a mission leg by leg."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -73,3 +75,14 @@ def test_a_leg_past_its_time_limit_times_out_and_leaving_the_fence_ends_it() -> 
     c = _tracker()
     assert c.after_decision(c.mission.start_enu_m, "obstacle", 10.1) == "collision"
     assert c.collision_kind == "obstacle" and c.announcement().startswith("Episode collision (obstacle)")
+
+
+def test_the_fence_given_to_the_tracker_replaces_the_missions_and_infinity_is_none() -> None:
+    """uav-sim scores a mission against GF_MAX_HOR_DIST (0 there: no fence, math.inf here)."""
+    m = sample_mission(EMPTY, 0, 2, "test")
+    far = np.array([0.0, 45.5, 2.0])
+    for fence, expect in ((60.0, None), (math.inf, None), (10.0, "geofence")):
+        t = MissionTracker(m, EMPTY.arena, decision_hz=30, geofence_m=fence)
+        t.begin(m.start_enu_m, 10.0)
+        assert t.after_decision(far, None, 10.1) == expect, fence
+        assert t.summary(far)["geofence_m"] == (None if fence == math.inf else fence)
