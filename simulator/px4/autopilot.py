@@ -269,6 +269,13 @@ class Autopilot:
             self._enter(AUTO_LOITER, now_s, why="geofence")
 
     # -- the tick ---------------------------------------------------------------------
+    def observe(self, sample: VehicleSample) -> None:
+        """The vehicle's state after a physics tick: what the telemetry of that tick reports
+        (LOCAL_POSITION_NED, ATTITUDE, ... carry the tick's own state, as PX4's carry the
+        estimator's latest output with its timestamp) and what commands handled before the next
+        :meth:`update` see."""
+        self.sample = sample
+
     def update(self, now_s: float, sample: VehicleSample) -> ControlOutput:
         dt = 0.0 if self._last_update_s is None else max(0.0, now_s - self._last_update_s)
         self._last_update_s = now_s

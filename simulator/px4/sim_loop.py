@@ -406,6 +406,7 @@ class SimRunner:
                 if hit is not None and tr.running and self._hit is None:
                     self._hit, self._hit_pos = hit, world.snapshot().position_enu_m.copy()
                 self.sample = self._sample()
+                self.ap.observe(self.sample)  # the tick's telemetry carries its own state
                 self._send_telemetry()
                 if self.tick % self.substeps == 0:
                     self._boundary()
