@@ -75,7 +75,11 @@ def test_lidar_loss_zero_velocity_then_hold(tmp_path: Path) -> None:
         rc, res = _result(h, 10)
         took = time.monotonic() - t0
         assert rc == 6 and res["outcome"] == "lidar_lost", res
-        assert 0.9 < took < 3.0
+        # the watchdog's own clock: Hold asked for once the last frame is lidar_hold_s (1 s) old;
+        # the process's exit after it is bounded loosely (a loaded machine schedules it late)
+        age = float(re.search(r"no LiDAR frame for ([0-9.]+) s", res["reason"]).group(1))
+        assert 1.0 <= age < 2.0, res["reason"]
+        assert 0.9 < took < 10.0
         assert res["stats"]["zero_setpoints"] > 0  # the graded stage before Hold
         h["gcs"].wait_mode(px4.AUTO_LOITER, 3.0)
 
