@@ -188,7 +188,8 @@ class EvalCheckpointCallback(BaseCallback):
             actor = actor_from_policy(self.model.policy, variant_spec(self.cfg.variant))
             summary = evaluate(actor, self.episodes, shield=self.cfg.shield,
                                frame_stack=self.cfg.frame_stack,
-                               max_steps=self.cfg.evaluation.max_steps)
+                               max_steps=self.cfg.evaluation.max_steps,
+                               response_spread=self.cfg.evaluation.response_spread)
         finally:
             torch.set_num_threads(threads)
         dt = time.perf_counter() - t0

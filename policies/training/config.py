@@ -60,6 +60,10 @@ class EvalConfig(FrozenModel):
     instances: tuple[int, ...] = (0, 1)
     episode_seeds: tuple[int, ...] = (0, 1, 2)
     max_steps: int = Field(1000, gt=0, description="decision steps per evaluation episode")
+    response_spread: float = Field(
+        0.0, ge=0.0, le=1.0, description="the validation episodes' autopilot response spread (UAVNav-v0 "
+                                         "response_spread; drawn per episode from its seeds, the same at every "
+                                         "validation): 0 the nominal vehicle, so the best actor is the best on it")
     keep_actors: bool = Field(
         False, description="also keep every evaluated actor as actors/actor_<steps>.safetensors in the run "
                            "dir (8.6 MB each; uav-plot checkpoints evaluates a selection of them)")
@@ -115,7 +119,7 @@ class TrainConfig(FrozenModel):
     response_spread: float = Field(
         0.0, ge=0.0, le=1.0, description="the training envs' autopilot response randomisation "
                                          "(UAVNav-v0 response_spread, docs/vehicle.md): 0 the nominal vehicle, "
-                                         "1 the full range; validation always flies the nominal vehicle")
+                                         "1 the full range; validation flies evaluation.response_spread (default 0)")
     torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
     rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
     max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")

@@ -483,7 +483,8 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
                 print(f"uav-pretrain: {stage} flying the validation episodes", file=sys.stderr, flush=True)
                 summary = evaluate(actor, episode_set(train_cfg.evaluation), shield=train_cfg.shield,
                                    frame_stack=train_cfg.frame_stack,
-                                   max_steps=train_cfg.evaluation.max_steps)
+                                   max_steps=train_cfg.evaluation.max_steps,
+                                   response_spread=train_cfg.evaluation.response_spread)
                 record["validation"] = summary.as_dict()
             rounds.append(record)
             (out / "rounds.json").write_text(json.dumps(rounds, indent=1) + "\n")

@@ -55,3 +55,19 @@ def test_short_training_improves_on_the_untrained_policy(tmp_path: Path) -> None
     assert main(["--resume", str(ckpt), "--no-progress", "--log-level", "WARNING",
                  "--set", "total_timesteps=3072"]) == 0
     assert (run / "checkpoints" / "ckpt_000003072.zip").is_file()
+
+
+def test_validation_can_fly_the_randomised_response_and_repeats() -> None:
+    """evaluation.response_spread: the same episodes on a vehicle drawn per episode from its seeds;
+    the same draw at every validation, and a different vehicle from the nominal one."""
+    from policies.training.config import EvalConfig
+
+    assert EvalConfig().response_spread == 0.0  # the best actor is the best on the nominal vehicle
+    torch.manual_seed(0)
+    spec = variant_spec("proposed")
+    actor = actor_from_policy(build_policy(spec), spec)
+    episodes = [("a", 0, 0)]
+    nominal = evaluate(actor, episodes, max_steps=40)
+    drawn = [evaluate(actor, episodes, max_steps=40, response_spread=1.0) for _ in range(2)]
+    assert drawn[0].as_dict() == drawn[1].as_dict()
+    assert drawn[0].as_dict()["mean_return"] != nominal.as_dict()["mean_return"]
