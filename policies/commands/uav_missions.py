@@ -10,7 +10,8 @@ obstacle motion (policies/evaluation/missions.py). Printed: success per mission 
 collisions, geofence exits, timeouts, path length over the straight-line length. With
 ``--transport inprocess,mavlink`` every mission is flown both in the env and by the real
 processes (``uav-sim --lockstep`` and ``companion --goal mission``), and the share of missions
-that end the same way with the same legs reached is printed (HIL agreement, as uav-eval's).
+that end the same way with the same legs reached is printed (HIL agreement, as uav-eval's),
+with each transport's success on those missions and the exact McNemar test between them.
 """
 
 from __future__ import annotations
@@ -112,6 +113,10 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     for a in agree:
         print(f"agreement {a['method']} {a['scenario']}: the same outcome and legs reached in both transports in "
               f"{100 * a['agreement']:.1f}% of {a['missions']} missions", file=report)
+        rates = ", ".join(f"{t} {100 * v:.1f}%" for t, v in a["success"].items())
+        only = ", ".join(f"{t} {n}" for t, n in a["only"].items())
+        print(f"success {a['method']} {a['scenario']}: {rates}; completed by one transport only: {only}; "
+              f"exact McNemar p = {a['mcnemar_p']:.3g}", file=report)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         with open(args.out / "missions.csv", "w", newline="") as f:

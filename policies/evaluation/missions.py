@@ -220,12 +220,30 @@ def summarize(rows: list[MissionRow]) -> list[dict[str, Any]]:
 def agreement(rows: list[MissionRow]) -> list[dict[str, Any]]:
     """Per (method, scenario): the share of missions flown both in-process and over MAVLink that
     end the same way with the same legs reached — uav-eval's transport agreement
-    (:func:`policies.evaluation.report.agreement`) on (outcome, legs reached)."""
+    (:func:`policies.evaluation.report.agreement`) on (outcome, legs reached) — and the success of
+    each transport on those missions with the exact McNemar test between them (``only``: missions
+    completed by one transport alone). Where a flight's outcome turns on rounding-level
+    differences (large-d: the same weights on two fp32 engines agree on 6 of 10 missions,
+    docs/results.md) the rates are what two transports can be asked to agree on."""
     from policies.evaluation.report import agreement as transport_agreement
+    from policies.evaluation.stats import mcnemar_exact
 
-    out = transport_agreement(rows, lambda r: (r.outcome, r.legs_completed))
-    return [{"method": a["method"], "scenario": a["scenario"], "missions": a["episodes"], "agreement": a["agreement"]}
-            for a in out]
+    out = []
+    for a in transport_agreement(rows, lambda r: (r.outcome, r.legs_completed)):
+        by: dict[tuple, dict[str, bool]] = {}
+        for r in rows:
+            if r.method == a["method"] and r.scenario == a["scenario"]:
+                by.setdefault((r.instance, r.seed), {})[r.transport] = r.outcome == "goal"
+        pairs = [v for v in by.values() if len(v) >= 2]
+        transports = sorted({t for v in pairs for t in v})
+        first, second = transports[0], transports[1]
+        only = {first: sum(v[first] and not v[second] for v in pairs),
+                second: sum(v[second] and not v[first] for v in pairs)}
+        out.append({"method": a["method"], "scenario": a["scenario"], "missions": a["episodes"],
+                    "agreement": a["agreement"],
+                    "success": {t: sum(v[t] for v in pairs) / len(pairs) for t in transports},
+                    "only": only, "mcnemar_p": mcnemar_exact(only[first], only[second])})
+    return out
 
 
 def table(summary: list[dict[str, Any]]) -> str:

@@ -91,5 +91,10 @@ def test_uav_missions_flies_a_mission_in_both_transports_and_reports_their_agree
     (agree,) = json.loads((tmp_path / "summary.json").read_text())["agreement"]
     same = (rows["inprocess"]["outcome"], rows["inprocess"]["legs_completed"]) == \
         (rows["mavlink"]["outcome"], rows["mavlink"]["legs_completed"])
-    assert agree == {"method": "proposed", "scenario": "large-a", "missions": 1, "agreement": float(same)}
+    ok = {t: float(r["outcome"] == "goal") for t, r in rows.items()}
+    assert agree == {"method": "proposed", "scenario": "large-a", "missions": 1, "agreement": float(same),
+                     "success": ok, "only": {"inprocess": int(ok["inprocess"] > ok["mavlink"]),
+                                             "mavlink": int(ok["mavlink"] > ok["inprocess"])},
+                     "mcnemar_p": 1.0}
+    assert "success proposed large-a: inprocess" in out.getvalue() and "exact McNemar p = 1" in out.getvalue()
     assert "agreement proposed large-a: the same outcome and legs reached in both transports" in out.getvalue()

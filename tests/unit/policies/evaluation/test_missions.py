@@ -74,7 +74,13 @@ def test_summary_counts_missions_legs_and_the_path_ratio() -> None:
     assert "| m | inprocess | large-a | 5 | 40.0 % | 75.0 % of 12 |" in table([s])
     a = agreement([_row("goal", 3, 3, 0), _row("goal", 3, 3, 0, transport="mavlink"),
                    _row("goal", 3, 3, 1), _row("collision", 2, 3, 1, transport="mavlink")])
-    assert a == [{"method": "m", "scenario": "large-a", "missions": 2, "agreement": 0.5}]
+    assert a == [{"method": "m", "scenario": "large-a", "missions": 2, "agreement": 0.5,
+                  "success": {"inprocess": 1.0, "mavlink": 0.5}, "only": {"inprocess": 1, "mavlink": 0},
+                  "mcnemar_p": 1.0}]
+    # eight missions only in-process completes, none only over MAVLink: p = 2 / 2**8
+    rows = [r for k in range(8) for r in (_row("goal", 3, 3, k), _row("collision", 1, 2, k, transport="mavlink"))]
+    (a,) = agreement(rows)
+    assert a["only"] == {"inprocess": 8, "mavlink": 0} and a["mcnemar_p"] == pytest.approx(2 / 256)
 
 
 def test_goal_shield_flies_a_mission_of_an_empty_world_to_its_end() -> None:
