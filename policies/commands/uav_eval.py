@@ -194,6 +194,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     except KeyboardInterrupt:
         bar.close()
         return _interrupted(rows, bar.total, args.out)
+    finally:
+        parts.close()  # stops the workers (or Ray) now, not when the generator is collected
     bar.close()
     rows.sort(key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed))
     summary = summarize(rows)

@@ -168,6 +168,9 @@ class Client:
         assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
         ack, _ = self.command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
         assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
+        # the vehicle was in AUTO.LOITER before the takeoff too: a LOITER heartbeat counts only after
+        # one that shows the takeoff (PX4's 1 Hz heartbeats; the takeoff takes ~3 s)
+        assert self.wait_mode(0x02040000, 5.0) is not None, "no heartbeat showed AUTO.TAKEOFF"
         assert self.wait_mode(0x03040000, altitude_timeout_s) is not None, "takeoff never reached AUTO.LOITER"
 
 

@@ -94,7 +94,7 @@ def test_bad_input_neither_kills_nor_moves(client, start_sim, tmp_path) -> None:
     ack, _ = client.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION)
     assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED  # still answering
 
-    assert sim.stop() == 0
+    assert sim.stop() == 130  # stopped by SIGTERM: the outcome written, the exit says interrupted
     rejects = json.loads(outcome.read_text())["input_rejects"]
     for kind in ("other_target", "setpoint_non_finite", "setpoint_force", "own_ids", "truncated"):
         assert rejects.get(kind, 0) > 0, (kind, rejects)

@@ -78,7 +78,7 @@ def test_full_flight(client, start_sim, tmp_path) -> None:
     assert disarmed is not None, "never disarmed after landing"
     assert client.position().z > -0.05
     assert sim.alive()
-    assert sim.stop() == 0
+    assert sim.stop() == 130  # stopped by SIGTERM: the outcome written, the exit says interrupted
     out = read_json(tmp_path / "outcome.json")
     assert out["outcome"] == "aborted" and out["free_flight"] and out["stop_reason"] == "signal SIGTERM"
 
