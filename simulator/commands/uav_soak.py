@@ -45,6 +45,19 @@ ERROR_MARKERS = ("Traceback (most recent call last)", "event=crashed", "event=ha
                  "event=control_loop_error")
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec (Linux): SIGTERM when uav-soak dies, even by SIGKILL, so that a
+    killed soak leaves no uav-sim or companion behind (``prctl(PR_SET_PDEATHSIG)``; elsewhere
+    nothing). The children run in sessions of their own, so the terminal's Ctrl-C reaches
+    uav-soak alone and it stops them in order."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+
+
 def rss_mb(pid: int) -> float | None:
     """Resident set size of ``pid`` in MiB (Linux ``/proc``); None once it is gone, or while it
     is still being exec'd (VmRSS reads 0 then, which made the first sample a bogus "start 0.0")."""
@@ -119,8 +132,10 @@ def soak(minutes: float, out: Path, scenario: str = "a", instance: int = 0, epis
     # the children get their own session: a terminal's Ctrl-C reaches uav-soak alone, which stops
     # them in order (companion first, then uav-sim, which writes its summary)
     with open(sim_log, "w") as s_err, open(comp_log, "w") as c_out:
-        comp = subprocess.Popen(comp_cmd, stdout=c_out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
-        sim = subprocess.Popen(sim_cmd, stdout=s_err, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        comp = subprocess.Popen(comp_cmd, stdout=c_out, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                                preexec_fn=_die_with_parent)
+        sim = subprocess.Popen(sim_cmd, stdout=s_err, stderr=subprocess.STDOUT, env=env, start_new_session=True,
+                               preexec_fn=_die_with_parent)
         t0 = time.monotonic()
         end = t0 + minutes * 60.0
         try:

@@ -4,6 +4,7 @@ it finished."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -245,3 +246,36 @@ def test_uav_bench_scaling_reports_progress_and_stops_on_interrupt(tmp_path: Pat
     assert proc.returncode == 130, text
     assert "Traceback" not in text and "uav-bench scaling: interrupted, workers stopped" in text, text
     assert out == ""  # progress and messages on stderr: stdout is the JSON's alone
+
+
+def test_uav_soak_killed_leaves_no_process_behind(tmp_path: Path) -> None:
+    """SIGKILL on uav-soak (nothing of it runs to stop its children): uav-sim and the companion,
+    each in a session of its own, still end, on the parent-death signal."""
+    out = tmp_path / "soak"
+    proc = subprocess.Popen([str(BIN / "uav-soak"), "--minutes", "5", "--warmup-s", "1", "--sample-s", "1",
+                             "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env={**os.environ, "MAVLINK20": "1"})
+    err = _Stderr(proc)
+    children: list[int] = []
+    try:
+        _wait_for_text(proc, err, "uav-soak: flying 0/300 s", timeout_s=60)
+        children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+        assert len(children) == 2, children
+        proc.kill()
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while any(Path(f"/proc/{c}").exists() and "zombie" not in _state(c) for c in children) \
+                and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        for c in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(c, signal.SIGKILL)
+    assert not [c for c in children if Path(f"/proc/{c}").exists() and "zombie" not in _state(c)], children
+
+
+def _state(pid: int) -> str:
+    try:
+        return next(ln for ln in Path(f"/proc/{pid}/status").read_text().splitlines() if ln.startswith("State:"))
+    except (OSError, StopIteration):
+        return "gone zombie"
