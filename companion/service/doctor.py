@@ -155,11 +155,12 @@ def stream_rate_hz(stamps_s: list[float]) -> float:
     return (len(stamps_s) - 1) / span if span > 0 else 0.0
 
 
-def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: threading.Event) -> None:
+def _lidar_listen(url: str, duration_s: float, out: dict[str, Any], stop: threading.Event,
+                  key: bytes | None = None) -> None:
     from companion.service.lidar_source import UdpLidarSource
 
     try:
-        src = UdpLidarSource(url)
+        src = UdpLidarSource(url, key=key)
     except ConfigError as exc:
         out["error"] = str(exc)
         return
@@ -278,6 +279,11 @@ def _lidar_checks(lidar: dict[str, Any] | None, lidar_url: str | None, duration_
         lidar = lidar or {}
         if "error" in lidar:
             checks.append(Check("lidar", FAIL, lidar["error"], "free the port or pick another --lidar URL"))
+        elif lidar.get("frames", 0) == 0 and _rejected(lidar):
+            checks.append(Check("lidar", FAIL, f"every LiDAR frame on {lidar_url} refused in {duration_s:g} s: "
+                                f"{_rejected_text(lidar)}",
+                                "the stream's key and the companion's --lidar-key must be the same file (uav-sim "
+                                "--lidar-key); without a key the companion takes unauthenticated frames only"))
         elif lidar.get("frames", 0) == 0:
             checks.append(Check("lidar", FAIL, f"no LiDAR datagrams on {lidar_url} in {duration_s:g} s",
                                 "point the LiDAR driver at this host:port (uav-sim: --lidar-out) and check "
@@ -287,15 +293,29 @@ def _lidar_checks(lidar: dict[str, Any] | None, lidar_url: str | None, duration_
             detail = (f"{hz:.1f} frames/s, {lidar.get('decode_errors', 0)} decode errors, "
                       f"{lidar.get('missing', 0)} frames missing, {100 * lidar.get('invalid_fraction', 0):.1f} % "
                       "invalid rays")
-            bad = hz < MIN_LIDAR_HZ or lidar.get("decode_errors", 0) > 0
+            if _rejected(lidar):
+                detail += f"; refused: {_rejected_text(lidar)}"
+            bad = hz < MIN_LIDAR_HZ or lidar.get("decode_errors", 0) > 0 or _rejected(lidar) > 0
             checks.append(Check("lidar", WARN if bad else OK, detail,
                                 "" if not bad else f"the policy decides per frame and expects ~30 Hz "
                                 f"(>= {MIN_LIDAR_HZ:g}) of well-formed frames"))
     return checks
 
 
+_REJECTS = {"lidar_unauthenticated": "unauthenticated (or authenticated with no key set)",
+            "lidar_bad_mac": "bad MAC", "lidar_replayed": "replayed or stale"}
+
+
+def _rejected(lidar: dict[str, Any]) -> int:
+    return sum(int(lidar.get(k, 0)) for k in _REJECTS)
+
+
+def _rejected_text(lidar: dict[str, Any]) -> str:
+    return ", ".join(f"{lidar[k]} {what}" for k, what in _REJECTS.items() if lidar.get(k))
+
+
 def run(url: str, lidar_url: str | None, duration_s: float, heartbeat_timeout_s: float,
-        signing_key: bytes | None) -> list[Check]:
+        signing_key: bytes | None, lidar_key: bytes | None = None) -> list[Check]:
     try:
         conn = mavutil.mavlink_connection(url, source_system=1, source_component=191, dialect="common")
     except Exception as exc:  # pymavlink raises bare OSError/SerialException/ValueError
@@ -308,7 +328,8 @@ def run(url: str, lidar_url: str | None, duration_s: float, heartbeat_timeout_s:
     stop = threading.Event()
     th = None
     if lidar_url is not None:
-        th = threading.Thread(target=_lidar_listen, args=(lidar_url, duration_s + 0.5, lidar, stop), daemon=True)
+        th = threading.Thread(target=_lidar_listen, args=(lidar_url, duration_s + 0.5, lidar, stop, lidar_key),
+                              daemon=True)
         th.start()
     seen = _Seen()
     try:
@@ -345,6 +366,9 @@ def main(argv: list[str] | None = None, out=None) -> int:
     ap.add_argument("--heartbeat-timeout", type=cli_args.finite_float, default=10.0,
                     help="seconds to wait for the autopilot (0.1-3600)")
     ap.add_argument("--signing-key", type=Path, help="MAVLink 2 signing key file")
+    ap.add_argument("--lidar-key", type=Path, metavar="FILE",
+                    help="the LiDAR stream's key (as the companion's --lidar-key): frames are checked as it "
+                         "checks them, and ones that fail count as rejected (default: unauthenticated frames)")
     ap.add_argument("--json", metavar="PATH", help="also write the checks as JSON ('-' = stdout)")
     args = ap.parse_args(argv)
     try:
@@ -365,12 +389,19 @@ def main(argv: list[str] | None = None, out=None) -> int:
             from companion.core.signing import load_signing_key
 
             key = load_signing_key(args.signing_key, "--signing-key")
+        lidar_key = None
+        if args.lidar_key is not None:
+            from companion.core.signing import load_signing_key
+
+            if args.lidar is None:
+                raise ConfigError("--lidar-key: needs --lidar (the stream to check)")
+            lidar_key = load_signing_key(args.lidar_key, "--lidar-key")
         if not (0.5 <= args.duration <= 600):
             raise ConfigError("--duration: must lie within 0.5-600 s")
     except ConfigError as exc:
         print(f"companion doctor: {exc}", file=sys.stderr)
         return 2
-    checks = run(args.connect, args.lidar, args.duration, args.heartbeat_timeout, key)
+    checks = run(args.connect, args.lidar, args.duration, args.heartbeat_timeout, key, lidar_key)
     report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone
     for c in checks:
         print(f"{c.status.upper():4s}  {c.name:24s} {c.detail}", file=report)

@@ -117,3 +117,25 @@ def test_diagnose_without_an_autopilot_keeps_the_lidar_check() -> None:
     lidar = {"frames": 90, "rate_hz": 30.0, "decode_errors": 0, "missing": 0, "invalid_fraction": 0.0}
     checks = diagnose(_Seen(), lidar, "udp:0.0.0.0:14540", "udp:0.0.0.0:14600", False, 3.0)
     assert [(c.name, c.status) for c in checks] == [("heartbeat", "fail"), ("lidar", "ok")]
+
+
+def test_the_lidar_key_checks_an_authenticated_stream_and_names_a_mismatch(tmp_path: Path) -> None:
+    key, other = tmp_path / "lidar.key", tmp_path / "other.key"
+    key.write_bytes(bytes(range(32)))
+    other.write_bytes(bytes(range(1, 33)))
+    key.chmod(0o600)
+    other.chmod(0o600)
+    rc, text = _doctor(tmp_path, "--lidar-key", str(key), doctor_args=("--lidar-key", str(key)))
+    assert "OK    lidar" in text and "refused" not in text, text
+    rc, text = _doctor(tmp_path, "--lidar-key", str(key), doctor_args=("--lidar-key", str(other)))
+    assert rc == 1 and "FAIL  lidar" in text and "bad MAC" in text and "--lidar-key" in text, text
+    rc, text = _doctor(tmp_path, "--lidar-key", str(key))  # no key: authenticated frames are refused
+    assert rc == 1 and "FAIL  lidar" in text and "unauthenticated (or authenticated with no key set)" in text, text
+
+
+def test_diagnose_reports_refused_frames_beside_good_ones() -> None:
+    lidar = {"frames": 90, "rate_hz": 30.0, "decode_errors": 0, "missing": 0, "invalid_fraction": 0.0,
+             "lidar_bad_mac": 4}
+    (c,) = [c for c in diagnose(_Seen(), lidar, "udp:0.0.0.0:14540", "udp:0.0.0.0:14600", False, 3.0)
+            if c.name == "lidar"]
+    assert c.status == "warn" and "refused: 4 bad MAC" in c.detail
