@@ -182,8 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _main(argv)
     finally:  # _stop_once ignores both once stopped; a caller in this process gets them back
-        for sig, handler in handlers.items():
-            signal.signal(sig, handler)
+        if argv is not None:  # not the command itself (argv from sys.argv): a signal that comes
+            for sig, handler in handlers.items():  # after its shutdown must not kill it at exit
+                signal.signal(sig, handler)
 
 
 def _main(argv: list[str] | None) -> int:
