@@ -226,23 +226,21 @@ def agreement(rows: list[MissionRow]) -> list[dict[str, Any]]:
     differences (large-d: the same weights on two fp32 engines agree on 6 of 10 missions,
     docs/results.md) the rates are what two transports can be asked to agree on."""
     from policies.evaluation.report import agreement as transport_agreement
-    from policies.evaluation.stats import mcnemar_exact
+    from policies.evaluation.stats import compare_success
 
     out = []
     for a in transport_agreement(rows, lambda r: (r.outcome, r.legs_completed)):
-        by: dict[tuple, dict[str, bool]] = {}
+        done: dict[str, dict[tuple, bool]] = {}  # transport -> (instance, seed) -> completed
         for r in rows:
             if r.method == a["method"] and r.scenario == a["scenario"]:
-                by.setdefault((r.instance, r.seed), {})[r.transport] = r.outcome == "goal"
-        pairs = [v for v in by.values() if len(v) >= 2]
-        transports = sorted({t for v in pairs for t in v})
-        first, second = transports[0], transports[1]
-        only = {first: sum(v[first] and not v[second] for v in pairs),
-                second: sum(v[second] and not v[first] for v in pairs)}
+                done.setdefault(r.transport, {})[(r.instance, r.seed)] = r.outcome == "goal"
+        first, second = sorted(done)[:2]
+        m = compare_success(first, second, done[first], done[second])
+        shared = set(done[first]) & set(done[second])
         out.append({"method": a["method"], "scenario": a["scenario"], "missions": a["episodes"],
                     "agreement": a["agreement"],
-                    "success": {t: sum(v[t] for v in pairs) / len(pairs) for t in transports},
-                    "only": only, "mcnemar_p": mcnemar_exact(only[first], only[second])})
+                    "success": {t: sum(done[t][k] for k in shared) / len(shared) for t in (first, second)},
+                    "only": {first: m.only_first, second: m.only_second}, "mcnemar_p": m.p_value})
     return out
 
 
