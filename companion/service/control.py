@@ -131,9 +131,8 @@ class Companion:
         if config.mission.goal_source == "mission":
             self.mission = MissionClient(link, refresh_s=config.mission.mission_refresh_s,
                                          fence=config.mission.geofence)
-            # the acceptance radius: mission.acceptance_radius_m, else NAV_ACC_RAD once OFFBOARD starts
-            self.follow = MissionFollower(self.mission, acceptance_m=config.mission.acceptance_radius_m
-                                          or config.mission.goal_radius_m)
+            # its acceptance radius is the setup's (mission.acceptance_radius_m or NAV_ACC_RAD) from OFFBOARD on
+            self.follow = MissionFollower(self.mission)
         od = config.obstacle_distance
         self._od_schedule = RateSchedule(1.0 / od.rate_hz) if od.rate_hz > 0 else None
 
@@ -283,9 +282,10 @@ class Companion:
 
     def _start_offboard(self, st: AutopilotState, now: float) -> None:
         self._offboard_t = now
-        if self.follow is not None and self.setup.reads_acceptance:  # known: the setup waited for it
-            self.follow.legs.acceptance_m = float(self.link.params.get("NAV_ACC_RAD", (self.follow.legs.acceptance_m,))[0])
-            log.info("event=mission_acceptance radius_m=%.3f source=NAV_ACC_RAD", self.follow.legs.acceptance_m)
+        if self.follow is not None and self.setup.acceptance_m is not None:  # the setup checked it
+            self.follow.legs.acceptance_m = self.setup.acceptance_m
+            log.info("event=mission_acceptance radius_m=%.3f source=%s", self.setup.acceptance_m,
+                     "NAV_ACC_RAD" if self.setup.reads_acceptance else "mission.acceptance_radius_m")
         self._takeover = TakeoverJudge(now)
         self._hold_yaw = st.yaw_ned_rad
         self.step.reset()

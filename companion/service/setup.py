@@ -171,6 +171,9 @@ class SetupSequencer:
         self._stream_t0: float | None = None  # the phase's first frame's capture time (s)
         #: altitude above the takeoff point when OFFBOARD was first asked for (None: not yet)
         self.offboard_request_alt_m: float | None = None
+        #: the mission's acceptance radius (m): mission.acceptance_radius_m, or NAV_ACC_RAD once read
+        #: and checked before OFFBOARD is asked for (None until then)
+        self.acceptance_m: float | None = mission.acceptance_radius_m
         #: what each phase does on a step (CONNECT, OFFBOARD and DONE: nothing)
         self._steps = {Phase.WAIT_DISARMED: self._step_wait_disarmed, Phase.ARM: self._step_arm,
                        Phase.TAKEOFF: self._step_takeoff, Phase.CLIMB: self._step_climb,
@@ -345,15 +348,17 @@ class SetupSequencer:
                 return [Finish("rejected", f"no mission waypoints after {self.m.wait_mission_s:.0f} s: "
                                            f"{o.mission_wait}")]
             return []
-        if self.reads_acceptance and o.acceptance_param_m is not None and not (
-                math.isfinite(o.acceptance_param_m) and o.acceptance_param_m > 0):
-            return [Finish("rejected", f"NAV_ACC_RAD from the autopilot is {o.acceptance_param_m:g}, not a "
-                                       "radius; set mission.acceptance_radius_m")]
-        if self.reads_acceptance and o.acceptance_param_m is None:
-            if self._param_given_up("NAV_ACC_RAD", o):
-                return [Finish("rejected", f"mission acceptance radius unknown: NAV_ACC_RAD not answered after "
-                                           f"{PARAM_TRIES} reads; set mission.acceptance_radius_m")]
-            return []
+        if self.reads_acceptance and self.acceptance_m is None:
+            radius = o.acceptance_param_m
+            if radius is None:
+                if self._param_given_up("NAV_ACC_RAD", o):
+                    return [Finish("rejected", f"mission acceptance radius unknown: NAV_ACC_RAD not answered "
+                                               f"after {PARAM_TRIES} reads; set mission.acceptance_radius_m")]
+                return []
+            if not (math.isfinite(radius) and radius > 0):
+                return [Finish("rejected", f"NAV_ACC_RAD from the autopilot is {radius:g}, not a radius; "
+                                           "set mission.acceptance_radius_m")]
+            self.acceptance_m = radius
         if self.offboard_request_alt_m is None:
             self.offboard_request_alt_m = o.altitude_m - self.ground_alt_m
             log.info("event=offboard_request alt_m=%.2f target_m=%s", self.offboard_request_alt_m,
