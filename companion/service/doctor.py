@@ -384,18 +384,12 @@ def main(argv: list[str] | None = None, out=None) -> int:
             cli_args.output_file(args.json, "--json")
         if not (0.1 <= args.heartbeat_timeout <= 3600):
             raise ConfigError("--heartbeat-timeout: must lie within 0.1-3600 s")
-        key = None
-        if args.signing_key is not None:
-            from companion.core.signing import load_signing_key
+        from companion.core.signing import load_signing_key
 
-            key = load_signing_key(args.signing_key, "--signing-key")
-        lidar_key = None
-        if args.lidar_key is not None:
-            from companion.core.signing import load_signing_key
-
-            if args.lidar is None:
-                raise ConfigError("--lidar-key: needs --lidar (the stream to check)")
-            lidar_key = load_signing_key(args.lidar_key, "--lidar-key")
+        key = None if args.signing_key is None else load_signing_key(args.signing_key, "--signing-key")
+        if args.lidar_key is not None and args.lidar is None:
+            raise ConfigError("--lidar-key: needs --lidar (the stream to check)")
+        lidar_key = None if args.lidar_key is None else load_signing_key(args.lidar_key, "--lidar-key")
         if not (0.5 <= args.duration <= 600):
             raise ConfigError("--duration: must lie within 0.5-600 s")
     except ConfigError as exc:
