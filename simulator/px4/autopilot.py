@@ -271,8 +271,10 @@ class Autopilot:
     # -- the tick ---------------------------------------------------------------------
     def observe(self, sample: VehicleSample) -> None:
         """The vehicle's state after a physics tick: what the telemetry of that tick reports
-        (LOCAL_POSITION_NED, ATTITUDE, ... carry the tick's own state, as PX4's carry the
-        estimator's latest output with its timestamp) and what commands handled before the next
+        (LOCAL_POSITION_NED, ATTITUDE, ... carry the tick's own state, as PX4's carry the latest
+        estimate with its own timestamp: PX4-Autopilot
+        ``src/modules/mavlink/streams/LOCAL_POSITION_NED.hpp``, ``time_boot_ms = lpos.timestamp``
+        of the newest ``vehicle_local_position``) and what commands handled before the next
         :meth:`update` see."""
         self.sample = sample
 
