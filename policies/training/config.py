@@ -17,6 +17,7 @@ from pydantic import Field, model_validator
 
 from companion.core import config_file
 from companion.core.config_file import FrozenModel, set_overrides
+from companion.core.spec import REWARD
 from policies.net.netspec import SINGLE_FRAME, Variant
 
 
@@ -101,6 +102,10 @@ class TrainConfig(FrozenModel):
     target_kl: float | None = Field(
         None, gt=0.0, description="stop an update's epochs once the approx. KL passes this "
                                   "(SB3 target_kl); unset: always run n_epochs")
+    collision_reward: float = Field(
+        REWARD.collision_reward, lt=0.0, allow_inf_nan=False,
+        description="the training envs' terminal reward of a collision, an obstacle, the fence or an altitude-band "
+                    "exit (UAVNav-v0 collision_reward): the paper's -150 by default; validation keeps -150")
     reward_scale: float = Field(
         1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
                                  "under a different scale rescales the critic's value head")

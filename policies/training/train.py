@@ -55,6 +55,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core.config_file import config_to_toml
 from companion.core.errors import ConfigError
+from companion.core.spec import REWARD
 from policies.net.model import algorithm_class, build_model, variant_spec
 from policies.training.callbacks import (
     EpisodeStatsCallback,
@@ -90,6 +91,7 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "guidance_beta": cfg.curriculum.beta_start,
         "max_steps": cfg.max_episode_steps,
         **({"response_spread": cfg.response_spread} if cfg.response_spread else {}),
+        **({"collision_reward": cfg.collision_reward} if cfg.collision_reward != REWARD.collision_reward else {}),
     }
 
 

@@ -10,6 +10,7 @@ the same code the flight service runs.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections import deque
 from time import perf_counter
@@ -68,6 +69,10 @@ class EnvConfig(BaseModel):
     gui: bool = False
     mirror_obstacles: bool = False
     reward_terms_in_info: bool = False
+    collision_reward: float = Field(REWARD.collision_reward, lt=0.0, allow_inf_nan=False,
+                                    description="terminal reward of a collision (an obstacle, the fence or "
+                                                "leaving the altitude band); the paper's -150 by default, "
+                                                "docs/training.md for what a larger penalty changes")
     timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
     # robustness evaluation (the paper's future work): perturb what the policy sees and does
@@ -140,7 +145,9 @@ class UAVNavEnv(gym.Env):
         self._scenario = resolve(cfg.scenario)
         self._instance = cfg.instance
         self.guidance_beta = cfg.guidance_beta
-        self.reward_params: RewardParams = REWARD
+        self.reward_params: RewardParams = (
+            REWARD if cfg.collision_reward == REWARD.collision_reward
+            else dataclasses.replace(REWARD, collision_reward=cfg.collision_reward))
         arena = self._arena()
         gui = cfg.gui
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
