@@ -28,7 +28,7 @@ def read_rows(paths: list[Path]) -> list[Row]:
                 rows.append(Row(d["method"], d["transport"], d["scenario"], int(d["instance"]), int(d["seed"]),
                                 d["outcome"], float(d["path_length_m"]), int(d["steps"]),
                                 int(d["shield_activations"]), float(d["decision_ms"]),
-                                float(d.get("shield_correction_m_s") or "nan")))
+                                float(d.get("shield_correction_m_s") or "nan"), d.get("collision_kind") or ""))
         if len(rows) == before:
             raise ValueError(f"{path} holds no episodes")
     return rows
@@ -58,8 +58,16 @@ def summarize(rows: list[Row]) -> list[dict]:
             "timeout_rate": float(np.mean(rates["timeout"])), "timeout_std": float(np.std(rates["timeout"])),
             "path_length_m": float(np.mean(paths)) if paths else float("nan"),
             "decision_ms_p50": float(np.median(ms)) if ms else float("nan"),
+            # what the collisions hit, as fractions of all the group's episodes (older CSVs: "unknown")
+            "collision_kinds": _fractions([r.collision_kind or "unknown" for v in by_inst.values()
+                                           for r in v if r.outcome == "collision"],
+                                          sum(len(v) for v in by_inst.values())),
         })
     return out
+
+
+def _fractions(kinds: list[str], n: int) -> dict[str, float]:
+    return {k: kinds.count(k) / n for k in sorted(set(kinds))}
 
 
 def agreement(rows: list[Row], result=lambda r: r.outcome) -> list[dict]:
@@ -135,7 +143,24 @@ def markdown_table(summary: list[dict]) -> str:
                      f"| {100 * _mean([r['collision_rate'] for r in rows]):.2f} "
                      f"| {100 * _mean([r['timeout_rate'] for r in rows]):.2f} "
                      f"| {_mean([r['path_length_m'] for r in rows]):.2f} | |")
-    return "\n".join(lines) + "\n"
+    kinds = [_kinds_line(m, t, [s for s in summary if s["method"] == m and s["transport"] == t])
+             for m, t in sorted({(s["method"], s["transport"]) for s in summary})]
+    kinds = [k for k in kinds if k]
+    return "\n".join(lines) + "\n" + ("\n" + "\n".join(kinds) + "\n" if kinds else "")
+
+
+def _kinds_line(method: str, transport: str, rows: list[dict]) -> str:
+    """What a method's collisions hit, in % of its episodes, summed over the scenarios (empty
+    without collisions)."""
+    n = sum(r["episodes"] for r in rows)
+    counts: dict[str, float] = defaultdict(float)
+    for r in rows:
+        for kind, frac in r.get("collision_kinds", {}).items():
+            counts[kind] += frac * r["episodes"]
+    if not counts:
+        return ""
+    parts = ", ".join(f"{kind} {100 * c / n:.2f} %" for kind, c in sorted(counts.items()))
+    return f"collisions of {method} ({transport}), by what they hit, of its {n} episodes: {parts}"
 
 
 def mcnemar_line(t: dict) -> str:

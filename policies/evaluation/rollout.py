@@ -29,6 +29,8 @@ class EpisodeResult:
     shield_activations: int
     shield_correction_total: float
     decision_ms_mean: float
+    #: what a collision hit: "obstacle", "fence" or "altitude" (left the band); "" otherwise
+    collision_kind: str = ""
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -71,6 +73,7 @@ def run_episode(env: UAVNavEnv, policy: Policy, instance: int, episode_seed: int
         shield_activations=int(info["shield_activations"]),
         shield_correction_total=float(info["shield_correction_total"]),
         decision_ms_mean=1e3 * spent / max(calls, 1),
+        collision_kind=str(info.get("collision_kind") or "") if info["outcome"] == "collision" else "",
     )
 
 

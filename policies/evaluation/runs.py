@@ -39,6 +39,9 @@ class Row:
     decision_ms: float
     #: the episode's summed shield correction M_sh (m/s); NaN over MAVLink and in older CSVs
     shield_correction_m_s: float = float("nan")
+    #: a collision's kind: "obstacle", "fence" or "altitude" (left the altitude band); "" for
+    #: other outcomes and in older CSVs
+    collision_kind: str = ""
 
 
 #: guided self-scheduling: each chunk takes 1/(CHUNK_SHARE × workers) of the episodes still
@@ -85,7 +88,7 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
     for seed in seeds:
         r = run_episode(env, policy, instance, seed)
         rows.append(Row(label, "inprocess", scenario, instance, seed, r.outcome, r.path_length_m, r.steps,
-                        r.shield_activations, r.decision_ms_mean, r.shield_correction_total))
+                        r.shield_activations, r.decision_ms_mean, r.shield_correction_total, r.collision_kind))
     return rows
 
 
@@ -152,7 +155,9 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
             ms = decision_latency_ms(Path(tmp))
         sim = out.sim
         rows.append(Row(label, "mavlink", scenario, instance, seed, str(sim.get("outcome")),
-                        float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)), -1, ms))
+                        float(sim.get("path_length_m", float("nan"))), int(sim.get("decisions", 0)), -1, ms,
+                        collision_kind=str(sim.get("collision_kind") or "")
+                        if sim.get("outcome") == "collision" else ""))
     return rows
 
 

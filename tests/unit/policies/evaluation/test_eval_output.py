@@ -131,3 +131,47 @@ def test_doctor_help_states_its_description_once_and_companion_help_names_doctor
     comp = subprocess.run([sys.executable, "-m", "companion.commands.companion", "--help"], capture_output=True, text=True,
                           check=True).stdout
     assert "companion doctor" in comp
+
+
+def test_collisions_are_reported_by_what_they_hit_and_survive_the_csv(tmp_path: Path) -> None:
+    from policies.evaluation.report import read_rows
+
+    rows = [Row("m", "inprocess", "a", 0, s, "collision", 3.0, 100, 0, 0.5, 0.0, kind)
+            for s, kind in enumerate(["altitude", "altitude", "obstacle"])]
+    rows += [Row("m", "inprocess", "b", 0, 0, "goal", 8.0, 300, 0, 0.5, 0.0)]  # NaN would not compare equal
+    path = tmp_path / "episodes.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0])))
+        w.writeheader()
+        w.writerows(asdict(r) for r in rows)
+    assert read_rows([path]) == rows
+    summary = summarize(rows)
+    assert {s["scenario"]: s["collision_kinds"] for s in summary} == {
+        "a": {"altitude": 2 / 3, "obstacle": 1 / 3}, "b": {}}
+    md = markdown_table(summary)
+    assert "collisions of m (inprocess), by what they hit, of its 4 episodes: altitude 50.00 %, obstacle 25.00 %" in md
+    old = tmp_path / "old.csv"  # a CSV written before the column existed
+    old.write_text("\n".join(",".join(line.split(",")[:-1]) for line in path.read_text().splitlines()) + "\n")
+    assert {r.collision_kind for r in read_rows([old]) if r.outcome == "collision"} == {""}
+    assert summarize(read_rows([old]))[0]["collision_kinds"] == {"unknown": 1.0}
+
+
+def test_an_episode_that_leaves_the_band_records_the_altitude_kind() -> None:
+    import numpy as np
+
+    from policies.evaluation.rollout import run_episode
+    from simulator.world.env import UAVNavEnv
+
+    class Climb:
+        name = "climb"
+
+        def reset(self) -> None:
+            pass
+
+        def act(self, obs: dict) -> np.ndarray:
+            return np.array([0.0, 0.0, 1.0], np.float32)
+
+    env = UAVNavEnv(scenario="empty", split="test")
+    r = run_episode(env, Climb(), 0, 0)
+    env.close()
+    assert (r.outcome, r.collision_kind) == ("collision", "altitude")
