@@ -96,3 +96,18 @@ def test_response_spread_reaches_the_training_envs_only_when_set() -> None:
     assert env_kwargs(TrainConfig(response_spread=1.0))["response_spread"] == 1.0
     with pytest.raises(ConfigError, match=r"train\.response_spread"):
         load_config(overrides=["response_spread=1.5"])
+
+
+def test_collision_reward_reaches_the_training_envs_only_when_changed() -> None:
+    import gymnasium as gym
+
+    from policies.training.train import env_kwargs
+
+    assert "collision_reward" not in env_kwargs(TrainConfig())  # the paper's -150: envs as before
+    cfg = load_config(Path("policies/configs/scratch-collision.toml"))
+    env = gym.make("UAVNav-v0", **env_kwargs(cfg))
+    assert env.unwrapped.reward_params.collision_reward == cfg.collision_reward == -500.0
+    env.close()
+    for bad in ("collision_reward=0", "collision_reward=nan"):
+        with pytest.raises(ConfigError, match=r"train\.collision_reward"):
+            load_config(overrides=[bad])

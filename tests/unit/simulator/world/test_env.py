@@ -96,6 +96,19 @@ def test_climbing_out_of_the_band_is_a_collision() -> None:
     env.close()
 
 
+def test_collision_reward_is_what_leaving_the_band_pays() -> None:
+    terminals = {}
+    for penalty in (None, -500.0):
+        env = UAVNavEnv(scenario="empty", reward_terms_in_info=True,
+                        **({} if penalty is None else {"collision_reward": penalty}))
+        env.reset(seed=1)
+        info, _ = _fly(env, lambda o: np.array([0.0, 0.0, 1.0]))
+        assert info["collision_kind"] == "altitude"
+        terminals[penalty] = info["reward_terms"]["terminal"]
+        env.close()
+    assert terminals == {None: -150.0, -500.0: -500.0}
+
+
 def test_timeout_is_truncation_not_termination() -> None:
     env = UAVNavEnv(scenario="empty", max_steps=20)
     env.reset(seed=0)
@@ -157,7 +170,9 @@ def test_guidance_beta_blends_toward_goal() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [({"scenario": "nope"}, "scenario"), ({"instance": -1}, "env.instance"),
-     ({"guidance_beta": 1.5}, "env.guidance_beta"), ({"colour": "red"}, "env.colour")],
+     ({"guidance_beta": 1.5}, "env.guidance_beta"), ({"colour": "red"}, "env.colour"),
+     ({"collision_reward": 10.0}, "env.collision_reward"),
+     ({"collision_reward": float("nan")}, "env.collision_reward")],
 )
 def test_bad_config_fails_at_construction_naming_the_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
