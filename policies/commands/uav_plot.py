@@ -107,9 +107,10 @@ def main(argv: list[str] | None = None) -> int:
             chosen = select(saved_actors(args.actors), args.count)
             results = evaluate_checkpoints(chosen, [s.strip() for s in args.scenarios.split(",") if s.strip()],
                                            args.instances, args.episodes, args.workers)
-            print(f"{'steps':>9} {'success':>8} {'collision':>9} {'activations':>11} {'correction':>10}")
+            print(f"{'steps':>9} {'success':>8} {'collision':>9} {'of which altitude':>17} {'activations':>11} "
+                  f"{'correction':>10}")
             for r in results:
-                print(f"{r.steps:>9} {r.success_rate:>8.3f} {r.collision_rate:>9.3f} "
+                print(f"{r.steps:>9} {r.success_rate:>8.3f} {r.collision_rate:>9.3f} {r.altitude_exit_rate:>17.3f} "
                       f"{r.shield_activations_mean:>11.1f} {r.shield_correction_reward_mean:>10.2f}")
             if args.json:
                 args.json.write_text(json.dumps([r.as_dict() for r in results], indent=1) + "\n")

@@ -31,6 +31,8 @@ class CheckpointResult:
     success_rate: float
     collision_rate: float
     timeout_rate: float
+    #: the episodes that ended by leaving the altitude band (counted in collision_rate)
+    altitude_exit_rate: float
     shield_activations_mean: float
     shield_correction_reward_mean: float
 
@@ -69,6 +71,7 @@ def summarise(steps: int, path: Path, rows: list) -> CheckpointResult:
         steps=steps, path=str(path), episodes=n,
         success_rate=outcomes.count("goal") / n, collision_rate=outcomes.count("collision") / n,
         timeout_rate=outcomes.count("timeout") / n,
+        altitude_exit_rate=sum(r.outcome == "collision" and r.collision_kind == "altitude" for r in rows) / n,
         shield_activations_mean=float(np.mean([r.shield_activations for r in rows])),
         shield_correction_reward_mean=-REWARD.shield_gain * float(np.mean(corr)) if corr else math.nan,
     )

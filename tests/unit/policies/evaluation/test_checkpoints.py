@@ -53,3 +53,14 @@ def test_checkpoints_flown_and_plotted(tmp_path: Path, capsys: pytest.CaptureFix
         assert r["episodes"] == 2 and 0.0 <= r["success_rate"] <= 1.0
         assert r["shield_correction_reward_mean"] <= 0.0  # a penalty
     assert "19200" in capsys.readouterr().out
+
+
+def test_summary_counts_altitude_exits_among_the_collisions() -> None:
+    from policies.evaluation.checkpoints import summarise
+    from policies.evaluation.runs import Row
+
+    rows = [Row("proposed", "inprocess", "a", 0, s, outcome, 3.0, 100, 1, 0.5, 0.2, kind)
+            for s, (outcome, kind) in enumerate([("collision", "altitude"), ("collision", "obstacle"),
+                                                 ("timeout", ""), ("goal", "")])]
+    r = summarise(1_000, Path("actor.safetensors"), rows)
+    assert (r.collision_rate, r.altitude_exit_rate, r.timeout_rate, r.success_rate) == (0.5, 0.25, 0.25, 0.25)
