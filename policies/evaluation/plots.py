@@ -174,8 +174,10 @@ def read_progress(path: Path) -> dict[str, np.ndarray]:
 
 
 TRAINING_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("episode outcomes (rolling)", ("episodes/success_rate", "episodes/collision_rate", "episodes/timeout_rate")),
-    ("validation (deterministic)", ("eval/success_rate", "eval/collision_rate", "eval/timeout_rate")),
+    ("episode outcomes (rolling)", ("episodes/success_rate", "episodes/collision_rate",
+                                    "episodes/altitude_exit_rate", "episodes/timeout_rate")),
+    ("validation (deterministic)", ("eval/success_rate", "eval/collision_rate", "eval/altitude_exit_rate",
+                                    "eval/timeout_rate")),
     ("shield activations per episode", ("episodes/shield_activations",)),
     ("shield correction per episode (m/s)", ("episodes/shield_correction",)),
     ("episode length (steps)", ("episodes/episode_length",)),

@@ -50,6 +50,8 @@ class EpisodeStatsCallback(BaseCallback):
         return {
             "success_rate": out.count("goal") / n,
             "collision_rate": out.count("collision") / n,
+            # of those collisions, the episodes that left the altitude band
+            "altitude_exit_rate": sum(e.get("collision_kind") == "altitude" for e in eps) / n,
             "timeout_rate": out.count("timeout") / n,
             "episode_length": float(np.mean([e["steps"] for e in eps])),
             "shield_activations": float(np.mean([e["shield_activations"] for e in eps])),
@@ -193,7 +195,7 @@ class EvalCheckpointCallback(BaseCallback):
         finally:
             torch.set_num_threads(threads)
         dt = time.perf_counter() - t0
-        for key in ("success_rate", "collision_rate", "timeout_rate", "mean_return",
+        for key in ("success_rate", "collision_rate", "altitude_exit_rate", "timeout_rate", "mean_return",
                     "mean_steps", "mean_shield_activations"):
             self.logger.record(f"eval/{key}", getattr(summary, key))
         for scen, rate in summary.per_scenario_success.items():

@@ -35,6 +35,8 @@ class EpisodeResult:
     path_length_m: float
     shield_activations: int
     shield_correction_total: float
+    #: a collision's kind: "obstacle", "fence" or "altitude" (left the band); "" otherwise
+    collision_kind: str = ""
 
 
 @dataclass
@@ -49,6 +51,8 @@ class EvalSummary:
     mean_steps: float
     mean_shield_activations: float
     per_scenario_success: dict[str, float] = field(default_factory=dict)
+    #: the episodes that ended by leaving the altitude band (counted in collision_rate)
+    altitude_exit_rate: float = 0.0
 
     def score(self) -> tuple[float, float, float]:
         """Ordering for best-checkpoint keeping: success, then fewer collisions, then return."""
@@ -73,6 +77,7 @@ def summarise(results: list[EpisodeResult]) -> EvalSummary:
         mean_steps=float(np.mean([r.steps for r in results])) if results else 0.0,
         mean_shield_activations=float(np.mean([r.shield_activations for r in results])) if results else 0.0,
         per_scenario_success={k: float(np.mean(v)) for k, v in per.items()},
+        altitude_exit_rate=sum(r.collision_kind == "altitude" for r in results) / n,
     )
 
 
@@ -119,6 +124,7 @@ def evaluate(actor: ActorNet, episodes: Iterable[tuple[str, int, int]], *, shiel
                 path_length_m=float(info["path_length_m"]),
                 shield_activations=int(info["shield_activations"]),
                 shield_correction_total=float(info["shield_correction_total"]),
+                collision_kind=str(info.get("collision_kind") or "") if info["outcome"] == "collision" else "",
             ))
     finally:
         if env is not None:

@@ -71,3 +71,21 @@ def test_validation_can_fly_the_randomised_response_and_repeats() -> None:
     drawn = [evaluate(actor, episodes, max_steps=40, response_spread=1.0) for _ in range(2)]
     assert drawn[0].as_dict() == drawn[1].as_dict()
     assert drawn[0].as_dict()["mean_return"] != nominal.as_dict()["mean_return"]
+
+
+def test_training_and_validation_count_altitude_band_exits() -> None:
+    from policies.training.callbacks import EpisodeStatsCallback
+    from policies.training.validation import EpisodeResult, summarise
+
+    def result(outcome: str, kind: str = "") -> EpisodeResult:
+        return EpisodeResult("a", 0, 0, outcome, -10.0, 100, 1.0, 0, 0.0, kind)
+
+    s = summarise([result("collision", "altitude"), result("collision", "obstacle"), result("timeout"),
+                   result("goal")])
+    assert (s.collision_rate, s.altitude_exit_rate) == (0.5, 0.25)
+    stats = EpisodeStatsCallback()
+    for outcome, kind in [("collision", "altitude"), ("collision", "fence"), ("goal", None), ("timeout", None)]:
+        stats.episodes.append({"outcome": outcome, "collision_kind": kind, "steps": 10,
+                               "shield_activations": 0, "shield_correction_total": 0.0})
+    rates = stats.rates()
+    assert (rates["collision_rate"], rates["altitude_exit_rate"]) == (0.5, 0.25)
