@@ -65,6 +65,12 @@ def time_and_stagnation(distance_m: float, speed_m_s: float, p: RewardParams = R
     return -p.time_penalty - hover
 
 
+def altitude(goal_vertical_m: float, p: RewardParams = REWARD) -> float:
+    """r_alt = −k_alt·|Δz| / s_alt (not in the paper; k_alt = 0 by default): Δz the goal's height
+    above the vehicle, s_alt the altitude band's half-width."""
+    return -p.altitude_gain * abs(goal_vertical_m) / p.altitude_scale_m
+
+
 def terminal(outcome: str | None, p: RewardParams = REWARD) -> float:
     """+R_goal on "goal", R_col (negative) on "collision", else 0."""
     if outcome == "goal":
@@ -83,12 +89,13 @@ class RewardTerms:
     action: float
     time: float
     terminal: float
+    altitude: float = 0.0
 
     @property
     def total(self) -> float:
         return (
             self.progress + self.obstacle + self.stability + self.shield + self.action
-            + self.time + self.terminal
+            + self.time + self.terminal + self.altitude
         )
 
     def as_dict(self) -> dict[str, float]:
@@ -100,6 +107,7 @@ class RewardTerms:
             "action": self.action,
             "time": self.time,
             "terminal": self.terminal,
+            "altitude": self.altitude,
         }
 
 
@@ -115,6 +123,7 @@ def step_reward(
     action: np.ndarray,
     prev_action: np.ndarray,
     outcome: str | None,
+    goal_vertical_m: float = 0.0,
     p: RewardParams = REWARD,
 ) -> RewardTerms:
     """All terms of one decision step."""
@@ -127,4 +136,5 @@ def step_reward(
         action=action_smoothness(action, prev_action, p),
         time=time_and_stagnation(distance_m, speed, p),
         terminal=terminal(outcome, p),
+        altitude=altitude(goal_vertical_m, p) if p.altitude_gain else 0.0,
     )

@@ -120,6 +120,10 @@ class RewardParams:
     hover_speed_m_s: float = 0.12
     goal_reward: float = 200.0
     collision_reward: float = -150.0
+    #: not the paper's: −altitude_gain·|Δz| / altitude_scale_m per decision, Δz the goal's height
+    #: above the vehicle (0: off, the paper's reward; docs/training.md, "The vertical channel")
+    altitude_gain: float = 0.0
+    altitude_scale_m: float = 0.5
     decision_period_s: float = 1.0 / 30.0
 
 

@@ -106,6 +106,10 @@ class TrainConfig(FrozenModel):
         REWARD.collision_reward, lt=0.0, allow_inf_nan=False,
         description="the training envs' terminal reward of a collision, an obstacle, the fence or an altitude-band "
                     "exit (UAVNav-v0 collision_reward): the paper's -150 by default; validation keeps -150")
+    altitude_reward_gain: float = Field(
+        REWARD.altitude_gain, ge=0.0, le=10.0, allow_inf_nan=False,
+        description="the training envs' per-decision altitude penalty -gain x |goal height - vehicle height| / "
+                    "0.5 m (UAVNav-v0 altitude_reward_gain; not in the paper: 0, off); validation keeps 0")
     reward_scale: float = Field(
         1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
                                  "under a different scale rescales the critic's value head")

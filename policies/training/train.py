@@ -92,6 +92,7 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "max_steps": cfg.max_episode_steps,
         **({"response_spread": cfg.response_spread} if cfg.response_spread else {}),
         **({"collision_reward": cfg.collision_reward} if cfg.collision_reward != REWARD.collision_reward else {}),
+        **({"altitude_reward_gain": cfg.altitude_reward_gain} if cfg.altitude_reward_gain else {}),
     }
 
 

@@ -73,6 +73,10 @@ class EnvConfig(BaseModel):
                                     description="terminal reward of a collision (an obstacle, the fence or "
                                                 "leaving the altitude band); the paper's -150 by default, "
                                                 "docs/training.md for what a larger penalty changes")
+    altitude_reward_gain: float = Field(REWARD.altitude_gain, ge=0.0, le=10.0, allow_inf_nan=False,
+                                        description="a per-decision penalty -gain x |goal height - vehicle "
+                                                    "height| / 0.5 m (not in the paper: 0, off, by default; "
+                                                    "docs/training.md, \"The vertical channel\")")
     timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
     # robustness evaluation (the paper's future work): perturb what the policy sees and does
@@ -146,8 +150,9 @@ class UAVNavEnv(gym.Env):
         self._instance = cfg.instance
         self.guidance_beta = cfg.guidance_beta
         self.reward_params: RewardParams = (
-            REWARD if cfg.collision_reward == REWARD.collision_reward
-            else dataclasses.replace(REWARD, collision_reward=cfg.collision_reward))
+            REWARD if (cfg.collision_reward, cfg.altitude_reward_gain) == (REWARD.collision_reward, REWARD.altitude_gain)
+            else dataclasses.replace(REWARD, collision_reward=cfg.collision_reward,
+                                     altitude_gain=cfg.altitude_reward_gain))
         arena = self._arena()
         gui = cfg.gui
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
@@ -355,6 +360,7 @@ class UAVNavEnv(gym.Env):
             action=a,
             prev_action=prev_action,
             outcome=outcome if terminated else None,
+            goal_vertical_m=float(cur.goal_rel_m[2]),
             p=self.reward_params,
         )
         self._prev_action = a

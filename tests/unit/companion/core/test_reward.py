@@ -197,6 +197,7 @@ def test_step_reward_every_term_and_total() -> None:
         "action",
         "time",
         "terminal",
+        "altitude",
     }
 
 
@@ -224,7 +225,25 @@ def test_step_reward_hover_case() -> None:
             "action": 0.0,
             "time": -0.2,
             "terminal": 0.0,
+            "altitude": 0.0,
         },
         abs=ABS,
     )
     assert terms.total == pytest.approx(-0.2, abs=ABS)
+
+
+def test_altitude_term_is_off_by_default_and_linear_in_the_height_error() -> None:
+    from dataclasses import replace
+
+    assert reward.altitude(0.3) == 0.0  # the paper's reward has no such term
+    p = replace(reward.REWARD, altitude_gain=0.5)
+    assert reward.altitude(0.25, p) == pytest.approx(-0.25)  # 0.5 x 0.25 m / 0.5 m
+    assert reward.altitude(-0.5, p) == pytest.approx(-0.5)  # below or above the goal alike
+    kwargs = dict(prev_distance_m=2.0, distance_m=2.0, sector_ranges_m=open_ranges(),
+                  prev_sector_ranges_m=open_ranges(), velocity_m_s=np.zeros(3), prev_velocity_m_s=np.zeros(3),
+                  shield_correction_m_s=0.0, action=np.zeros(3), prev_action=np.zeros(3), outcome=None,
+                  goal_vertical_m=0.25)
+    assert reward.step_reward(**kwargs).altitude == 0.0
+    terms = reward.step_reward(**kwargs, p=p)
+    assert terms.altitude == pytest.approx(-0.25)
+    assert terms.total == pytest.approx(sum(terms.as_dict().values()), abs=1e-12)
