@@ -1,0 +1,29 @@
+"""tools/vertical_drift.py: what a policy does with its vertical action."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("vertical_drift", ROOT / "tools" / "vertical_drift.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_a_missing_weights_file_is_exit_2_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert _tool().main([str(tmp_path / "nope.safetensors")]) == 2
+    assert "weights: no such file" in capsys.readouterr().err
+
+
+def test_the_shipped_policy_holds_its_altitude() -> None:
+    r = _tool().drift(ROOT / "policies" / "weights" / "proposed.safetensors", [("a", 0, 0)])
+    assert r["episodes"] == 1 and r["goal"] == 1.0
+    assert r["left_above"] == r["left_below"] == 0.0
+    assert 1.8 < r["height_end_mean"] < 2.2 and 0.0 <= r["hover_escaped"] <= 1.0
