@@ -45,7 +45,8 @@ def test_guided_flight_uses_the_configs_initial_spread_and_reports_reward_terms(
                            [1.0], episodes=1)[0]
     assert wide["sigma"] == 1.0 and narrow["sigma"] == pytest.approx(0.3679, abs=1e-4)
     assert set(wide["reward_per_step"]) == {"progress", "obstacle", "stability", "shield", "action",
-                                            "time", "terminal"}
+                                            "time", "terminal", "altitude"}
+    assert wide["reward_per_step"]["altitude"] == 0.0  # not in the paper's reward: off by default
     # the same noise scaled down: smaller action jumps, a smaller smoothness penalty
     assert narrow["reward_per_step"]["action"] > wide["reward_per_step"]["action"]
 
