@@ -17,58 +17,65 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from companion.core.errors import CompanionError
 from companion.core.spec import REWARD
-from policies.runtime.runner import PolicyRunner
 from policies.training.config import EvalConfig
 from policies.training.validation import episode_set
 
 
+class _Recording:
+    """A policy that records the vertical component of every action it returns."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+        self.name = policy.name
+        self.a_z: list[float] = []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, obs: dict) -> np.ndarray:
+        action = self.policy.act(obs)
+        self.a_z.append(float(action[2]))
+        return action
+
+
 def drift(weights: Path, episodes: list[tuple[str, int, int]]) -> dict[str, float]:
-    import gymnasium as gym
+    from policies.evaluation.methods import make_policy
+    from policies.evaluation.rollout import run_episode
+    from simulator.world.env import UAVNavEnv
 
-    import simulator  # noqa: F401  (registers UAVNav-v0)
-
-    actor = PolicyRunner.load(weights, backend="sparse").actor.eval()
-    env = gym.make("UAVNav-v0", scenario=episodes[0][0], instance=episodes[0][1], split="validation",
-                   guidance_beta=1.0, max_steps=1000)
+    policy = _Recording(make_policy("proposed", str(weights), backend="torch"))
+    env = UAVNavEnv(scenario=episodes[0][0], instance=episodes[0][1], split="validation", max_steps=1000)
+    band = env.world.arena.altitude_band_min_m, env.world.arena.altitude_band_max_m
     outcomes: list[str] = []
-    above = below = 0
-    a_z: list[float] = []
     heights: list[float] = []
-    escaped = decisions = 0
-    band = env.unwrapped.world.arena.altitude_band_min_m, env.unwrapped.world.arena.altitude_band_max_m
-    with torch.no_grad():
-        for scenario, instance, seed in episodes:
-            env.unwrapped.set_scenario(scenario, instance)
-            obs, _ = env.reset(options={"episode_seed": seed, "instance": instance})
-            h, c = actor.initial_state(1)
-            while True:
-                lidar = torch.from_numpy(np.asarray(obs["lidar"], np.float32)).unsqueeze(0)
-                state = torch.from_numpy(np.asarray(obs["state"], np.float32)).unsqueeze(0)
-                action, h, c = actor(lidar, state, h, c)
-                action = action.squeeze(0).numpy()
-                a_z.append(float(action[2]))
-                obs, _r, terminated, truncated, info = env.step(action)
-                last = env.unwrapped.core.last
-                v = np.asarray(last.velocity_m_s, np.float64)
-                decisions += 1
-                escaped += bool(last.goal_distance_m > REWARD.near_goal_m and float(np.hypot(v[0], v[1]))
-                                < REWARD.hover_speed_m_s <= float(np.linalg.norm(v)))
-                if terminated or truncated:
-                    break
-            z = float(env.unwrapped.world.snapshot().position_enu_m[2])
-            heights.append(z)
-            outcomes.append(info["outcome"])
-            if info.get("collision_kind") == "altitude":
-                above += z >= 0.5 * (band[0] + band[1])
-                below += z < 0.5 * (band[0] + band[1])
+    above = below = escaped = decisions = 0
+
+    def after_step(_obs: dict) -> None:  # called once before the first step, then after each
+        nonlocal escaped, decisions
+        if env.steps == 0:
+            return
+        last = env.core.last
+        v = np.asarray(last.velocity_m_s, np.float64)
+        decisions += 1
+        escaped += bool(last.goal_distance_m > REWARD.near_goal_m and float(np.hypot(v[0], v[1]))
+                        < REWARD.hover_speed_m_s <= float(np.linalg.norm(v)))
+
+    for scenario, instance, seed in episodes:
+        env.set_scenario(scenario, instance)
+        r = run_episode(env, policy, instance, seed, on_step=after_step)
+        z = float(env.world.snapshot().position_enu_m[2])
+        heights.append(z)
+        outcomes.append(r.outcome)
+        if r.collision_kind == "altitude":
+            above += z >= 0.5 * (band[0] + band[1])
+            below += z < 0.5 * (band[0] + band[1])
     env.close()
     n = len(episodes)
     return {"episodes": n, "goal": outcomes.count("goal") / n, "collision": outcomes.count("collision") / n,
-            "left_above": above / n, "left_below": below / n, "mean_a_z": float(np.mean(a_z)),
+            "left_above": above / n, "left_below": below / n, "mean_a_z": float(np.mean(policy.a_z)),
             "height_end_mean": float(np.mean(heights)), "hover_escaped": escaped / max(decisions, 1)}
 
 
