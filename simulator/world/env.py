@@ -149,10 +149,8 @@ class UAVNavEnv(gym.Env):
         self._scenario = resolve(cfg.scenario)
         self._instance = cfg.instance
         self.guidance_beta = cfg.guidance_beta
-        self.reward_params: RewardParams = (
-            REWARD if (cfg.collision_reward, cfg.altitude_reward_gain) == (REWARD.collision_reward, REWARD.altitude_gain)
-            else dataclasses.replace(REWARD, collision_reward=cfg.collision_reward,
-                                     altitude_gain=cfg.altitude_reward_gain))
+        self.reward_params: RewardParams = dataclasses.replace(
+            REWARD, collision_reward=cfg.collision_reward, altitude_gain=cfg.altitude_reward_gain)
         arena = self._arena()
         gui = cfg.gui
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
