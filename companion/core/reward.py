@@ -71,6 +71,14 @@ def altitude(goal_vertical_m: float, p: RewardParams = REWARD) -> float:
     return -p.altitude_gain * abs(goal_vertical_m) / p.altitude_scale_m
 
 
+def vertical_progress(prev_goal_vertical_m: float, goal_vertical_m: float, p: RewardParams = REWARD) -> float:
+    """r_vz = k_vz·(|Δz_{t−1}| − |Δz_t|) (not in the paper; k_vz = 0 by default): progress on the goal's
+    height above the vehicle alone. A difference of the potential −k_vz·|Δz|, so it credits the
+    decisions that move the height within the ~0.4 s the vertical response takes, where a penalty on
+    |Δz| itself pays the same total spread over every later decision."""
+    return p.vertical_progress_gain * (abs(prev_goal_vertical_m) - abs(goal_vertical_m))
+
+
 def terminal(outcome: str | None, p: RewardParams = REWARD) -> float:
     """+R_goal on "goal", R_col (negative) on "collision", else 0."""
     if outcome == "goal":
@@ -90,12 +98,13 @@ class RewardTerms:
     time: float
     terminal: float
     altitude: float = 0.0
+    vertical_progress: float = 0.0
 
     @property
     def total(self) -> float:
         return (
             self.progress + self.obstacle + self.stability + self.shield + self.action
-            + self.time + self.terminal + self.altitude
+            + self.time + self.terminal + self.altitude + self.vertical_progress
         )
 
     def as_dict(self) -> dict[str, float]:
@@ -108,6 +117,7 @@ class RewardTerms:
             "time": self.time,
             "terminal": self.terminal,
             "altitude": self.altitude,
+            "vertical_progress": self.vertical_progress,
         }
 
 
@@ -124,6 +134,7 @@ def step_reward(
     prev_action: np.ndarray,
     outcome: str | None,
     goal_vertical_m: float = 0.0,
+    prev_goal_vertical_m: float = 0.0,
     p: RewardParams = REWARD,
 ) -> RewardTerms:
     """All terms of one decision step."""
@@ -137,4 +148,6 @@ def step_reward(
         time=time_and_stagnation(distance_m, speed, p),
         terminal=terminal(outcome, p),
         altitude=altitude(goal_vertical_m, p) if p.altitude_gain else 0.0,
+        vertical_progress=(vertical_progress(prev_goal_vertical_m, goal_vertical_m, p)
+                           if p.vertical_progress_gain else 0.0),
     )

@@ -124,6 +124,9 @@ class RewardParams:
     #: above the vehicle (0: off, the paper's reward; docs/training.md, "The vertical channel")
     altitude_gain: float = 0.0
     altitude_scale_m: float = 0.5
+    #: not the paper's: vertical_progress_gain·(|Δz_{t−1}| − |Δz_t|) per decision, the progress term
+    #: on the height error alone (0: off; docs/training.md, "Vertical progress")
+    vertical_progress_gain: float = 0.0
     decision_period_s: float = 1.0 / 30.0
 
 

@@ -110,6 +110,10 @@ class TrainConfig(FrozenModel):
         REWARD.altitude_gain, ge=0.0, le=10.0, allow_inf_nan=False,
         description="the training envs' per-decision altitude penalty -gain x |goal height - vehicle height| / "
                     "0.5 m (UAVNav-v0 altitude_reward_gain; not in the paper: 0, off); validation keeps 0")
+    vertical_progress_gain: float = Field(
+        REWARD.vertical_progress_gain, ge=0.0, le=1000.0, allow_inf_nan=False,
+        description="the training envs' per-decision reward gain x the fall of |goal height - vehicle height|, "
+                    "per metre (UAVNav-v0 vertical_progress_gain; not in the paper: 0, off); validation keeps 0")
     reward_scale: float = Field(
         1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
                                  "under a different scale rescales the critic's value head")

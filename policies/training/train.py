@@ -93,6 +93,7 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         **({"response_spread": cfg.response_spread} if cfg.response_spread else {}),
         **({"collision_reward": cfg.collision_reward} if cfg.collision_reward != REWARD.collision_reward else {}),
         **({"altitude_reward_gain": cfg.altitude_reward_gain} if cfg.altitude_reward_gain else {}),
+        **({"vertical_progress_gain": cfg.vertical_progress_gain} if cfg.vertical_progress_gain else {}),
     }
 
 

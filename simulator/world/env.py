@@ -77,6 +77,11 @@ class EnvConfig(BaseModel):
                                         description="a per-decision penalty -gain x |goal height - vehicle "
                                                     "height| / 0.5 m (not in the paper: 0, off, by default; "
                                                     "docs/training.md, \"The vertical channel\")")
+    vertical_progress_gain: float = Field(REWARD.vertical_progress_gain, ge=0.0, le=1000.0, allow_inf_nan=False,
+                                          description="a per-decision reward gain x (previous - current "
+                                                      "|goal height - vehicle height|), per metre (not in the "
+                                                      "paper: 0, off, by default; docs/training.md, "
+                                                      "\"Vertical progress\")")
     timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
     # robustness evaluation (the paper's future work): perturb what the policy sees and does
@@ -150,7 +155,8 @@ class UAVNavEnv(gym.Env):
         self._instance = cfg.instance
         self.guidance_beta = cfg.guidance_beta
         self.reward_params: RewardParams = dataclasses.replace(
-            REWARD, collision_reward=cfg.collision_reward, altitude_gain=cfg.altitude_reward_gain)
+            REWARD, collision_reward=cfg.collision_reward, altitude_gain=cfg.altitude_reward_gain,
+            vertical_progress_gain=cfg.vertical_progress_gain)
         arena = self._arena()
         gui = cfg.gui
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
@@ -359,6 +365,7 @@ class UAVNavEnv(gym.Env):
             prev_action=prev_action,
             outcome=outcome if terminated else None,
             goal_vertical_m=float(cur.goal_rel_m[2]),
+            prev_goal_vertical_m=float(prev.goal_rel_m[2]),
             p=self.reward_params,
         )
         self._prev_action = a

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -198,6 +199,7 @@ def test_step_reward_every_term_and_total() -> None:
         "time",
         "terminal",
         "altitude",
+        "vertical_progress",
     }
 
 
@@ -226,6 +228,7 @@ def test_step_reward_hover_case() -> None:
             "time": -0.2,
             "terminal": 0.0,
             "altitude": 0.0,
+            "vertical_progress": 0.0,
         },
         abs=ABS,
     )
@@ -246,4 +249,27 @@ def test_altitude_term_is_off_by_default_and_linear_in_the_height_error() -> Non
     assert reward.step_reward(**kwargs).altitude == 0.0
     terms = reward.step_reward(**kwargs, p=p)
     assert terms.altitude == pytest.approx(-0.25)
+    assert terms.total == pytest.approx(sum(terms.as_dict().values()), abs=1e-12)
+
+
+def test_vertical_progress_is_off_by_default_and_pays_the_fall_of_the_height_error() -> None:
+    from dataclasses import replace
+
+    assert reward.vertical_progress(0.3, 0.2) == 0.0  # the paper's reward has no such term
+    p = replace(reward.REWARD, vertical_progress_gain=400.0)
+    assert reward.vertical_progress(0.30, 0.29, p) == pytest.approx(4.0)  # 1 cm closer: +400 x 0.01
+    assert reward.vertical_progress(-0.30, -0.31, p) == pytest.approx(-4.0)  # below the goal, sinking
+    assert reward.vertical_progress(0.01, -0.01, p) == pytest.approx(0.0)  # crossing the goal height
+    # a difference of a potential: an episode's sum is k (|dz_0| - |dz_T|) whatever the path
+    path = [0.1, 0.25, -0.2, 0.05, 0.4, 0.0]
+    total = sum(reward.vertical_progress(a, b, p) for a, b in pairwise(path))
+    assert total == pytest.approx(400.0 * (abs(path[0]) - abs(path[-1])))
+    kwargs = dict(prev_distance_m=2.0, distance_m=2.0, sector_ranges_m=open_ranges(),
+                  prev_sector_ranges_m=open_ranges(), velocity_m_s=np.zeros(3), prev_velocity_m_s=np.zeros(3),
+                  shield_correction_m_s=0.0, action=np.zeros(3), prev_action=np.zeros(3), outcome=None,
+                  goal_vertical_m=0.20, prev_goal_vertical_m=0.25)
+    assert reward.step_reward(**kwargs).vertical_progress == 0.0
+    terms = reward.step_reward(**kwargs, p=p)
+    assert terms.vertical_progress == pytest.approx(20.0)
+    assert terms.altitude == 0.0
     assert terms.total == pytest.approx(sum(terms.as_dict().values()), abs=1e-12)

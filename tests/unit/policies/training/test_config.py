@@ -111,3 +111,19 @@ def test_collision_reward_reaches_the_training_envs_only_when_changed() -> None:
     for bad in ("collision_reward=0", "collision_reward=nan"):
         with pytest.raises(ConfigError, match=r"train\.collision_reward"):
             load_config(overrides=[bad])
+
+
+
+def test_vertical_progress_gain_reaches_the_training_envs_only_when_set() -> None:
+    import gymnasium as gym
+
+    from policies.training.train import env_kwargs
+
+    assert "vertical_progress_gain" not in env_kwargs(TrainConfig())  # the paper's reward: envs as before
+    cfg = load_config(Path("policies/configs/scratch-vertical.toml"))
+    env = gym.make("UAVNav-v0", **env_kwargs(cfg))
+    assert env.unwrapped.reward_params.vertical_progress_gain == cfg.vertical_progress_gain == 400.0
+    env.close()
+    for bad in ("vertical_progress_gain=-1", "vertical_progress_gain=nan"):
+        with pytest.raises(ConfigError, match=r"train\.vertical_progress_gain"):
+            load_config(overrides=[bad])

@@ -109,6 +109,27 @@ def test_collision_reward_is_what_leaving_the_band_pays() -> None:
     assert terminals == {None: -150.0, -500.0: -500.0}
 
 
+def test_vertical_progress_pays_the_fall_of_the_height_error_each_decision() -> None:
+    env = UAVNavEnv(scenario="empty", reward_terms_in_info=True, vertical_progress_gain=400.0)
+    env.reset(seed=1)
+    prev = float(env.unwrapped.core.last.goal_rel_m[2])
+    paid = 0.0
+    for _ in range(40):
+        _, _, term, trunc, info = env.step(np.array([0.0, 0.0, 1.0]))  # climb: away from 2.0 m, or toward it
+        cur = float(env.unwrapped.core.last.goal_rel_m[2])
+        assert info["reward_terms"]["vertical_progress"] == pytest.approx(400.0 * (abs(prev) - abs(cur)))
+        paid += info["reward_terms"]["vertical_progress"]
+        prev = cur
+        assert not (term or trunc)
+    assert prev < -0.05 and paid < 0.0  # 40 decisions of climbing end above the goal's height
+    env.close()
+    plain = UAVNavEnv(scenario="empty", reward_terms_in_info=True)
+    plain.reset(seed=1)
+    _, _, _, _, info = plain.step(np.array([0.0, 0.0, 1.0]))
+    assert info["reward_terms"]["vertical_progress"] == 0.0  # off by default: the paper's reward
+    plain.close()
+
+
 def test_timeout_is_truncation_not_termination() -> None:
     env = UAVNavEnv(scenario="empty", max_steps=20)
     env.reset(seed=0)
@@ -172,7 +193,9 @@ def test_guidance_beta_blends_toward_goal() -> None:
     [({"scenario": "nope"}, "scenario"), ({"instance": -1}, "env.instance"),
      ({"guidance_beta": 1.5}, "env.guidance_beta"), ({"colour": "red"}, "env.colour"),
      ({"collision_reward": 10.0}, "env.collision_reward"),
-     ({"collision_reward": float("nan")}, "env.collision_reward")],
+     ({"collision_reward": float("nan")}, "env.collision_reward"),
+     ({"vertical_progress_gain": -1.0}, "env.vertical_progress_gain"),
+     ({"vertical_progress_gain": float("inf")}, "env.vertical_progress_gain")],
 )
 def test_bad_config_fails_at_construction_naming_the_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
