@@ -124,6 +124,10 @@ class TrainConfig(FrozenModel):
         None, ge=-5.0, le=2.0,
         description="log-std of the Gaussian of a model built from random initialisation (no "
                     "--resume); unset: SB3's 0, sigma = 1 on actions clipped to +-1")
+    init_log_std_vertical: float | None = Field(
+        None, ge=-5.0, le=2.0, allow_inf_nan=False,
+        description="log-std of the vertical action alone in a model built from random initialisation "
+                    "(no --resume), the horizontal ones keeping init_log_std; unset: as init_log_std")
     lstm_chunk_steps: int | None = Field(
         None, ge=1, description="cut each env's trajectory into LSTM sequences of at most this many steps "
                                 "in the update, each started from the state the rollout recorded "

@@ -248,10 +248,13 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         logger.info("resumed checkpoint=%s steps=%d", resume, model.num_timesteps)
     else:
         model = build_model(spec, venv, seed=cfg.seed, **ppo_kwargs(cfg))
-        if cfg.init_log_std is not None:
-            with torch.no_grad():
+        with torch.no_grad():
+            if cfg.init_log_std is not None:
                 model.policy.log_std.fill_(cfg.init_log_std)
-            logger.info("fresh model: log_std set to %g", cfg.init_log_std)
+            if cfg.init_log_std_vertical is not None:  # the action is (x, y, z): z the vertical
+                model.policy.log_std[2] = cfg.init_log_std_vertical
+        if cfg.init_log_std is not None or cfg.init_log_std_vertical is not None:
+            logger.info("fresh model: log_std set to %s", model.policy.log_std.tolist())
         state = TrainState()
     use_chunked_buffer(model, cfg.lstm_chunk_steps)
     sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])

@@ -363,3 +363,19 @@ def test_init_log_std_sets_a_fresh_models_spread_and_leaves_a_resumed_one(tmp_pa
     assert load_config(None, ["init_log_std=-1"]).init_log_std == -1.0
     with pytest.raises(ConfigError, match="init_log_std"):
         load_config(None, ["init_log_std=nan"])
+
+
+def test_init_log_std_vertical_sets_the_vertical_actions_spread_alone(tmp_path: Path) -> None:
+    seen: list[torch.Tensor] = []
+
+    def grab(model: Any) -> None:
+        seen.append(model.policy.log_std.detach().clone())
+
+    train(_cfg("total_timesteps=64", "init_log_std_vertical=-1.5"), tmp_path / "a", progress=False, on_model=grab)
+    train(_cfg("total_timesteps=64", "init_log_std=-0.5", "init_log_std_vertical=-2"), tmp_path / "b",
+          progress=False, on_model=grab)
+    assert seen[0].tolist() == [0.0, 0.0, -1.5]  # (x, y) keep SB3's 0, sigma 1; z sigma 0.22
+    assert seen[1].tolist() == [-0.5, -0.5, -2.0]
+    for bad in ("init_log_std_vertical=nan", "init_log_std_vertical=3"):
+        with pytest.raises(ConfigError, match="init_log_std_vertical"):
+            load_config(None, [bad])
