@@ -1,5 +1,6 @@
 """A uav-train run as a markdown table: at each validation, the training episodes' outcomes
-(rolling, stochastic actions, beta as scheduled) beside the validation's (deterministic, beta 1).
+(rolling, stochastic actions, beta as scheduled) beside the validation's (deterministic, beta 1),
+and the validation episodes that left the altitude band where the run recorded them.
 
     .venv/bin/python tools/run_table.py runs/scratch-s1
 """
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from policies.evaluation.plots import read_progress
@@ -17,8 +19,10 @@ def table(run: Path) -> str:
     evals = json.loads((run / "evaluations.json").read_text())
     cols = read_progress(run / "logs" / "progress.csv")
     steps = cols["time/total_timesteps"]
+    exits = all("altitude_exit_rate" in e for e in evals)
     lines = ["| steps | stage | β | training: goal / collision / timeout % | return | "
-             "validation: goal / collision / timeout % |", "|---|---|---|---|---|---|"]
+             "validation: goal / collision / timeout % |" + (" validation: left the altitude band % |" if exits else ""),
+             "|---|---|---|---|---|---|" + ("---|" if exits else "")]
     for e in evals:
         k = int(abs(steps - e["steps"]).argmin())
         stage = int(cols["curriculum/stage"][k])
@@ -27,14 +31,20 @@ def table(run: Path) -> str:
             f"| {e['steps']:,} | {label} | {cols['curriculum/beta'][k]:.2f} | "
             f"{100 * cols['episodes/success_rate'][k]:.0f} / {100 * cols['episodes/collision_rate'][k]:.0f} / "
             f"{100 * cols['episodes/timeout_rate'][k]:.0f} | {cols['rollout/ep_rew_mean'][k]:.0f} | "
-            f"{100 * e['success_rate']:.1f} / {100 * e['collision_rate']:.1f} / {100 * e['timeout_rate']:.1f} |")
+            f"{100 * e['success_rate']:.1f} / {100 * e['collision_rate']:.1f} / {100 * e['timeout_rate']:.1f} |"
+            + (f" {100 * e['altitude_exit_rate']:.1f} |" if exits else ""))
     return "\n".join(lines) + "\n"
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", type=Path, help="a uav-train run directory")
-    print(table(ap.parse_args().run), end="")
+    run = ap.parse_args(argv).run
+    for need in (run / "evaluations.json", run / "logs" / "progress.csv"):
+        if not need.is_file():
+            print(f"run: no such file: {need}", file=sys.stderr)
+            return 2
+    print(table(run), end="")
     return 0
 
 

@@ -1,0 +1,47 @@
+"""tools/run_table.py: a uav-train run's validations as a table."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("run_table", ROOT / "tools" / "run_table.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(tmp_path: Path, exits: bool) -> Path:
+    (tmp_path / "logs").mkdir()
+    cols = ["time/total_timesteps", "curriculum/stage", "curriculum/beta", "episodes/success_rate",
+            "episodes/collision_rate", "episodes/timeout_rate", "rollout/ep_rew_mean"]
+    rows = [[19200, 0, 0.3, 0.0, 0.0, 1.0, -240.0], [38400, 1, 0.55, 0.25, 0.05, 0.7, -120.4]]
+    (tmp_path / "logs" / "progress.csv").write_text(
+        ",".join(cols) + "\n" + "".join(",".join(str(v) for v in r) + "\n" for r in rows))
+    evals = [{"steps": 38400, "success_rate": 0.125, "collision_rate": 0.5, "timeout_rate": 0.375}]
+    if exits:
+        evals[0]["altitude_exit_rate"] = 0.25
+    (tmp_path / "evaluations.json").write_text(json.dumps(evals))
+    return tmp_path
+
+
+@pytest.mark.parametrize("exits", [False, True])
+def test_each_validation_is_a_row_beside_the_training_episodes_of_its_step(
+        tmp_path: Path, exits: bool, capsys: pytest.CaptureFixture[str]) -> None:
+    assert _tool().main([str(_run(tmp_path, exits))]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 3 and lines[0].endswith("left the altitude band % |") == exits
+    assert lines[2] == "| 38,400 | 2a | 0.55 | 25 / 5 / 70 | -120 | 12.5 / 50.0 / 37.5 |" + (" 25.0 |" if exits else "")
+
+
+def test_a_directory_without_a_run_is_exit_2_naming_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert _tool().main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "run: no such file" in err and "evaluations.json" in err
