@@ -22,8 +22,17 @@ def test_a_missing_weights_file_is_exit_2_naming_it(tmp_path: Path, capsys: pyte
     assert "weights: no such file" in capsys.readouterr().err
 
 
-def test_the_shipped_policy_holds_its_altitude() -> None:
-    r = _tool().drift(ROOT / "policies" / "weights" / "proposed.safetensors", [("a", 0, 0)])
+def test_bad_noise_is_exit_2_naming_the_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    weights = str(ROOT / "policies" / "weights" / "proposed.safetensors")
+    for bad in ("nan", "-0.1", "inf"):
+        assert _tool().main([weights, "--noise", bad]) == 2
+        assert "--noise" in capsys.readouterr().err
+
+
+def test_the_shipped_policy_holds_its_altitude_under_action_noise() -> None:
+    r = _tool().drift(ROOT / "policies" / "weights" / "proposed.safetensors", [("a", 0, 0)], noise=0.3)
     assert r["episodes"] == 1 and r["goal"] == 1.0
     assert r["left_above"] == r["left_below"] == 0.0
     assert 1.8 < r["height_end_mean"] < 2.2 and 0.0 <= r["hover_escaped"] <= 1.0
+    assert r["flown_a_z"] != r["mean_a_z"]  # the noise is on what is flown, not on what the policy says
+    assert 0.0 <= r["shielded"] <= 1.0 and r["toward_first_100"] > 0.5  # it sets off at the goal
