@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for w in args.weights:
         try:
-            r = drift(w, episodes)
+            r = drift(w, episodes, args.noise)
         except CompanionError as exc:
             print(f"error: {w}: {exc}", file=sys.stderr)
             return 2

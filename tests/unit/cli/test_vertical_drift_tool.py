@@ -36,3 +36,24 @@ def test_the_shipped_policy_holds_its_altitude_under_action_noise() -> None:
     assert 1.8 < r["height_end_mean"] < 2.2 and 0.0 <= r["hover_escaped"] <= 1.0
     assert r["flown_a_z"] != r["mean_a_z"]  # the noise is on what is flown, not on what the policy says
     assert 0.0 <= r["shielded"] <= 1.0 and r["toward_first_100"] > 0.5  # it sets off at the goal
+
+
+def test_main_flies_with_the_noise_it_was_given(monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    tool = _tool()
+    seen: list[float] = []
+    row = {"episodes": 24, "goal": 0.5, "collision": 0.25, "left_above": 0.0, "left_below": 0.125,
+           "mean_a_z": -0.1, "height_end_mean": 1.8, "hover_escaped": 0.01, "flown_a_z": -0.06,
+           "shielded": 0.3, "toward_first_100": 0.9, "toward": 0.5}
+
+    def fake(weights, episodes, noise=0.0):
+        seen.append(noise)
+        return row
+
+    monkeypatch.setattr(tool, "drift", fake)
+    weights = str(ROOT / "policies" / "weights" / "proposed.safetensors")
+    assert tool.main([weights, "--noise", "0.5"]) == 0
+    assert tool.main([weights]) == 0
+    out = capsys.readouterr().out
+    assert seen == [0.5, 0.0]
+    assert "noise sigma 0.5 on every action" in out and "| -0.060 | 30.0 | +0.90 / +0.50 |" in out
