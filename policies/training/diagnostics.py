@@ -120,7 +120,8 @@ def gradient_report(cfg: TrainConfig, minibatches: int = 8, model: Any = None) -
 def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> list[dict[str, Any]]:
     """What goal guidance achieves in stage 1 with an untrained policy's actions blended in:
     episodes of the stage-1 scenario flown with Gaussian actions of mean 0 and the config's
-    initial spread (σ = exp(``init_log_std``), 1 when unset, as SB3 starts), clipped, at each β,
+    initial spread (σ = exp(``init_log_std``), 1 when unset, as SB3 starts; the vertical action's
+    exp(``init_log_std_vertical``) where set), clipped, at each β,
     shield on. Returns per β the outcomes, the episode lengths and each reward term's mean per
     step (raw units), so the share of the smoothness penalties is visible."""
     import math
@@ -131,6 +132,8 @@ def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> li
     import simulator  # noqa: F401  (registers UAVNav-v0)
 
     sigma = math.exp(cfg.init_log_std) if cfg.init_log_std is not None else 1.0
+    sigma_z = math.exp(cfg.init_log_std_vertical) if cfg.init_log_std_vertical is not None else sigma
+    spread = np.array([sigma, sigma, sigma_z])
     out = []
     env = gym.make("UAVNav-v0", scenario=cfg.curriculum.stage1_scenario, instance=0, split="train",
                    shield=cfg.shield, frame_stack=cfg.frame_stack, max_steps=cfg.max_episode_steps,
@@ -146,7 +149,7 @@ def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> li
                 n = 0
                 while True:
                     n += 1
-                    _, _, term, trunc, info = env.step(np.clip(rng.normal(0.0, sigma, 3), -1.0, 1.0))
+                    _, _, term, trunc, info = env.step(np.clip(rng.normal(0.0, spread), -1.0, 1.0))
                     for k, v in info["reward_terms"].items():
                         terms[k] = terms.get(k, 0.0) + v
                     if term or trunc:
@@ -154,7 +157,7 @@ def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> li
                 outcomes.append(str(info["outcome"]))
                 steps.append(n)
             total = sum(steps)
-            out.append({"beta": beta, "sigma": sigma, "scenario": cfg.curriculum.stage1_scenario,
+            out.append({"beta": beta, "sigma": sigma, "sigma_vertical": sigma_z, "scenario": cfg.curriculum.stage1_scenario,
                         "episodes": episodes, "success_rate": outcomes.count("goal") / episodes,
                         "outcomes": outcomes, "steps": steps,
                         "reward_per_step": {k: v / total for k, v in terms.items()}})

@@ -44,9 +44,14 @@ def test_guided_flight_uses_the_configs_initial_spread_and_reports_reward_terms(
     narrow = guided_flight(load_config(overrides=["max_episode_steps=60", "init_log_std=-1"]),
                            [1.0], episodes=1)[0]
     assert wide["sigma"] == 1.0 and narrow["sigma"] == pytest.approx(0.3679, abs=1e-4)
+    assert wide["sigma_vertical"] == 1.0 and narrow["sigma_vertical"] == narrow["sigma"]
     assert set(wide["reward_per_step"]) == {"progress", "obstacle", "stability", "shield", "action",
-                                            "time", "terminal", "altitude"}
+                                            "time", "terminal", "altitude", "vertical_progress"}
     assert wide["reward_per_step"]["altitude"] == 0.0  # not in the paper's reward: off by default
+    assert wide["reward_per_step"]["vertical_progress"] == 0.0
+    flat = guided_flight(load_config(overrides=["max_episode_steps=60", "init_log_std_vertical=-2"]),
+                         [1.0], episodes=1)[0]
+    assert flat["sigma"] == 1.0 and flat["sigma_vertical"] == pytest.approx(0.1353, abs=1e-4)
     # the same noise scaled down: smaller action jumps, a smaller smoothness penalty
     assert narrow["reward_per_step"]["action"] > wide["reward_per_step"]["action"]
 
