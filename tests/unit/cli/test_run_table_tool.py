@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[3]
+from .tool_module import load_tool
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("run_table", ROOT / "tools" / "run_table.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("run_table")
 
 
 def _run(tmp_path: Path, exits: bool) -> Path:

@@ -2,19 +2,15 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[3]
+from .tool_module import ROOT, load_tool
 
 
 def _tool():
-    spec = importlib.util.spec_from_file_location("vertical_drift", ROOT / "tools" / "vertical_drift.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_tool("vertical_drift")
 
 
 def test_a_missing_weights_file_is_exit_2_naming_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
