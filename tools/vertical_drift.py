@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.core.action import clip_action
 from companion.core.errors import CompanionError
 from companion.core.spec import REWARD
 from policies.training.config import EvalConfig
@@ -32,7 +33,9 @@ from policies.training.validation import episode_set
 
 
 class _Recording:
-    """A policy that records the vertical component of every action it returns."""
+    """A policy that adds the noise to every action it returns and records what the env flies of it:
+    the policy's vertical action, the vertical action after the env's clip, and the clipped action's
+    component toward the goal."""
 
     def __init__(self, policy, noise: float = 0.0) -> None:
         self.policy = policy
@@ -51,7 +54,7 @@ class _Recording:
         self.a_z.append(float(action[2]))
         if self.noise:
             action = action + self.rng.normal(0.0, self.noise, 3)
-        flown = np.clip(action, -1.0, 1.0)
+        flown = clip_action(action)  # what the env flies of it
         self.flown_z.append(float(flown[2]))
         g = np.asarray(obs["state"][:2], dtype=np.float64)
         self.toward.append(float(flown[:2] @ g) / max(float(np.linalg.norm(g)), 1e-9))
