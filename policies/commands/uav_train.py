@@ -12,7 +12,7 @@ from typing import Any
 
 from companion.core import cli_args
 from companion.core.errors import ConfigError, PolicyLoadError
-from policies.net.model import describe, variant_spec
+from policies.net.model import describe
 from policies.net.netspec import VARIANTS
 from policies.training import train as train_mod
 from policies.training.train import resolve_config, train
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg, run_dir = resolve_config(args)
         if args.describe:
-            print(json.dumps(describe(variant_spec(cfg.variant))))
+            print(json.dumps(describe(cfg.network_spec())))
             return 0
         if args.diagnose_gradients is not None:
             if args.diagnose_gradients < 1:

@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from companion.core.errors import PolicyLoadError
 from companion.core.spec import LIDAR, OBSERVATION
+from policies.net.netspec import Exploration
 from policies.net.network import (
     SB3_ACTOR_PREFIXES,
     ActorNet,
@@ -72,7 +73,7 @@ def build_model(spec: NetworkSpec, env: VecEnv | Any, *, seed: int | None = None
     cls = algorithm_class(spec)
     policy = SequenceLstmPolicy if cls is RecurrentPPO else "MultiInputPolicy"
     return cls(policy, env, policy_kwargs=policy_kwargs(spec), seed=seed, device=device,
-               tensorboard_log=tensorboard_log, verbose=0, **ppo_kwargs)
+               tensorboard_log=tensorboard_log, verbose=0, use_sde=spec.exploration == "sde", **ppo_kwargs)
 
 
 class SequenceLstmPolicy(MultiInputLstmPolicy):
@@ -106,7 +107,7 @@ def build_policy(spec: NetworkSpec) -> torch.nn.Module:
     policy_cls = SequenceLstmPolicy if cls is RecurrentPPO else cls.policy_aliases["MultiInputPolicy"]
     act = spaces.Box(-1.0, 1.0, (spec.action_dim,), "float32")
     return policy_cls(observation_space(spec.frames), act, lr_schedule=lambda _: 2.5e-4,
-                      **policy_kwargs(spec))
+                      use_sde=spec.exploration == "sde", **policy_kwargs(spec))
 
 
 def actor_parameter_count(policy: torch.nn.Module) -> int:
@@ -163,5 +164,5 @@ def actor_from_policy(policy: torch.nn.Module, spec: NetworkSpec) -> ActorNet:
     return actor.eval()
 
 
-def variant_spec(variant: Variant) -> NetworkSpec:
-    return NetworkSpec.for_variant(variant)
+def variant_spec(variant: Variant, exploration: Exploration = "gaussian") -> NetworkSpec:
+    return NetworkSpec.for_variant(variant, exploration)

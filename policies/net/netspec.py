@@ -29,6 +29,14 @@ VARIANTS: tuple[Variant, ...] = ("proposed", "no-stack", "no-lstm", "no-shield",
 SINGLE_FRAME: tuple[Variant, ...] = ("no-stack", "ppo")
 FEEDFORWARD: tuple[Variant, ...] = ("no-lstm", "ppo")
 
+Exploration = Literal["gaussian", "sde"]
+#: how training draws actions around the actor's mean: ``gaussian``, SB3's independent Gaussian
+#: per decision (log-std a vector, one per action); ``sde``, SB3's generalised state-dependent
+#: exploration (log-std a (pi_hidden, action_dim) matrix of noise weights on the pi head's
+#: output, resampled every few decisions). The mean, the only thing the flight path runs, is
+#: the same network either way.
+EXPLORATIONS: tuple[Exploration, ...] = ("gaussian", "sde")
+
 #: the two convolutions' output channels and kernels (LidarStateEncoder)
 CONV1_CHANNELS, CONV1_KERNEL = 32, (3, 5)
 CONV2_CHANNELS, CONV2_KERNEL = 64, (3, 3)
@@ -48,15 +56,21 @@ class NetworkSpec:
     pi_hidden: int = 256
     action_dim: int = 3
     head_activation: str = "tanh"  # SB3's default activation_fn for net_arch
+    exploration: Exploration = "gaussian"
+
+    def __post_init__(self) -> None:
+        if self.exploration not in EXPLORATIONS:
+            raise ValueError(f"unknown exploration {self.exploration!r}; expected one of {EXPLORATIONS}")
 
     @classmethod
-    def for_variant(cls, variant: Variant) -> NetworkSpec:
+    def for_variant(cls, variant: Variant, exploration: Exploration = "gaussian") -> NetworkSpec:
         if variant not in VARIANTS:
             raise ValueError(f"unknown variant {variant!r}; expected one of {VARIANTS}")
         return cls(
             variant=variant,
             frames=1 if variant in SINGLE_FRAME else 2,
             lstm_hidden=0 if variant in FEEDFORWARD else 256,
+            exploration=exploration,
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -66,6 +80,11 @@ class NetworkSpec:
     def from_dict(cls, data: dict[str, Any]) -> NetworkSpec:
         known = {k: data[k] for k in cls.__dataclass_fields__ if k in data}
         return cls(**known)
+
+    @property
+    def log_std_shape(self) -> tuple[int, ...]:
+        """The exploration's log-std: one per action, or gSDE's weights per pi-head unit and action."""
+        return (self.pi_hidden, self.action_dim) if self.exploration == "sde" else (self.action_dim,)
 
     @property
     def conv_widths(self) -> tuple[int, int]:
@@ -100,7 +119,7 @@ def parameter_shapes(spec: NetworkSpec) -> dict[str, tuple[int, ...]]:
         "pi.0.bias": (spec.pi_hidden,),
         "action_net.weight": (spec.action_dim, spec.pi_hidden),
         "action_net.bias": (spec.action_dim,),
-        "log_std": (spec.action_dim,),
+        "log_std": spec.log_std_shape,
     })
     return shapes
 

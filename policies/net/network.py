@@ -149,7 +149,7 @@ class ActorNet(nn.Module):
             latent = spec.lstm_hidden
         self.pi = nn.Sequential(nn.Linear(latent, spec.pi_hidden), _activation(spec.head_activation))
         self.action_net = nn.Linear(spec.pi_hidden, spec.action_dim)
-        self.log_std = nn.Parameter(torch.zeros(spec.action_dim))
+        self.log_std = nn.Parameter(torch.zeros(spec.log_std_shape))
 
     @property
     def state_size(self) -> int:

@@ -153,7 +153,6 @@ def _summary(name: str, wall_s: float, steps: int, timer: _PhaseTimer, eval_s: l
 
 
 def _run_ours(cfg: Any, run_dir: Path) -> dict[str, Any]:
-    from policies.net.model import variant_spec
     from policies.net.network import count_parameters
     from policies.training.train import train
 
@@ -168,7 +167,7 @@ def _run_ours(cfg: Any, run_dir: Path) -> dict[str, Any]:
     wall = time.perf_counter() - t0
     record = run_dir / "evaluations.json"
     evals = [float(e.get("eval_s", 0.0)) for e in json.loads(record.read_text())] if record.is_file() else []
-    spec = variant_spec(cfg.variant)
+    spec = cfg.network_spec()
     return _summary("ours", wall, cfg.total_timesteps, holder["timer"], evals,
                     update_flop(spec, cfg.rollout_steps, cfg.n_epochs), holder["params"])
 
@@ -178,13 +177,12 @@ def _run_stock(cfg: Any) -> dict[str, Any]:
     from sb3_contrib import RecurrentPPO
     from stable_baselines3.common.callbacks import CallbackList
 
-    from policies.net.model import variant_spec
     from policies.net.network import LidarStateEncoder, count_parameters
     from policies.training.config import ppo_kwargs
     from policies.training.curriculum import CurriculumCallback
     from policies.training.train import make_vec_env
 
-    spec = variant_spec(cfg.variant)
+    spec = cfg.network_spec()
     if spec.lstm_hidden == 0:
         raise ValueError(f"the stock comparison is RecurrentPPO; variant {cfg.variant!r} has no LSTM")
     torch.set_num_threads(cfg.torch_threads)

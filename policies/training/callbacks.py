@@ -19,7 +19,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from policies.net.model import actor_from_policy, variant_spec
+from policies.net.model import actor_from_policy
 from policies.training.config import TrainConfig
 from policies.training.export import export_actor
 from policies.training.train_state import TrainState, save_train_state, state_path
@@ -187,7 +187,7 @@ class EvalCheckpointCallback(BaseCallback):
         torch.set_num_threads(1)
         t0 = time.perf_counter()
         try:
-            actor = actor_from_policy(self.model.policy, variant_spec(self.cfg.variant))
+            actor = actor_from_policy(self.model.policy, self.cfg.network_spec())
             summary = evaluate(actor, self.episodes, shield=self.cfg.shield,
                                frame_stack=self.cfg.frame_stack,
                                max_steps=self.cfg.evaluation.max_steps,

@@ -82,7 +82,7 @@ def minibatch_gradients(model: Any, rollout_data: Any) -> dict[str, float]:
 def gradient_report(cfg: TrainConfig, minibatches: int = 8, model: Any = None) -> dict[str, Any]:
     """Medians over ``minibatches`` minibatches of one fresh rollout (``model``: default a new
     one built from ``cfg``, as ``uav-train`` would start)."""
-    from policies.net.model import build_model, variant_spec
+    from policies.net.model import build_model
     from policies.training.config import ppo_kwargs
     from policies.training.train import make_vec_env
 
@@ -90,7 +90,7 @@ def gradient_report(cfg: TrainConfig, minibatches: int = 8, model: Any = None) -
     venv = make_vec_env(cfg)
     try:
         if model is None:
-            model = build_model(variant_spec(cfg.variant), venv, seed=cfg.seed, **ppo_kwargs(cfg))
+            model = build_model(cfg.network_spec(), venv, seed=cfg.seed, **ppo_kwargs(cfg))
         else:
             model.set_env(venv)
         progress = _Progress(model.n_steps * model.n_envs)

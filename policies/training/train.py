@@ -56,7 +56,7 @@ import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core.config_file import config_to_toml
 from companion.core.errors import ConfigError
 from companion.core.spec import REWARD
-from policies.net.model import algorithm_class, build_model, variant_spec
+from policies.net.model import algorithm_class, build_model
 from policies.training.callbacks import (
     EpisodeStatsCallback,
     EvalCheckpointCallback,
@@ -233,7 +233,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     torch.set_num_threads(cfg.torch_threads)
     set_random_seed(cfg.seed)
     venv = make_vec_env(cfg)
-    spec = variant_spec(cfg.variant)
+    spec = cfg.network_spec()
     if resume is not None and resume.is_dir():
         try:
             model, state, _ = load_train_state(resume, venv, cfg=cfg)
@@ -252,9 +252,9 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
             if cfg.init_log_std is not None:
                 model.policy.log_std.fill_(cfg.init_log_std)
             if cfg.init_log_std_vertical is not None:  # the action is (x, y, z): z the vertical
-                model.policy.log_std[2] = cfg.init_log_std_vertical
+                model.policy.log_std[..., 2] = cfg.init_log_std_vertical
         if cfg.init_log_std is not None or cfg.init_log_std_vertical is not None:
-            logger.info("fresh model: log_std set to %s", model.policy.log_std.tolist())
+            logger.info("fresh model: log_std set to %s", torch.unique(model.policy.log_std).tolist())
         state = TrainState()
     use_chunked_buffer(model, cfg.lstm_chunk_steps)
     sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])

@@ -47,7 +47,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from companion.core.errors import ConfigError, PolicyLoadError
 from companion.core.spec import OBSERVATION
-from policies.net.model import algorithm_class, build_model, variant_spec
+from policies.net.model import algorithm_class, build_model
 from policies.training.config import TrainConfig, load_config, ppo_kwargs
 from policies.training.curriculum import stage_at
 from policies.training.export import git_revision, sha256_file
@@ -344,7 +344,7 @@ def load_train_state(out_dir: Path | str, venv: VecEnv, *, cfg: TrainConfig | No
                           f"says {cfg.n_envs}")
     full = _policy_state_dict(out_dir, meta)
     o_tensors = _read_tensors(out_dir, meta.get("optimizer"), "optimizer")
-    model = build_model(variant_spec(cfg.variant), venv, seed=cfg.seed, **ppo_kwargs(cfg))
+    model = build_model(cfg.network_spec(), venv, seed=cfg.seed, **ppo_kwargs(cfg))
     try:
         model.policy.load_state_dict(full, strict=True)
         model.policy.optimizer.load_state_dict(
@@ -378,7 +378,7 @@ def convert_checkpoint(zip_path: Path | str, out_dir: Path | str, cfg: TrainConf
     zip_path = Path(zip_path)
     if not zip_path.is_file():
         raise ConfigError(f"--convert-checkpoint: checkpoint not found: {zip_path}")
-    model = algorithm_class(variant_spec(cfg.variant)).load(zip_path, env=None, device="cpu")
+    model = algorithm_class(cfg.network_spec()).load(zip_path, env=None, device="cpu")
     expected = ppo_kwargs(cfg)
     for key in _CHECKED:
         have = getattr(model, key)
