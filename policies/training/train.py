@@ -74,7 +74,7 @@ from policies.training.train_state import (
     state_path,
 )
 
-__all__ = ["make_vec_env", "ppo_kwargs", "resolve_config", "train"]
+__all__ = ["init_log_std", "make_vec_env", "ppo_kwargs", "resolve_config", "train"]
 
 logger = logging.getLogger(__name__)
 
@@ -95,6 +95,20 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         **({"altitude_reward_gain": cfg.altitude_reward_gain} if cfg.altitude_reward_gain else {}),
         **({"vertical_progress_gain": cfg.vertical_progress_gain} if cfg.vertical_progress_gain else {}),
     }
+
+
+def init_log_std(model: Any, cfg: TrainConfig) -> None:
+    """Set a freshly built model's log-std as ``cfg`` asks (``init_log_std``, then
+    ``init_log_std_vertical`` on the vertical action); the last axis of the log-std is the
+    action's (x, y, z), whether it is the Gaussian's vector or gSDE's matrix."""
+    if cfg.init_log_std is None and cfg.init_log_std_vertical is None:
+        return
+    with torch.no_grad():
+        if cfg.init_log_std is not None:
+            model.policy.log_std.fill_(cfg.init_log_std)
+        if cfg.init_log_std_vertical is not None:  # z, the vertical
+            model.policy.log_std[..., 2] = cfg.init_log_std_vertical
+    logger.info("fresh model: log_std set to %s", torch.unique(model.policy.log_std).tolist())
 
 
 class _EnvFactory:
@@ -248,13 +262,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         logger.info("resumed checkpoint=%s steps=%d", resume, model.num_timesteps)
     else:
         model = build_model(spec, venv, seed=cfg.seed, **ppo_kwargs(cfg))
-        with torch.no_grad():
-            if cfg.init_log_std is not None:
-                model.policy.log_std.fill_(cfg.init_log_std)
-            if cfg.init_log_std_vertical is not None:  # the action is (x, y, z): z the vertical
-                model.policy.log_std[..., 2] = cfg.init_log_std_vertical
-        if cfg.init_log_std is not None or cfg.init_log_std_vertical is not None:
-            logger.info("fresh model: log_std set to %s", torch.unique(model.policy.log_std).tolist())
+        init_log_std(model, cfg)
         state = TrainState()
     use_chunked_buffer(model, cfg.lstm_chunk_steps)
     sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])

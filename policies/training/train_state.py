@@ -301,6 +301,14 @@ def _check_variant(meta: dict[str, Any], variant: str, out_dir: Path) -> None:
                           f"{meta.get('variant')!r}")
 
 
+def _check_exploration(meta: dict[str, Any], exploration: str, out_dir: Path) -> None:
+    """The exploration shapes the log-std (a vector or gSDE's matrix): a run keeps its own."""
+    saved = (meta.get("config") or {}).get("exploration", "gaussian")
+    if saved != exploration:
+        raise ConfigError(f"train.exploration: {exploration!r} requested but {out_dir} was trained with "
+                          f"{saved!r} (a run keeps its exploration)")
+
+
 def _policy_state_dict(out_dir: Path, meta: dict[str, Any]) -> dict[str, torch.Tensor]:
     """The saved policy tensors with every alias filled in (the full SB3 state dict)."""
     tensors = _read_tensors(out_dir, meta.get("policy"), "policy")
@@ -339,6 +347,7 @@ def load_train_state(out_dir: Path | str, venv: VecEnv, *, cfg: TrainConfig | No
     if cfg is None:
         cfg = load_config(None, [], base=meta.get("config") or {})
     _check_variant(meta, cfg.variant, out_dir)
+    _check_exploration(meta, cfg.exploration, out_dir)
     if venv.num_envs != cfg.n_envs:
         raise ConfigError(f"train.n_envs: the env has {venv.num_envs} envs but the config "
                           f"says {cfg.n_envs}")

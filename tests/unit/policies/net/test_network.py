@@ -135,3 +135,16 @@ def test_sb3_episode_start_resets_the_lstm_state() -> None:
     masked, _ = policy.predict(obs, carried, np.array([True]), deterministic=True)
     np.testing.assert_allclose(masked, fresh, atol=1e-6)
     assert not np.allclose(still, fresh, atol=1e-6)
+
+
+def test_sde_exploration_changes_only_the_log_std_and_is_recorded() -> None:
+    gaussian, sde = variant_spec("proposed"), variant_spec("proposed", "sde")
+    g, s = describe(gaussian), describe(sde)
+    assert s["total_params"] - g["total_params"] == 256 * 3 - 3 == s["actor_params"] - g["actor_params"]
+    policy = build_policy(sde)
+    assert policy.use_sde and tuple(policy.log_std.shape) == (256, 3) == tuple(ActorNet(sde).log_std.shape)
+    assert NetworkSpec.from_dict(sde.as_dict()) == sde
+    old = {k: v for k, v in gaussian.as_dict().items() if k != "exploration"}  # metadata written before the field
+    assert NetworkSpec.from_dict(old).exploration == "gaussian"
+    with pytest.raises(ValueError, match="exploration"):
+        NetworkSpec(exploration="pink")  # type: ignore[arg-type]

@@ -136,10 +136,11 @@ def test_a_loaded_runner_builds_its_torch_actor_on_demand(shipped: Path) -> None
     assert not any(p.requires_grad for p in runner.actor.parameters())
 
 
-@pytest.mark.parametrize("variant", ["proposed", "no-stack", "no-lstm"])
-def test_runner_matches_sb3_deterministic_predict(tmp_path: Path, variant: str) -> None:
+@pytest.mark.parametrize(("variant", "exploration"), [("proposed", "gaussian"), ("no-stack", "gaussian"),
+                                                      ("no-lstm", "gaussian"), ("proposed", "sde")])
+def test_runner_matches_sb3_deterministic_predict(tmp_path: Path, variant: str, exploration: str) -> None:
     torch.manual_seed(7)
-    spec = variant_spec(variant)
+    spec = variant_spec(variant, exploration)
     policy = build_policy(spec).eval()
     with torch.no_grad():
         policy.action_net.weight.mul_(20.0)

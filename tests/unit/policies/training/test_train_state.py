@@ -379,3 +379,34 @@ def test_init_log_std_vertical_sets_the_vertical_actions_spread_alone(tmp_path: 
     for bad in ("init_log_std_vertical=nan", "init_log_std_vertical=3"):
         with pytest.raises(ConfigError, match="init_log_std_vertical"):
             load_config(None, [bad])
+
+
+def test_sde_exploration_trains_resumes_and_keeps_its_spread_matrix(tmp_path: Path) -> None:
+    seen: list[torch.Tensor] = []
+
+    def grab(model: Any) -> None:
+        seen.append(model.policy.log_std.detach().clone())
+        assert model.use_sde and model.sde_sample_freq == 8
+
+    sde = ("exploration=\"sde\"", "sde_sample_freq=8", "init_log_std=-1.35", "init_log_std_vertical=-3")
+    train(_cfg("total_timesteps=64", *sde), tmp_path / "run", progress=False, on_model=grab)
+    assert seen[0].shape == (256, 3)  # gSDE: a weight per pi-head unit and action
+    assert torch.equal(seen[0][:, :2], torch.full((256, 2), -1.35)) and torch.equal(seen[0][:, 2], torch.full((256,), -3.0))
+    train(_cfg("total_timesteps=128", *sde), tmp_path / "run", resume=tmp_path / "run" / "resume",
+          progress=False, on_model=grab)
+    assert read_train_state_meta(tmp_path / "run" / "resume")["num_timesteps"] == 128
+    assert seen[1].shape == (256, 3) and not torch.equal(seen[1], seen[0])  # resumed the trained matrix
+    actor = PolicyRunner.load(tmp_path / "run" / "latest.safetensors")  # the flight path loads it
+    assert actor.metadata["network"]["exploration"] == "sde"
+    with pytest.raises(ConfigError, match=r"train\.exploration: 'gaussian' requested .* 'sde'"):
+        load_train_state(tmp_path / "run" / "resume", make_vec_env(_cfg()), cfg=_cfg())
+
+
+def test_sde_config_fields_are_checked_and_reach_ppo() -> None:
+    with pytest.raises(ConfigError, match="sde_sample_freq"):
+        load_config(None, ["sde_sample_freq=0"])
+    with pytest.raises(ConfigError, match="exploration"):
+        load_config(None, ["exploration=\"pink\""])
+    assert "sde_sample_freq" not in ppo_kwargs(load_config(None, []))  # the Gaussian run's PPO is SB3's
+    cfg = load_config(None, ["exploration=\"sde\"", "sde_sample_freq=30"])
+    assert ppo_kwargs(cfg)["sde_sample_freq"] == 30 and cfg.network_spec().exploration == "sde"
