@@ -63,6 +63,39 @@ class EpisodeStatsCallback(BaseCallback):
             self.logger.record(f"episodes/{k}", v)
 
 
+class ActionSpreadCallback(BaseCallback):
+    """Logs ``rollout/action_std_{x,y,z}``: the standard deviation of the distribution the
+    rollout's actions were drawn from, per action, averaged over ``samples`` of its decisions
+    (each recomputed from its stored observation and LSTM state). For SB3's Gaussian that is
+    exp(log_std); for gSDE it depends on the state, and SB3's own ``train/std`` (the mean of
+    exp(log_std), the noise weights' spread) is not the action's."""
+
+    def __init__(self, samples: int = 256) -> None:
+        super().__init__()
+        self.samples = samples
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        buf = self.model.rollout_buffer
+        policy = self.model.policy
+        n_steps, n_envs = buf.buffer_size, buf.n_envs
+        rng = np.random.default_rng(self.num_timesteps)
+        t, e = np.divmod(rng.integers(0, n_steps * n_envs, size=min(self.samples, n_steps * n_envs)), n_envs)
+        obs = {k: torch.as_tensor(v[t, e]) for k, v in buf.observations.items()}
+        with torch.no_grad():
+            if hasattr(buf, "hidden_states_pi"):  # recurrent: one LSTM step from the stored state
+                state = (torch.as_tensor(buf.hidden_states_pi[t, :, e]).swapaxes(0, 1).contiguous(),
+                         torch.as_tensor(buf.cell_states_pi[t, :, e]).swapaxes(0, 1).contiguous())
+                dist, _ = policy.get_distribution(obs, state, torch.as_tensor(buf.episode_starts[t, e]))
+            else:
+                dist = policy.get_distribution(obs)
+            std = dist.distribution.stddev.mean(dim=0)
+        for axis, value in zip("xyz", std.tolist(), strict=True):
+            self.logger.record(f"rollout/action_std_{axis}", value)
+
+
 class ProgressCallback(BaseCallback):
     """tqdm bar over env steps with ETA and the recent success rate."""
 

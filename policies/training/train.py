@@ -58,6 +58,7 @@ from companion.core.errors import ConfigError
 from companion.core.spec import REWARD
 from policies.net.model import algorithm_class, build_model
 from policies.training.callbacks import (
+    ActionSpreadCallback,
     EpisodeStatsCallback,
     EvalCheckpointCallback,
     ProgressCallback,
@@ -276,6 +277,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         ThreadsCallback(cfg.rollout_threads, cfg.torch_threads),
         CurriculumCallback(cfg.curriculum, cfg.total_timesteps),
         stats,
+        ActionSpreadCallback(),
         EvalCheckpointCallback(cfg, run_dir, state, warm_started=resume is not None and model.num_timesteps == 0),
     ]
     if progress:
