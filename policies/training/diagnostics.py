@@ -121,8 +121,9 @@ def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> li
     """What goal guidance achieves in stage 1 with an untrained policy's actions blended in:
     episodes of the stage-1 scenario flown with Gaussian actions of mean 0 and the config's
     initial spread (σ = exp(``init_log_std``), 1 when unset, as SB3 starts; the vertical action's
-    exp(``init_log_std_vertical``) where set), clipped, at each β,
-    shield on. Returns per β the outcomes, the episode lengths and each reward term's mean per
+    exp(``init_log_std_vertical``) where set; drawn independently at every decision, as SB3's
+    Gaussian: an ``exploration = "sde"`` config's noise is measured by tools/exploration_reach.py),
+    clipped, at each β, shield on, in the training envs' reward (the config's reward options). Returns per β the outcomes, the episode lengths and each reward term's mean per
     step (raw units), so the share of the smoothness penalties is visible."""
     import math
 
@@ -135,9 +136,10 @@ def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> li
     sigma_z = math.exp(cfg.init_log_std_vertical) if cfg.init_log_std_vertical is not None else sigma
     spread = np.array([sigma, sigma, sigma_z])
     out = []
-    env = gym.make("UAVNav-v0", scenario=cfg.curriculum.stage1_scenario, instance=0, split="train",
-                   shield=cfg.shield, frame_stack=cfg.frame_stack, max_steps=cfg.max_episode_steps,
-                   reward_terms_in_info=True)
+    from policies.training.train import env_kwargs
+
+    # the training envs' kwargs (the config's reward options included), stage 1's scenario
+    env = gym.make("UAVNav-v0", **{**env_kwargs(cfg), "reward_terms_in_info": True})
     try:
         for beta in betas:
             env.unwrapped.set_guidance_beta(beta)

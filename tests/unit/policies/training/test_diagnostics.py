@@ -54,6 +54,10 @@ def test_guided_flight_uses_the_configs_initial_spread_and_reports_reward_terms(
     assert flat["sigma"] == 1.0 and flat["sigma_vertical"] == pytest.approx(0.1353, abs=1e-4)
     # the same noise scaled down: smaller action jumps, a smaller smoothness penalty
     assert narrow["reward_per_step"]["action"] > wide["reward_per_step"]["action"]
+    vertical = guided_flight(load_config(overrides=["max_episode_steps=60", "vertical_progress_gain=400"]),
+                             [1.0], episodes=1)[0]
+    assert vertical["reward_per_step"]["vertical_progress"] != 0.0  # the config's reward, not the paper's
+    assert vertical["reward_per_step"]["progress"] == wide["reward_per_step"]["progress"]  # the same flight
 
 
 def test_diagnose_flags_refuse_bad_values(capsys: pytest.CaptureFixture[str]) -> None:
