@@ -82,7 +82,7 @@ def fresh_model(config: Path, episodes: int, decisions: int) -> dict[str, float]
     env = _env()
     model = build_model(cfg.network_spec(), DummyVecEnv([_env]), seed=cfg.seed, **ppo_kwargs(cfg))
     init_log_std(model, cfg)
-    sampler = _Sampler(model.policy.eval(), cfg.sde_sample_freq if cfg.exploration == "sde" else None)
+    sampler = _Sampler(model.policy.eval(), cfg.sde_sample_freq if cfg.exploration != "gaussian" else None)
     out: list[float] = []
     for k in range(episodes):
         torch.manual_seed(k)

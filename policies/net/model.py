@@ -20,6 +20,7 @@ from sb3_contrib import RecurrentPPO
 from sb3_contrib.ppo_recurrent.policies import MultiInputLstmPolicy
 from stable_baselines3 import PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.distributions import StateDependentNoiseDistribution
 from stable_baselines3.common.vec_env import VecEnv
 
 from companion.core.errors import PolicyLoadError
@@ -59,7 +60,14 @@ def policy_kwargs(spec: NetworkSpec) -> dict[str, Any]:
     if spec.lstm_hidden > 0:
         kw.update(lstm_hidden_size=spec.lstm_hidden, n_lstm_layers=1, enable_critic_lstm=True,
                   shared_lstm=False)
+    if spec.exploration == "held":
+        kw["held_noise"] = True
     return kw
+
+
+def uses_sde(spec: NetworkSpec) -> bool:
+    """SB3's ``use_sde``: gSDE, and held noise (gSDE's machinery on a constant feature)."""
+    return spec.exploration in ("sde", "held")
 
 
 def algorithm_class(spec: NetworkSpec) -> type[BaseAlgorithm]:
@@ -73,7 +81,23 @@ def build_model(spec: NetworkSpec, env: VecEnv | Any, *, seed: int | None = None
     cls = algorithm_class(spec)
     policy = SequenceLstmPolicy if cls is RecurrentPPO else "MultiInputPolicy"
     return cls(policy, env, policy_kwargs=policy_kwargs(spec), seed=seed, device=device,
-               tensorboard_log=tensorboard_log, verbose=0, use_sde=spec.exploration == "sde", **ppo_kwargs)
+               tensorboard_log=tensorboard_log, verbose=0, use_sde=uses_sde(spec), **ppo_kwargs)
+
+
+class HeldNoiseDistribution(StateDependentNoiseDistribution):
+    """A Gaussian per action whose draw is held between SB3's noise resamples (``sde_sample_freq``):
+    gSDE on a constant feature of 1, so the noise weights are the noise and the spread,
+    exp(log_std) with log_std of shape (1, action_dim), does not depend on the state. Each
+    decision's action is N(mean, exp(log_std)^2), the likelihood PPO uses, as with gSDE."""
+
+    def proba_distribution_net(self, latent_dim: int, log_std_init: float = 0.0,
+                               latent_sde_dim: int | None = None) -> tuple[torch.nn.Module, torch.nn.Parameter]:
+        return super().proba_distribution_net(latent_dim, log_std_init, latent_sde_dim=1)
+
+    def proba_distribution(self, mean_actions: torch.Tensor, log_std: torch.Tensor,
+                           latent_sde: torch.Tensor) -> HeldNoiseDistribution:
+        ones = torch.ones(mean_actions.shape[0], 1, dtype=mean_actions.dtype, device=mean_actions.device)
+        return super().proba_distribution(mean_actions, log_std, ones)
 
 
 class SequenceLstmPolicy(MultiInputLstmPolicy):
@@ -86,6 +110,20 @@ class SequenceLstmPolicy(MultiInputLstmPolicy):
     Masking the initial state with that first flag and running the sequence in one
     ``nn.LSTM`` call is then the same computation; anything else falls back to the loop.
     """
+
+    def __init__(self, *args: Any, held_noise: bool = False, **kwargs: Any) -> None:
+        object.__setattr__(self, "held_noise", held_noise)  # read by _build, inside super().__init__
+        super().__init__(*args, **kwargs)
+
+    def _build(self, lr_schedule: Any) -> None:
+        if self.held_noise:  # exploration = "held": needs use_sde (gSDE's resampling machinery)
+            d = self.action_dist
+            if not isinstance(d, StateDependentNoiseDistribution):
+                raise ValueError("held_noise needs use_sde=True")
+            self.action_dist = HeldNoiseDistribution(d.action_dim, full_std=d.full_std, use_expln=d.use_expln,
+                                                     squash_output=d.bijector is not None,
+                                                     learn_features=d.learn_features)
+        super()._build(lr_schedule)
 
     @staticmethod
     def _process_sequence(features: torch.Tensor, lstm_states: tuple[torch.Tensor, torch.Tensor],
@@ -107,7 +145,7 @@ def build_policy(spec: NetworkSpec) -> torch.nn.Module:
     policy_cls = SequenceLstmPolicy if cls is RecurrentPPO else cls.policy_aliases["MultiInputPolicy"]
     act = spaces.Box(-1.0, 1.0, (spec.action_dim,), "float32")
     return policy_cls(observation_space(spec.frames), act, lr_schedule=lambda _: 2.5e-4,
-                      use_sde=spec.exploration == "sde", **policy_kwargs(spec))
+                      use_sde=uses_sde(spec), **policy_kwargs(spec))
 
 
 def actor_parameter_count(policy: torch.nn.Module) -> int:

@@ -29,13 +29,15 @@ VARIANTS: tuple[Variant, ...] = ("proposed", "no-stack", "no-lstm", "no-shield",
 SINGLE_FRAME: tuple[Variant, ...] = ("no-stack", "ppo")
 FEEDFORWARD: tuple[Variant, ...] = ("no-lstm", "ppo")
 
-Exploration = Literal["gaussian", "sde"]
+Exploration = Literal["gaussian", "sde", "held"]
 #: how training draws actions around the actor's mean: ``gaussian``, SB3's independent Gaussian
 #: per decision (log-std a vector, one per action); ``sde``, SB3's generalised state-dependent
 #: exploration (log-std a (pi_hidden, action_dim) matrix of noise weights on the pi head's
-#: output, resampled every few decisions). The mean, the only thing the flight path runs, is
-#: the same network either way.
-EXPLORATIONS: tuple[Exploration, ...] = ("gaussian", "sde")
+#: output, redrawn every few decisions); ``held``, a Gaussian per action whose draw is held for
+#: a few decisions (gSDE's machinery on a constant feature: log-std (1, action_dim), the spread
+#: independent of the state). The mean, the only thing the flight path runs, is the same network
+#: in all three.
+EXPLORATIONS: tuple[Exploration, ...] = ("gaussian", "sde", "held")
 
 #: the two convolutions' output channels and kernels (LidarStateEncoder)
 CONV1_CHANNELS, CONV1_KERNEL = 32, (3, 5)
@@ -83,8 +85,11 @@ class NetworkSpec:
 
     @property
     def log_std_shape(self) -> tuple[int, ...]:
-        """The exploration's log-std: one per action, or gSDE's weights per pi-head unit and action."""
-        return (self.pi_hidden, self.action_dim) if self.exploration == "sde" else (self.action_dim,)
+        """The exploration's log-std: one per action (gaussian), gSDE's weights per pi-head unit and
+        action (sde), or one per action on gSDE's constant feature (held)."""
+        if self.exploration == "sde":
+            return (self.pi_hidden, self.action_dim)
+        return (1, self.action_dim) if self.exploration == "held" else (self.action_dim,)
 
     @property
     def conv_widths(self) -> tuple[int, int]:

@@ -18,7 +18,7 @@ from pydantic import Field, model_validator
 from companion.core import config_file
 from companion.core.config_file import FrozenModel, set_overrides
 from companion.core.spec import REWARD
-from policies.net.netspec import SINGLE_FRAME, Exploration, NetworkSpec, Variant
+from policies.net.netspec import FEEDFORWARD, SINGLE_FRAME, Exploration, NetworkSpec, Variant
 
 
 class CurriculumConfig(FrozenModel):
@@ -130,11 +130,13 @@ class TrainConfig(FrozenModel):
                     "(no --resume), the horizontal ones keeping init_log_std; unset: as init_log_std")
     exploration: Exploration = Field(
         "gaussian", description="how training draws actions around the mean: gaussian, SB3's independent "
-                                "Gaussian per decision; sde, SB3's state-dependent exploration, its noise weights "
-                                "resampled every sde_sample_freq decisions, so the noise is correlated in time "
-                                "(docs/training.md, \"Exploration the vehicle can feel\"); fixed for a run")
+                                "Gaussian per decision; sde, SB3's state-dependent exploration (noise weights on "
+                                "the pi head's output, redrawn every sde_sample_freq decisions); held, a Gaussian "
+                                "per action whose draw is held for sde_sample_freq decisions, its spread "
+                                "exp(log_std) as the Gaussian's (recurrent variants; docs/training.md, "
+                                "\"Exploration the vehicle can feel\"); fixed for a run")
     sde_sample_freq: int = Field(
-        -1, ge=-1, description="exploration = sde: decisions between draws of the noise weights (-1: once per "
+        -1, ge=-1, description="exploration = sde or held: decisions between draws of the noise (-1: once per "
                                "rollout; SB3 sde_sample_freq)")
     lstm_chunk_steps: int | None = Field(
         None, ge=1, description="cut each env's trajectory into LSTM sequences of at most this many steps "
@@ -160,6 +162,8 @@ class TrainConfig(FrozenModel):
     def _check_rollout(self) -> TrainConfig:
         if self.rollout_steps % self.n_envs:
             raise ValueError(f"rollout_steps ({self.rollout_steps}) must be divisible by n_envs")
+        if self.exploration == "held" and self.variant in FEEDFORWARD:
+            raise ValueError("exploration: 'held' needs a recurrent variant (proposed, no-stack, no-shield)")
         if self.sde_sample_freq == 0:
             raise ValueError("sde_sample_freq: 0 draws no noise; -1 (once per rollout) or a number of decisions")
         return self
@@ -191,7 +195,7 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
         "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
         "max_grad_norm": cfg.max_grad_norm, "target_kl": cfg.target_kl,
-        **({"sde_sample_freq": cfg.sde_sample_freq} if cfg.exploration == "sde" else {}),
+        **({"sde_sample_freq": cfg.sde_sample_freq} if cfg.exploration != "gaussian" else {}),
     }
 
 
