@@ -148,3 +148,30 @@ def test_sde_exploration_changes_only_the_log_std_and_is_recorded() -> None:
     assert NetworkSpec.from_dict(old).exploration == "gaussian"
     with pytest.raises(ValueError, match="exploration"):
         NetworkSpec(exploration="pink")  # type: ignore[arg-type]
+
+
+def test_held_exploration_holds_one_draw_until_the_noise_is_resampled() -> None:
+    spec = variant_spec("proposed", "held")
+    assert describe(spec) == describe(variant_spec("proposed"))  # log-std (1, 3) instead of (3,)
+    policy = build_policy(spec).eval()
+    assert policy.use_sde and tuple(policy.log_std.shape) == (1, 3) == tuple(ActorNet(spec).log_std.shape)
+    with torch.no_grad():
+        policy.log_std.copy_(torch.tensor([[0.0, -1.0, -2.0]]))
+    torch.manual_seed(0)
+    state = (torch.zeros(1, 1, 256), torch.zeros(1, 1, 256))
+    rng = np.random.default_rng(0)
+
+    def noise() -> tuple[torch.Tensor, torch.Tensor]:
+        obs = {"lidar": torch.as_tensor(rng.random((1, 2, 5, 72), dtype=np.float32)),
+               "state": torch.as_tensor(rng.normal(size=(1, 15)).astype(np.float32))}
+        with torch.no_grad():
+            dist, _ = policy.get_distribution(obs, state, torch.ones(1))
+            return dist.get_actions() - dist.distribution.mean, dist.distribution.stddev
+
+    policy.reset_noise(1)
+    (a, std_a), (b, std_b) = noise(), noise()
+    assert torch.allclose(a, b)  # two states, one draw
+    assert torch.allclose(std_a, torch.exp(torch.tensor([[0.0, -1.0, -2.0]])), rtol=1e-4)  # SB3 adds 1e-6 to the variance
+    assert torch.equal(std_a, std_b)
+    policy.reset_noise(1)
+    assert not torch.allclose(noise()[0], a)  # a new draw

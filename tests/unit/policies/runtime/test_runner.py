@@ -137,7 +137,8 @@ def test_a_loaded_runner_builds_its_torch_actor_on_demand(shipped: Path) -> None
 
 
 @pytest.mark.parametrize(("variant", "exploration"), [("proposed", "gaussian"), ("no-stack", "gaussian"),
-                                                      ("no-lstm", "gaussian"), ("proposed", "sde")])
+                                                      ("no-lstm", "gaussian"), ("proposed", "sde"),
+                                                      ("proposed", "held")])
 def test_runner_matches_sb3_deterministic_predict(tmp_path: Path, variant: str, exploration: str) -> None:
     torch.manual_seed(7)
     spec = variant_spec(variant, exploration)

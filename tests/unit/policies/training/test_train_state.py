@@ -410,15 +410,20 @@ def test_sde_config_fields_are_checked_and_reach_ppo() -> None:
     assert "sde_sample_freq" not in ppo_kwargs(load_config(None, []))  # the Gaussian run's PPO is SB3's
     cfg = load_config(None, ["exploration=\"sde\"", "sde_sample_freq=30"])
     assert ppo_kwargs(cfg)["sde_sample_freq"] == 30 and cfg.network_spec().exploration == "sde"
+    held = load_config(None, ["exploration=\"held\"", "sde_sample_freq=30"])
+    assert ppo_kwargs(held)["sde_sample_freq"] == 30 and held.network_spec().log_std_shape == (1, 3)
+    with pytest.raises(ConfigError, match="exploration: 'held' needs a recurrent variant"):
+        load_config(None, ["exploration=\"held\"", "variant=\"no-lstm\""])
 
 
-@pytest.mark.parametrize("extra", [("init_log_std=-1.0",), ("exploration=\"sde\"", "init_log_std=-1.35")])
+@pytest.mark.parametrize("extra", [("init_log_std=-1.0",), ("exploration=\"held\"", "init_log_std=-1.0"),
+                                   ("exploration=\"sde\"", "init_log_std=-1.35")])
 def test_the_rollouts_action_spread_is_logged(tmp_path: Path, extra: tuple[str, ...]) -> None:
     train(_cfg("total_timesteps=64", *extra), tmp_path / "run", progress=False)
     with (tmp_path / "run" / "logs" / "progress.csv").open() as f:
         row = next(csv.DictReader(f))
     spread = [float(row[f"rollout/action_std_{a}"]) for a in "xyz"]
-    if len(extra) == 1:  # SB3's Gaussian: exp(log_std), the same at every decision
+    if "sde" not in extra[0]:  # the Gaussian, held or not: exp(log_std), the same at every decision
         assert spread == pytest.approx([np.exp(-1.0)] * 3, rel=1e-5)
     else:  # gSDE: the pi head's output norm (~3.9 at a fresh network) x exp(-1.35), about 1
         assert all(0.5 < s < 2.0 for s in spread)
