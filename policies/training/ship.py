@@ -10,6 +10,8 @@ steps, config and every validation of the run, and the commands that reproduce i
     uav-ship --run runs/ft-ppo --warm-start runs/cf-ppo \\
         --command "uav-pretrain --config policies/configs/critic-fit.toml ..." \\
         --command "uav-train --config policies/configs/finetune.toml ..."
+    uav-ship --run runs/scratch-held --to policies/weights/proposed-scratch.safetensors --from-scratch \\
+        --command "uav-train --config policies/configs/scratch-held.toml --out runs/scratch-held"
 
 The run's actor is loaded through :class:`~policies.runtime.runner.PolicyRunner` (its SHA-256, network
 and observation version checked) before anything is written, and the shipped file after.
@@ -36,12 +38,21 @@ def _read_json(path: Path, what: str) -> Any:
 
 
 def shipped_metadata(best: dict[str, Any], run: Path, replaced: dict[str, Any] | None,
-                     warm_start: Path | None, commands: list[str], method: str) -> dict[str, Any]:
-    """``best`` (the metadata of ``run``'s best actor) as a shipped file's (see module doc)."""
+                     warm_start: Path | None, commands: list[str], method: str,
+                     from_scratch: bool = False) -> dict[str, Any]:
+    """``best`` (the metadata of ``run``'s best actor) as a shipped file's (see module doc);
+    ``from_scratch``: the run started from random initialisation, recorded as
+    ``training.warm_start: null`` (a file it replaces is recorded as replaced, not as its start)."""
+    if from_scratch and warm_start is not None:
+        raise PolicyLoadError("--from-scratch: a run from random initialisation has no --warm-start")
     evaluations = _read_json(run / "evaluations.json", "the run's validations")
     meta = {k: v for k, v in best.items() if k not in ("config", "run_dir")}
     training: dict[str, Any] = {"method": method, "commands": commands}
-    if replaced is not None:
+    if from_scratch:
+        training["warm_start"] = None
+        if replaced is not None:
+            training["replaces"] = {"sha256": replaced.get("sha256"), "created_utc": replaced.get("created_utc")}
+    elif replaced is not None:
         if replaced.get("variant") != best.get("variant"):
             raise PolicyLoadError(f"the run is {best.get('variant')!r}, the file it replaces "
                                   f"{replaced.get('variant')!r}")
@@ -69,7 +80,7 @@ def shipped_metadata(best: dict[str, Any], run: Path, replaced: dict[str, Any] |
 
 
 def ship(run: Path, to: Path | None, warm_start: Path | None, commands: list[str],
-         method: str) -> tuple[Path, dict[str, Any]]:
+         method: str, from_scratch: bool = False) -> tuple[Path, dict[str, Any]]:
     """Ship ``run``'s best actor to ``to`` (default: the shipped file of its variant); returns
     the path and the metadata written."""
     source = run / "best.safetensors"
@@ -81,7 +92,7 @@ def ship(run: Path, to: Path | None, warm_start: Path | None, commands: list[str
         raise PolicyLoadError(f"{source} has no SHA-256 in its metadata")
     to = to or WEIGHTS_DIR / f"{best['variant']}.safetensors"
     replaced = read_metadata(to) if to.exists() else None
-    meta = shipped_metadata(best, run, replaced, warm_start, commands, method)
+    meta = shipped_metadata(best, run, replaced, warm_start, commands, method, from_scratch)
     to.parent.mkdir(parents=True, exist_ok=True)
     tmp, meta_tmp = to.with_name(to.name + ".tmp"), metadata_path(to).with_name(metadata_path(to).name + ".tmp")
     shutil.copyfile(source, tmp)

@@ -61,3 +61,19 @@ def test_a_run_of_another_variant_or_an_altered_actor_is_refused(tmp_path: Path,
     assert main(["--run", str(run), "--to", str(tmp_path / "new.safetensors")]) == 2
     assert "SHA-256" in capsys.readouterr().err
     assert not (tmp_path / "new.safetensors").exists()
+
+
+def test_a_from_scratch_run_ships_with_a_null_warm_start(tmp_path: Path) -> None:
+    run = _run(tmp_path, variant="proposed", steps=844800)
+    to = tmp_path / "weights" / "proposed-scratch.safetensors"
+    assert main(["--run", str(run), "--to", str(to), "--from-scratch", "--command", "uav-train --config x.toml"]) == 0
+    meta = json.loads(to.with_suffix(".json").read_text())
+    assert "warm_start" in meta["training"] and meta["training"]["warm_start"] is None
+    assert meta["training"]["method"].startswith("RecurrentPPO from random initialisation")
+    assert meta["training"]["ppo_steps"] == 844800 and "replaces" not in meta["training"]
+    assert main(["--run", str(run), "--to", str(to), "--from-scratch"]) == 0  # again: it replaces, not starts from, it
+    again = json.loads(to.with_suffix(".json").read_text())["training"]
+    assert again["warm_start"] is None and again["replaces"]["sha256"] == meta["sha256"]
+    cf = tmp_path / "cf"
+    cf.mkdir()
+    assert main(["--run", str(run), "--to", str(to), "--from-scratch", "--warm-start", str(cf)]) == 2
