@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from policies.evaluation.plots import read_progress
 
 
@@ -23,8 +25,15 @@ def table(run: Path) -> str:
     lines = ["| steps | stage | β | training: goal / collision / timeout % | return | "
              "validation: goal / collision / timeout % |" + (" validation: left the altitude band % |" if exits else ""),
              "|---|---|---|---|---|---|" + ("---|" if exits else "")]
+    # a resumed run's validations from before the resume have no training rows of their own
+    gap = float(np.median(np.diff(steps))) if len(steps) > 1 else float("inf")
     for e in evals:
         k = int(abs(steps - e["steps"]).argmin())
+        if abs(float(steps[k]) - e["steps"]) > gap:
+            lines.append(f"| {e['steps']:,} | — | — | — | — | {100 * e['success_rate']:.1f} / "
+                         f"{100 * e['collision_rate']:.1f} / {100 * e['timeout_rate']:.1f} |"
+                         + (f" {100 * e['altitude_exit_rate']:.1f} |" if exits else ""))
+            continue
         stage = int(cols["curriculum/stage"][k])
         label = ["1", "2a", "2b", "2c", "3"][stage] if 0 <= stage <= 4 else str(stage)
         lines.append(

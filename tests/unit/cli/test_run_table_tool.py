@@ -41,3 +41,15 @@ def test_a_directory_without_a_run_is_exit_2_naming_the_file(tmp_path: Path, cap
     assert _tool().main([str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "run: no such file" in err and "evaluations.json" in err
+
+
+def test_validations_from_before_a_resume_have_no_training_columns(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    run = _run(tmp_path, exits=False)
+    evals = json.loads((run / "evaluations.json").read_text())
+    (run / "evaluations.json").write_text(json.dumps(  # the resumed run carries the earlier validations
+        [{"steps": -19200, "success_rate": 0.75, "collision_rate": 0.0, "timeout_rate": 0.25}, *evals]))
+    assert _tool().main([str(run)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2] == "| -19,200 | — | — | — | — | 75.0 / 0.0 / 25.0 |"
+    assert lines[3] == "| 38,400 | 2a | 0.55 | 25 / 5 / 70 | -120 | 12.5 / 50.0 / 37.5 |"
