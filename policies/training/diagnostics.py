@@ -122,9 +122,10 @@ def guided_flight(cfg: TrainConfig, betas: list[float], episodes: int = 8) -> li
     episodes of the stage-1 scenario flown with Gaussian actions of mean 0 and the config's
     initial spread (σ = exp(``init_log_std``), 1 when unset, as SB3 starts; the vertical action's
     exp(``init_log_std_vertical``) where set; drawn independently at every decision, as SB3's
-    Gaussian: an ``exploration = "sde"`` config's noise is measured by tools/exploration_reach.py),
-    clipped, at each β, shield on, in the training envs' reward (the config's reward options). Returns per β the outcomes, the episode lengths and each reward term's mean per
-    step (raw units), so the share of the smoothness penalties is visible."""
+    Gaussian: an ``exploration = "sde"`` or ``"held"`` config's noise is measured by
+    tools/exploration_reach.py), clipped, at each β, shield on, in the training envs' reward (the
+    config's reward options). Returns per β the outcomes, the episode lengths and each reward
+    term's mean per step (raw units), so the share of the smoothness penalties is visible."""
     import math
 
     import gymnasium as gym
