@@ -63,12 +63,13 @@ def fill_invalid(ranges_m: np.ndarray, previous_m: np.ndarray | None,
     invalid rays makes a scan unusable.
     """
     r = np.ascontiguousarray(ranges_m, dtype=np.float64)
+    out = np.empty_like(r)
     if previous_m is None:
-        return _fill(r, r, False, geometry.max_range_m)
+        return out, _fill(r, r, False, geometry.max_range_m, out)
     prev = np.ascontiguousarray(previous_m, dtype=np.float64)
     if prev.shape != r.shape:
         raise ValueError(f"previous_m has shape {prev.shape}, ranges_m {r.shape}")
-    return _fill(r, prev, True, geometry.max_range_m)
+    return out, _fill(r, prev, True, geometry.max_range_m, out)
 
 
 #: a scan with more invalid (sensor-flagged) rays than this fraction is not flown on: the
@@ -88,10 +89,14 @@ def condition_scan(ranges_m: np.ndarray, previous_m: np.ndarray | None,
 
 # The two per-frame passes below are numba kernels (compiled once, cached on disk): as numpy
 # they were a copy, two masks and a masked store each, ~15 us of call overhead a decision.
+# Like every kernel on the decision path they write into arrays the caller allocates and
+# return scalars only: numba boxes a returned array through a Python call
+# (numba.core.serialize._numba_unpickle), the first Python code to run after the kernel, so
+# that is where a signal that arrived during it is handled, and an exception its handler
+# raises there (Ctrl-C's KeyboardInterrupt, a worker's SystemExit) comes out as SystemError.
 @njit(cache=True, nogil=True)
-def _fill(r: np.ndarray, prev: np.ndarray, has_prev: bool,
-          max_range: float) -> tuple[np.ndarray, int]:  # pragma: no cover - compiled
-    out = np.empty_like(r)
+def _fill(r: np.ndarray, prev: np.ndarray, has_prev: bool, max_range: float,
+          out: np.ndarray) -> int:  # pragma: no cover - compiled
     src = r.reshape(-1)
     old = prev.reshape(-1)
     dst = out.reshape(-1)
@@ -104,7 +109,7 @@ def _fill(r: np.ndarray, prev: np.ndarray, has_prev: bool,
         if x == np.inf:
             x = max_range
         dst[i] = x
-    return out, n_bad
+    return n_bad
 
 
 def quantize_mm(ranges_m: np.ndarray) -> np.ndarray:
@@ -126,14 +131,15 @@ def pool_sectors_finite(ranges_m: np.ndarray, geometry: LidarGeometry = LIDAR) -
     expected = (geometry.n_layers, geometry.rays_per_layer)
     if r.shape != expected:
         raise ValueError(f"ranges_m has shape {r.shape}, expected {expected}")
-    return _pool(np.ascontiguousarray(r), geometry.rays_per_sector)
+    k = geometry.rays_per_sector
+    out = np.empty((expected[0], expected[1] // k))
+    return out, _pool(np.ascontiguousarray(r), k, out)
 
 
 @njit(cache=True, nogil=True)
-def _pool(r: np.ndarray, k: int) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
-    """Min over each run of ``k`` rays (NaN propagates, as with np.minimum); all finite?"""
+def _pool(r: np.ndarray, k: int, out: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Min over each run of ``k`` rays into ``out`` (NaN propagates, as with np.minimum); all finite?"""
     layers, rays = r.shape
-    out = np.empty((layers, rays // k))
     finite = True
     for layer in range(layers):
         for s in range(rays // k):
@@ -144,7 +150,7 @@ def _pool(r: np.ndarray, k: int) -> tuple[np.ndarray, bool]:  # pragma: no cover
                     m = x
             out[layer, s] = m
             finite = finite and abs(m) < np.inf  # False for ±inf and NaN
-    return out, finite
+    return finite
 
 
 def sector_directions(geometry: LidarGeometry = LIDAR) -> np.ndarray:

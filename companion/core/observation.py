@@ -140,37 +140,35 @@ def _aux(pooled: np.ndarray, gx: float, gy: float, gz: float, mid: int, vertical
 
 
 @njit(cache=True, nogil=True)
-def _build(pooled: np.ndarray, prev: np.ndarray, frames: int, goal: np.ndarray, velocity: np.ndarray,
-           prev_action: np.ndarray, mid: int, vertical: np.ndarray,
-           p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """o_t in one call: the frame stack and the 15 state values, each computed in float64 and
-    rounded once to float32 (numpy's order of operations, so the same bits). ``p`` is
-    :data:`_AUX_PARAMS` then 1 / max range, the goal scale and the velocity scale."""
+def _build(pooled: np.ndarray, prev: np.ndarray, goal: np.ndarray, velocity: np.ndarray,
+           prev_action: np.ndarray, mid: int, vertical: np.ndarray, p: np.ndarray,
+           lidar: np.ndarray, state: np.ndarray) -> None:  # pragma: no cover - compiled
+    """o_t in one call, into ``lidar`` (frames, layers, sectors) and ``state`` (15,), float32:
+    the frame stack and the 15 state values, each computed in float64 and rounded once to
+    float32 (numpy's order of operations, so the same bits). ``p`` is :data:`_AUX_PARAMS` then
+    1 / max range, the goal scale and the velocity scale."""
     gx, gy, gz = goal[0], goal[1], goal[2]
     inv, goal_scale, velocity_scale = p[7], p[8], p[9]
     aux = _aux(pooled, gx, gy, gz, mid, vertical, p)
-    state = np.empty(15, dtype=np.float32)
     state[0], state[1], state[2] = gx / goal_scale, gy / goal_scale, gz / goal_scale
     state[3], state[4], state[5] = velocity[0] / velocity_scale, velocity[1] / velocity_scale, velocity[2] / velocity_scale
     state[6], state[7], state[8] = prev_action[0], prev_action[1], prev_action[2]
     for i in range(6):
         state[9 + i] = aux[i]
-    return _stack(pooled, prev, frames, inv), state
+    _stack(pooled, prev, inv, lidar)
 
 
 @njit(cache=True, nogil=True)
-def _stack(pooled: np.ndarray, prev: np.ndarray, frames: int, inv: float) -> np.ndarray:  # pragma: no cover
-    """(frames, layers, sectors) float32 of clip(range * inv, 0, 1), current frame first; the
-    product and the clip in float64, then one rounding to float32, as numpy did it."""
-    layers, sectors = pooled.shape
-    out = np.empty((frames, layers, sectors), dtype=np.float32)
+def _stack(pooled: np.ndarray, prev: np.ndarray, inv: float, out: np.ndarray) -> None:  # pragma: no cover
+    """``out`` (frames, layers, sectors) float32 = clip(range * inv, 0, 1), current frame first;
+    the product and the clip in float64, then one rounding to float32, as numpy did it."""
+    frames, layers, sectors = out.shape
     for f in range(frames):
         src = pooled if f == 0 else prev
         for i in range(layers):
             for j in range(sectors):
                 x = src[i, j] * inv
                 out[f, i, j] = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
-    return out
 
 
 class ObservationBuilder:
@@ -230,8 +228,10 @@ class ObservationBuilder:
         prev = pooled if self._prev_pooled is None else self._prev_pooled
         goal = np.ascontiguousarray(goal_rel_m, dtype=np.float64).reshape(3)
         velocity = np.ascontiguousarray(velocity_m_s, dtype=np.float64).reshape(3)
-        lidar, state = _build(pooled, prev, self.n_frames, goal, velocity, self._prev_action,
-                              self.geometry.middle_layer, self.aux.vertical, self._params)
+        lidar = np.empty((self.n_frames, *pooled.shape), dtype=np.float32)
+        state = np.empty(15, dtype=np.float32)
+        _build(pooled, prev, goal, velocity, self._prev_action, self.geometry.middle_layer, self.aux.vertical,
+               self._params, lidar, state)
         return Observation(lidar=lidar, state=state)
 
     def commit(self, pooled_m: np.ndarray, action: np.ndarray) -> None:

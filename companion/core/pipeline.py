@@ -85,9 +85,10 @@ class DecisionCore:
         if self.last is None:
             raise RuntimeError("command() called before observe()")
         if guidance_beta == 1.0 and self.shield is not None:  # flight, test, late training: one call
-            a, v0, v, total, count = _command(np.asarray(action, dtype=np.float64).reshape(3),
-                                              self.last.pooled_m.reshape(-1), self.shield.directions,
-                                              self._params)
+            a, v0, v = np.empty(3), np.empty(3), np.empty(3)
+            total, count = _command(np.asarray(action, dtype=np.float64).reshape(3),
+                                    self.last.pooled_m.reshape(-1), self.shield.directions, self._params,
+                                    a, v0, v)
             self.builder.commit(self.last.pooled_m, a)
             return a, VelocityCommand(v, v0, total, count)
         a = action_mod.clip_action(action)
@@ -103,15 +104,14 @@ class DecisionCore:
 
 
 @njit(cache=True, nogil=True)
-def _command(action: np.ndarray, pooled: np.ndarray, directions: np.ndarray,
-             p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, int]:  # pragma: no cover
+def _command(action: np.ndarray, pooled: np.ndarray, directions: np.ndarray, p: np.ndarray,
+             a: np.ndarray, v0: np.ndarray, v: np.ndarray) -> tuple[float, int]:  # pragma: no cover
     """:meth:`DecisionCore.command` at β = 1 with the shield, in one call (the same kernels as
-    its Python path: clip, map, project; ``p`` = v_max, vertical scale, D0, k_v, α, ε):
-    (clipped action, v⁰, shielded velocity, M_sh, corrections)."""
-    a = np.empty(3)
+    its Python path: clip, map, project; ``p`` = v_max, vertical scale, D0, k_v, α, ε): the
+    clipped action, v⁰ and the shielded velocity into ``a``, ``v0``, ``v``; returns (M_sh,
+    corrections). Arrays out, scalars back: see the note above :func:`companion.core.lidar._fill`."""
     for i in range(3):
         a[i] = action_mod.clip_unit(action[i])
-    v0 = np.empty(3)
     v0[0], v0[1], v0[2] = action_mod.unit_to_velocity(a[0], a[1], a[2], p[0], p[1])
-    v, total, count, _last = project(v0, pooled, directions, p[2], p[3], p[4], p[5])
-    return a, v0, v, total, count
+    total, count, _last = project(v0, pooled, directions, p[2], p[3], p[4], p[5], v)
+    return total, count

@@ -74,16 +74,19 @@ class Shield:
                 f"sector_ranges_m has {l.size} values, expected {self.directions.shape[0]}"
             )
         p = self.params
-        v, total, count, last = project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
-                                         p.projection_gain, CORRECTION_EPS)
-        return ShieldResult(velocity_m_s=v, correction_m_s=total, sectors=int(count), last_sector=int(last))
+        out = np.empty(3)
+        total, count, last = project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
+                                     p.projection_gain, CORRECTION_EPS, out)
+        return ShieldResult(velocity_m_s=out, correction_m_s=total, sectors=int(count), last_sector=int(last))
 
 
 @njit(cache=True, nogil=True)
 def project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float, gain_s: float,
-             alpha: float, eps: float) -> tuple[np.ndarray, float, int, int]:  # pragma: no cover - compiled
+            alpha: float, eps: float, out: np.ndarray) -> tuple[float, int, int]:  # pragma: no cover - compiled
     """The sequential projection of the module doc on ``v`` (3,), ranges ``l`` (n,) and unit
-    sector directions (n, 3): (corrected v, M_sh, corrections, last corrected sector)."""
+    sector directions (n, 3): the corrected v into ``out`` (3,; may be ``v`` itself); returns
+    (M_sh, corrections, last corrected sector). Arrays out, scalars back: see the note above
+    :func:`companion.core.lidar._fill`."""
     vx, vy, vz = v[0], v[1], v[2]
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
     d = base_m + gain_s * speed
@@ -116,6 +119,5 @@ def project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float,
             total += abs(excess)
             count += 1
             last = i
-    out = np.empty(3)
     out[0], out[1], out[2] = vx, vy, vz
-    return out, total, count, last
+    return total, count, last

@@ -66,25 +66,21 @@ INVALID = 0xFFFF
 
 
 @njit(cache=True, nogil=True)
-def _codes_to_m(mm: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
-    """uint16 codes -> metres: ``code * 0.001`` in float64, +inf for "no return", NaN for
-    "invalid". A loop, not a 65,536-entry lookup table: the table (512 kB) falls out of cache
-    between frames and a gather from it then costs a cache miss per ray."""
-    out = np.empty(mm.shape[0])
+def _codes_to_m(mm: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """uint16 codes -> metres into ``out``: ``code * 0.001`` in float64, +inf for "no return",
+    NaN for "invalid". A loop, not a 65,536-entry lookup table: the table (512 kB) falls out of
+    cache between frames and a gather from it then costs a cache miss per ray."""
     for i in range(mm.shape[0]):
         c = mm[i]
         out[i] = np.inf if c == NO_RETURN else (np.nan if c == INVALID else c * 0.001)
-    return out
 
 
 @njit(cache=True, nogil=True)
-def _inf_to(r: np.ndarray, value: float) -> np.ndarray:  # pragma: no cover - compiled
-    out = r.copy()
-    flat = out.reshape(-1)
-    for i in range(flat.size):
-        if flat[i] == np.inf:
-            flat[i] = value
-    return out
+def _inf_to(r: np.ndarray, value: float, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    src = r.reshape(-1)
+    dst = out.reshape(-1)
+    for i in range(src.size):
+        dst[i] = value if src[i] == np.inf else src[i]
 
 
 @functools.lru_cache(maxsize=16)
@@ -164,7 +160,10 @@ class LidarFrame:
 
     def ranges_or_max(self) -> np.ndarray:
         """Ranges with "no return" as max range (the policy's convention); NaN stays NaN."""
-        return _inf_to(self.ranges_m, self.max_range_m)
+        r = np.ascontiguousarray(self.ranges_m)
+        out = np.empty_like(r)
+        _inf_to(r, self.max_range_m, out)
+        return out
 
 
 def _tag(key: bytes, body: bytes | memoryview) -> bytes:
@@ -243,5 +242,6 @@ def decode(data: bytes, geometry: LidarGeometry | None = LIDAR, key: bytes | Non
     off = _HEADER.size
     pitches = _pitches(data[off:off + 2 * layers])
     mm = np.frombuffer(data, dtype="<u2", count=layers * rays, offset=off + 2 * layers)
-    ranges = _codes_to_m(mm).reshape(layers, rays)
+    ranges = np.empty((layers, rays))
+    _codes_to_m(mm, ranges.reshape(-1))
     return LidarFrame(seq, stamp, float(yaw), rmin / 1000.0, rmax / 1000.0, pitches, ranges, auth_us)

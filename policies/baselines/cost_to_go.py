@@ -41,11 +41,12 @@ from policies.baselines.common import altitude_action, goal_relative_m, velocity
 @njit(cache=True, nogil=True)
 def _cost_grid(fence_clearance: np.ndarray, origin: float, cell: float, px: float, py: float,
                centres: np.ndarray, velocities: np.ndarray, radii: np.ndarray, v_max: float,
-               horizon: float, soft_m: float, soft_cost: float, blocked_m: float, blocked_cost: float
-               ) -> np.ndarray:  # pragma: no cover - compiled
-    """(n, n) per-cell cost, cell (i, j) centred at (origin + i·cell, origin + j·cell);
-    ``fence_clearance`` is each cell's distance to the fence. Each cylinder only touches the
-    cells within ``soft_m`` of its swept capsule."""
+               horizon: float, soft_m: float, soft_cost: float, blocked_m: float, blocked_cost: float,
+               cost: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The (n, n) per-cell cost into ``cost``, cell (i, j) centred at (origin + i·cell, origin +
+    j·cell); ``fence_clearance`` is each cell's distance to the fence. Each cylinder only touches
+    the cells within ``soft_m`` of its swept capsule. (Kernels here write arrays into the
+    caller's and return scalars: see the note above :func:`companion.core.lidar._fill`.)"""
     n = fence_clearance.shape[0]
     c = fence_clearance.copy()
     for k in range(centres.shape[0]):
@@ -70,7 +71,6 @@ def _cost_grid(fence_clearance: np.ndarray, origin: float, cell: float, px: floa
                 d = math.sqrt((x - s * dx) ** 2 + (y - s * dy) ** 2) - radii[k]
                 if d < c[i, j]:
                     c[i, j] = d
-    cost = np.empty((n, n))
     for i in range(n):
         for j in range(n):
             w = 1.0
@@ -80,16 +80,16 @@ def _cost_grid(fence_clearance: np.ndarray, origin: float, cell: float, px: floa
                 f = 1.0 - c[i, j] / soft_m
                 w += soft_cost * f * f
             cost[i, j] = w
-    return cost
 
 
 @njit(cache=True, nogil=True)
-def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int) -> np.ndarray:  # pragma: no cover - compiled
-    """Dijkstra from cell (gi, gj) over 8 neighbours; an edge costs its length (cells) × the
-    mean of its two cells' costs. It stops once cell (si, sj) is settled: every cell with a
-    lower cost to go — all that a descent from (si, sj) can visit — is final by then."""
+def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int,
+                g: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Dijkstra from cell (gi, gj) over 8 neighbours into ``g`` (n, n); an edge costs its length
+    (cells) × the mean of its two cells' costs. It stops once cell (si, sj) is settled: every
+    cell with a lower cost to go — all that a descent from (si, sj) can visit — is final by then."""
     n = cost.shape[0]
-    g = np.full((n, n), np.inf)
+    g[:, :] = np.inf
     done = np.zeros((n, n), dtype=np.bool_)
     # binary heap of (key, flat index)
     cap = 8 * n * n + 1
@@ -150,6 +150,13 @@ def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int) -> np.ndar
                     c = p
                 hk[c] = nk
                 hv[c] = a * n + b
+
+
+def cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int) -> np.ndarray:
+    """:func:`_cost_to_go` into a new (n, n) array: the cost to go from every settled cell to
+    (gi, gj), inf elsewhere; (si, sj) = (-1, -1) settles them all."""
+    g = np.empty(cost.shape)
+    _cost_to_go(np.ascontiguousarray(cost, dtype=np.float64), gi, gj, si, sj, g)
     return g
 
 
@@ -213,12 +220,12 @@ class CostToGoExpert:
     def plan_enu(self, pos_xy: np.ndarray) -> np.ndarray:
         """The ENU point (2,) the vehicle at ``pos_xy`` should head for."""
         obst = self._episode.obstacles
-        cost = _cost_grid(self._fence_clearance, -self.fence_m, self.cell_m, float(pos_xy[0]),
-                          float(pos_xy[1]), obst.centres_m, obst.velocities_m_s, obst.radii_m,
-                          ACTION.v_max_m_s, self.horizon_s, self.soft_m, self.soft_cost,
-                          self.blocked_m, self.blocked_cost)
+        cost = np.empty(self._fence_clearance.shape)
+        _cost_grid(self._fence_clearance, -self.fence_m, self.cell_m, float(pos_xy[0]), float(pos_xy[1]),
+                   obst.centres_m, obst.velocities_m_s, obst.radii_m, ACTION.v_max_m_s, self.horizon_s,
+                   self.soft_m, self.soft_cost, self.blocked_m, self.blocked_cost, cost)
         here = self._cell(pos_xy)
-        g = _cost_to_go(cost, *self._cell(self._goal_xy), *here)
+        g = cost_to_go(cost, *self._cell(self._goal_xy), *here)
         i, j = _descend(g, *here, max(1, round(self.lookahead_m / self.cell_m)))
         target = np.array([-self.fence_m + i * self.cell_m, -self.fence_m + j * self.cell_m])
         # close enough that the grid's resolution matters: head for the goal itself

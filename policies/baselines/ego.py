@@ -94,9 +94,11 @@ def _cost_grad(q: np.ndarray, pts: np.ndarray, goal: np.ndarray, dt: float, v_ma
 @njit(cache=True, nogil=True)
 def _optimise(q: np.ndarray, pts: np.ndarray, goal: np.ndarray, dt: float, v_max: float,
               clearance: float, w_smooth: float, w_coll: float, w_feas: float, w_goal: float,
-              iterations: int, step: float, max_move: float) -> tuple[np.ndarray, float]:  # pragma: no cover
-    """Gradient descent with a per-point move limit; returns the best iterate and its cost."""
-    best = q.copy()
+              iterations: int, step: float, max_move: float, best: np.ndarray) -> float:  # pragma: no cover
+    """Gradient descent with a per-point move limit: the best iterate into ``best`` (q's shape);
+    returns its cost (an array out, a scalar back: see the note above
+    :func:`companion.core.lidar._fill`)."""
+    best[:] = q
     best_cost, g = _cost_grad(q, pts, goal, dt, v_max, clearance, w_smooth, w_coll, w_feas, w_goal)
     for _ in range(iterations):
         for i in range(3, q.shape[0]):
@@ -112,7 +114,7 @@ def _optimise(q: np.ndarray, pts: np.ndarray, goal: np.ndarray, dt: float, v_max
         if cost < best_cost:
             best_cost = cost
             best[:] = q
-    return best, best_cost
+    return best_cost
 
 
 @njit(cache=True, nogil=True)
@@ -219,9 +221,10 @@ class EgoPlannerPolicy:
         best, best_cost = guesses[0], math.inf
         ws, wc, wf, wg = self.weights
         for q in guesses:
-            q_opt, cost = _optimise(np.ascontiguousarray(q), pts, target,
-                                    self.dt_s, ACTION.v_max_m_s, self.clearance_m, ws, wc, wf, wg,
-                                    self.iterations, self.step, self.max_move_m)
+            q = np.ascontiguousarray(q)
+            q_opt = np.empty_like(q)
+            cost = _optimise(q, pts, target, self.dt_s, ACTION.v_max_m_s, self.clearance_m, ws, wc, wf, wg,
+                             self.iterations, self.step, self.max_move_m, q_opt)
             if cost < best_cost:
                 best, best_cost = q_opt, cost
         self._prev, self._prev_goal = best, goal

@@ -96,7 +96,9 @@ def _accumulate(acc, x, idx, m, rows) -> None:  # pragma: no cover - compiled
 # per-output-channel scales (numba compiles one version per weight dtype).
 @njit(cache=True, fastmath=True, nogil=True)
 def _tail(z, state, h, c, m0_cnn, m0_state, m0b, m2, m2s, m2b, wih, wihs, whh, whhs, bl, pi, pis, pib,
-          tanh_head, act, actb):  # pragma: no cover - compiled
+          tanh_head, act, actb, a):  # pragma: no cover - compiled
+    """Everything after the convolution, into the action ``a`` (3,) float32 (an array out, not
+    returned: see the note above :func:`companion.core.lidar._fill`)."""
     f32 = np.float32
     feat = m0b.shape[0]
     idx = np.empty(max(z.shape[0], state.shape[0], feat, h.shape[0]), np.int64)
@@ -132,7 +134,7 @@ def _tail(z, state, h, c, m0_cnn, m0_state, m0b, m2, m2s, m2b, wih, wihs, whh, w
     for j in range(x.shape[0]):
         y = pib[j] + pis[j] * acc[j]
         x[j] = fast_tanh(y) if tanh_head else max(y, f32(0.0))
-    a = actb.copy()
+    a[:] = actb
     for k in range(x.shape[0]):
         v = x[k]
         row = act[k]
@@ -140,7 +142,6 @@ def _tail(z, state, h, c, m0_cnn, m0_state, m0b, m2, m2s, m2b, wih, wihs, whh, w
             a[i] += v * row[i]
     for j in range(a.shape[0]):
         a[j] = min(f32(1.0), max(f32(-1.0), a[j]))
-    return a
 
 
 def quantize_rows(rows: np.ndarray, bits: int = 16) -> tuple[np.ndarray, np.ndarray]:
@@ -241,4 +242,6 @@ class SparseActor:
         """One decision on float32 ``lidar`` (frames, 5, 72) and ``state`` (15,), unchecked."""
         self._lidar_in[0] = lidar
         self._conv.run_with_iobinding(self._binding)
-        return _tail(self._z, np.ascontiguousarray(state, np.float32), self._h, self._c, *self._args)
+        a = np.empty_like(self._args[-1])  # the action bias: (3,) float32
+        _tail(self._z, np.ascontiguousarray(state, np.float32), self._h, self._c, *self._args, a)
+        return a

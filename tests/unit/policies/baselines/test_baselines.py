@@ -167,10 +167,10 @@ def test_ego_plans_around_a_wall_ahead() -> None:
 
 
 def test_cost_to_go_on_uniform_cost_is_the_octile_distance() -> None:
-    from policies.baselines.cost_to_go import _cost_to_go
+    from policies.baselines.cost_to_go import cost_to_go
 
     n = 21
-    g = _cost_to_go(np.ones((n, n)), 10, 10, -1, -1)  # (-1, -1): never stop early
+    g = cost_to_go(np.ones((n, n)), 10, 10, -1, -1)  # (-1, -1): never stop early
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     dx, dy = np.abs(i - 10), np.abs(j - 10)
     octile = np.maximum(dx, dy) + (math.sqrt(2.0) - 1.0) * np.minimum(dx, dy)
@@ -178,12 +178,12 @@ def test_cost_to_go_on_uniform_cost_is_the_octile_distance() -> None:
 
 
 def test_cost_to_go_stops_early_without_changing_the_cells_a_descent_visits() -> None:
-    from policies.baselines.cost_to_go import _cost_to_go, _descend
+    from policies.baselines.cost_to_go import _descend, cost_to_go
 
     rng = np.random.default_rng(5)
     cost = 1.0 + rng.exponential(2.0, (41, 41))
-    full = _cost_to_go(cost, 3, 5, -1, -1)
-    early = _cost_to_go(cost, 3, 5, 35, 30)
+    full = cost_to_go(cost, 3, 5, -1, -1)
+    early = cost_to_go(cost, 3, 5, 35, 30)
     settled = early <= early[35, 30]
     np.testing.assert_array_equal(early[settled], full[settled])
     assert _descend(early, 35, 30, 400) == _descend(full, 35, 30, 400) == (3, 5)
