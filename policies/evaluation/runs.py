@@ -206,13 +206,26 @@ def fly_episodes(method: str, scenarios: list[str], instances: int, episodes: in
     return sorted(rows, key=lambda r: (r.scenario, r.instance, r.seed))
 
 
+#: seconds a pool worker has, after SIGTERM, to unwind its chunk before the kernel ends it
+TERM_GRACE_S = 5
+
+
 def _worker_signals() -> None:
     """In a pool worker: Ctrl-C is the parent's to handle (the terminal sends SIGINT to the whole
     process group), and SIGTERM unwinds the chunk, so a flight's ``finally`` stops its uav-sim and
-    companion processes before the worker exits."""
+    companion processes before the worker exits.
+
+    The unwinding is an exception raised wherever the worker happens to be, and code that turns
+    it into something else (a C extension's callback reports it as SystemError, which the pool
+    hands back as the chunk's failure) leaves the worker alive and waiting for its next chunk
+    while the parent waits for it to exit. So the handler also arms an alarm whose default
+    action ends the process: a worker that has not exited ``TERM_GRACE_S`` after SIGTERM is
+    ended by the kernel."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def _exit(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+        signal.alarm(TERM_GRACE_S)
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _exit)
