@@ -10,6 +10,7 @@ booleans, lists) and as a string otherwise. Unknown keys or out-of-bounds values
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -93,6 +94,11 @@ class TrainConfig(FrozenModel):
         3, ge=1, le=50, description="not in the paper; 3 fits 1 M steps in 75 min on 2 cores")
     batch_size: int = Field(256, gt=1)
     learning_rate: float = Field(2.5e-4, gt=0.0, lt=1.0)
+    learning_rate_final: float | None = Field(
+        None, ge=0.0, lt=1.0,
+        description="anneal the learning rate linearly from learning_rate at step 0 to this at "
+                    "total_timesteps, by the run's own step count (a resume continues the same "
+                    "schedule); unset: constant learning_rate")
     gamma: float = Field(0.99, gt=0.0, le=1.0)
     gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
     clip_range: float = Field(0.2, gt=0.0, lt=1.0)
@@ -188,11 +194,26 @@ class TrainConfig(FrozenModel):
         return self.export_path or Path(run_dir) / "best.safetensors"
 
 
+@dataclass(frozen=True)
+class LinearLearningRate:
+    """SB3's learning-rate schedule from ``start`` to ``end``: SB3 calls it with the fraction of
+    the run's budget left (1 at step 0, 0 at total_timesteps; on a resume, of the config's
+    total, since uav-train continues with ``reset_num_timesteps=False``)."""
+
+    start: float
+    end: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.end + (self.start - self.end) * progress_remaining
+
+
 def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
     """The PPO / RecurrentPPO constructor arguments ``cfg`` sets."""
+    lr = (cfg.learning_rate if cfg.learning_rate_final is None
+          else LinearLearningRate(cfg.learning_rate, cfg.learning_rate_final))
     return {
         "n_steps": cfg.n_steps, "batch_size": cfg.batch_size, "n_epochs": cfg.n_epochs,
-        "learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
+        "learning_rate": lr, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
         "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
         "max_grad_norm": cfg.max_grad_norm, "target_kl": cfg.target_kl,
         **({"sde_sample_freq": cfg.sde_sample_freq} if cfg.exploration != "gaussian" else {}),

@@ -427,3 +427,22 @@ def test_the_rollouts_action_spread_is_logged(tmp_path: Path, extra: tuple[str, 
         assert spread == pytest.approx([np.exp(-1.0)] * 3, rel=1e-5)
     else:  # gSDE: the pi head's output norm (~3.9 at a fresh network) x exp(-1.35), about 1
         assert all(0.5 < s < 2.0 for s in spread)
+
+
+def test_a_linear_learning_rate_follows_the_run_s_step_count_across_a_resume(tmp_path: Path) -> None:
+    sched = ("learning_rate=0.001", "learning_rate_final=0.0001")
+    assert ppo_kwargs(_cfg(*sched))["learning_rate"](0.5) == pytest.approx(5.5e-4)
+    assert ppo_kwargs(_cfg())["learning_rate"] == 0.001  # unset: the constant (TINY sets 0.001)
+    with pytest.raises(ConfigError, match="learning_rate_final"):
+        _cfg("learning_rate_final=-0.1")
+    run = tmp_path / "run"
+    train(_cfg("total_timesteps=128", *sched), run, progress=False)
+    train(_cfg("total_timesteps=256", *sched), run, resume=run / "resume", progress=False)
+    with (run / "logs" / "progress.csv").open() as f:
+        rows = [(int(float(r["time/total_timesteps"])), float(r["train/learning_rate"]))
+                for r in csv.DictReader(f) if r["train/learning_rate"]]
+    # SB3 sets each update's rate from the budget left after its rollout, 1 - steps / total, the
+    # total being the config's (on the resume 256, not the resumed call's remainder), and logs it
+    # in the next rollout's row: the update after step 64 of 128 (0.5 left), after 192 of 256 (0.25)
+    assert [s for s, _ in rows] == [128, 256]
+    assert [lr for _, lr in rows] == pytest.approx([1e-4 + 9e-4 * 0.5, 1e-4 + 9e-4 * 0.25])
