@@ -65,8 +65,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     ap = cli_args.ArgumentParser(prog="uav-eval", description=__doc__)
     ap.add_argument("--methods", default="proposed",
                     help="comma list: proposed, ppo (feedforward baseline), the ablations no-stack, no-lstm, "
-                         "no-shield (each from policies/weights/<name>.safetensors), apf, rrt-dwa, ego-planner, "
-                         "goal-shield, cost-to-go (privileged: sees the true obstacle field; the DAgger teacher)")
+                         "no-shield (each from policies/weights/<name>.safetensors, as is any other actor shipped "
+                         "there, e.g. proposed-scratch), apf, rrt-dwa, ego-planner, goal-shield, cost-to-go "
+                         "(privileged: sees the true obstacle field; the DAgger teacher)")
     from simulator.world.scenarios import MIXTURES, scenario_names
 
     ap.add_argument("--scenarios", default="a,b,c,d",
@@ -132,9 +133,11 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         print(f"uav-eval: {exc}", file=sys.stderr)
         return 2
     if "mavlink" in transports and not args.from_csv:
+        from policies.evaluation.methods import shipped_networks
         from policies.net.netspec import VARIANTS
 
-        flyable = ("goal-shield", *VARIANTS)  # the companion runs goal-shield and any learned variant
+        # the companion runs goal-shield and any learned network
+        flyable = ("goal-shield", *VARIANTS, *[n for n in shipped_networks() if n not in VARIANTS])
         unsupported = [m for m in methods if m not in flyable]
         if unsupported:
             print(f"uav-eval: --transport mavlink flies {', '.join(flyable)}; not {', '.join(unsupported)} "

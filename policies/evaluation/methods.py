@@ -38,16 +38,27 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
         return CostToGoExpert()
     from policies.net.netspec import VARIANTS
 
-    if name in VARIANTS:  # the shipped policy, its ablations and the PPO baseline
-        from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner
+    if name in VARIANTS or name in shipped_networks():  # the shipped policy, its ablations, the PPO
+        from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner  # baseline, other shipped actors
 
         path = weights or WEIGHTS_DIR / f"{name}.safetensors"
         hint = "" if weights or name == "proposed" else (
             f" (train it: uav-pretrain --config policies/configs/pretrain.toml --set 'variant=\"{name}\"', "
             f"then pass --weights <out>/pretrain.safetensors)")
         try:
-            return PolicyRunner.load(path, expected_variant=name, backend=backend)
+            return PolicyRunner.load(path, expected_variant=name if name in VARIANTS else None, backend=backend)
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"{exc}{hint}") from exc
+    others = [n for n in shipped_networks() if n not in VARIANTS]
     raise CompanionError(f"unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, cost-to-go, "
-                         f"{', '.join(VARIANTS)}")
+                         f"{', '.join([*VARIANTS, *others])}")
+
+
+def shipped_networks() -> list[str]:
+    """The actors shipped in policies/weights/ (``NAME.safetensors`` beside its ``NAME.json``), by
+    name: the variants' and any other, e.g. ``proposed-scratch``; each flies as a method of that
+    name, its network and shield as its metadata says."""
+    from policies.runtime.runner import WEIGHTS_DIR
+
+    return sorted(p.name.removesuffix(".safetensors") for p in WEIGHTS_DIR.glob("*.safetensors")
+                  if p.with_suffix(".json").is_file())

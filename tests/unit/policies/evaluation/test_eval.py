@@ -245,3 +245,21 @@ def test_uav_bench_startup_times_a_fresh_process(capsys: pytest.CaptureFixture[s
     with pytest.raises(SystemExit) as exc:
         uav_bench.main(["startup", "--rounds", "0"])
     assert exc.value.code == 2 and "--rounds" in capsys.readouterr().err
+
+
+def test_any_shipped_actor_is_a_method_by_its_name(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """proposed-scratch (policies/weights/proposed-scratch.safetensors, a `proposed` network) flies
+    under its own name: rows, summary and McNemar beside the shipped `proposed` need no relabelling."""
+    from policies.evaluation.methods import make_policy, shipped_networks
+
+    assert {"proposed", "proposed-scratch"} <= set(shipped_networks())
+    assert make_policy("proposed-scratch").spec.variant == "proposed"
+    out = tmp_path / "eval"
+    assert main(["--methods", "proposed-scratch,proposed", "--scenarios", "a", "--instances", "1", "--episodes", "2",
+                 "--workers", "1", "--out", str(out), "--no-progress"], out=io.StringIO()) == 0
+    with open(out / "episodes.csv", newline="") as f:
+        assert sorted({r["method"] for r in csv.DictReader(f)}) == ["proposed", "proposed-scratch"]
+    mc = json.loads((out / "summary.json").read_text())["mcnemar"]
+    assert mc and {(t["first"], t["second"]) for t in mc} <= {("proposed", "proposed-scratch"), ("proposed-scratch", "proposed")}
+    assert main(["--methods", "proposed-scatch"], out=io.StringIO()) == 2
+    assert "proposed-scratch" in capsys.readouterr().err  # the known names include it
