@@ -185,10 +185,18 @@ TRAINING_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
 )
 
 
-def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None = None) -> Path:
-    """Figs. 5–8 from one or more runs' ``progress.csv`` (x: env steps)."""
+_KEY_STYLES = ("-", "--", ":", "-.")  # a panel's curves, in TRAINING_PANELS' order
+
+
+def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None):
+    """The figure :func:`plot_training` writes. One run: a colour per curve, each panel its own
+    legend. Several runs (Fig. 5's comparison): a colour per run and a line style per curve
+    (success solid, collision dashed, altitude exit dotted, timeout dash-dot), in one legend
+    below the panels, so no legend covers a curve."""
     plt = _pyplot()
     fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    several = len(logs) > 1
+    styles: dict[str, str] = {}
     for n, path in enumerate(logs):
         cols = read_progress(Path(path))
         x = cols.get("time/total_timesteps")
@@ -196,22 +204,42 @@ def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None 
             raise CompanionError(f"{path} has no time/total_timesteps column")
         tag = labels[n] if labels else Path(path).parent.parent.name
         for ax, (title, keys) in zip(axes.flat, TRAINING_PANELS, strict=True):
-            for key in keys:
+            for i, key in enumerate(keys):
                 y = cols.get(key)
                 if y is None:
                     continue
                 ok = np.isfinite(y)
-                if ok.any():
-                    ax.plot(x[ok], y[ok], lw=1.2, marker="." if ok.sum() < 40 else None,
-                            label=f"{tag}: {key.split('/')[1]}")
+                if not ok.any():
+                    continue
+                name = key.split("/")[1]
+                style = dict(color=f"C{n}", ls=_KEY_STYLES[i % len(_KEY_STYLES)]) if several else {}
+                if several and len(keys) > 1:
+                    styles.setdefault(name, style["ls"])
+                ax.plot(x[ok], y[ok], lw=1.2, marker="." if ok.sum() < 40 else None,
+                        label=tag if several else f"{tag}: {name}", **style)
             ax.set_title(title, fontsize=9)
             ax.grid(alpha=0.3)
-    for ax in axes.flat:
-        if ax.lines:
-            ax.legend(fontsize=7)
+    if several:
+        from matplotlib.lines import Line2D
+
+        runs = [Line2D([], [], color=f"C{n}", lw=2, label=labels[n] if labels else Path(p).parent.parent.name)
+                for n, p in enumerate(logs)]
+        curves = [Line2D([], [], color="0.3", ls=ls, lw=1.2, label=name) for name, ls in styles.items()]
+        fig.tight_layout(rect=(0, 0.07, 1, 1))
+        fig.legend(handles=runs + curves, loc="lower center", ncol=min(len(runs) + len(curves), 7), fontsize=8,
+                   frameon=False)
+    else:
+        for ax in axes.flat:
+            if ax.lines:
+                ax.legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("env steps")
-    return _save(fig, out)
+    return fig
+
+
+def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None = None) -> Path:
+    """Figs. 5–8 from one or more runs' ``progress.csv`` (x: env steps): :func:`training_figure`."""
+    return _save(training_figure(logs, labels), out)
 
 
 def plot_checkpoints(results: Sequence[Any], out: Path, title: str = "") -> Path:

@@ -111,3 +111,38 @@ def test_robustness_refuses_a_run_with_two_perturbations(tmp_path: Path,
     # as the message says, one --axis takes it (the table names both perturbations)
     assert main(["robustness", "--summary", str(both), "--axis", "lidar_noise_m", "--out", str(tmp_path / "r.png")]) == 0
     assert "| range noise σ = 0.05 m, 50 ms control delay | " in capsys.readouterr().out
+
+
+def test_several_training_runs_share_one_legend_that_covers_no_panel(tmp_path: Path) -> None:
+    """Fig. 5 compares runs: a colour per run, a line style per outcome, one legend below the panels."""
+    from policies.evaluation.plots import training_figure
+
+    logs = []
+    for n, name in enumerate(("full", "no-guidance", "no-curriculum")):
+        run = tmp_path / name / "logs"
+        run.mkdir(parents=True)
+        rows = [f"{19200 * k},{0.1 * k + 0.05 * n},{0.02 * k},0.0,{0.9 - 0.1 * k},{k / 2},{30 - k}"
+                for k in range(1, 8)]
+        (run / "progress.csv").write_text(
+            "time/total_timesteps,episodes/success_rate,episodes/collision_rate,episodes/altitude_exit_rate,"
+            "episodes/timeout_rate,eval/success_rate,episodes/shield_activations\n" + "\n".join(rows) + "\n")
+        logs.append(run / "progress.csv")
+    fig = training_figure(logs)
+    try:
+        assert all(ax.get_legend() is None for ax in fig.axes)
+        (legend,) = fig.legends
+        assert [t.get_text() for t in legend.get_texts()] == [
+            "full", "no-guidance", "no-curriculum", "success_rate", "collision_rate", "altitude_exit_rate",
+            "timeout_rate"]
+        outcomes = fig.axes[0].lines
+        assert [ln.get_color() for ln in outcomes[::4]] == ["C0", "C1", "C2"]  # a colour per run
+        assert [ln.get_linestyle() for ln in outcomes[:4]] == ["-", "--", ":", "-."]  # a style per outcome
+        fig.canvas.draw()
+        box = legend.get_window_extent()
+        assert not any(box.overlaps(ax.get_window_extent()) for ax in fig.axes)
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    assert main(["training", *[a for p in logs for a in ("--logs", str(p))], "--out", str(tmp_path / "f5.png")]) == 0
+    assert _is_png(tmp_path / "f5.png")
