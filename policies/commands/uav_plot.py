@@ -12,6 +12,7 @@ from companion.core.errors import CompanionError
 from policies.evaluation import plots
 from policies.evaluation.plots import (
     ROBUSTNESS_AXES,
+    TRAINING_PANELS,
     fly_traced,
     plot_bars,
     plot_checkpoints,
@@ -51,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     tp = sub.add_parser("training")
     tp.add_argument("--logs", type=Path, action="append", required=True, help="progress.csv (repeatable)")
     tp.add_argument("--label", action="append", help="legend label per --logs (default: each run's folder name)")
+    tp.add_argument("--panel", action="append", metavar="NAME",
+                    help=f"a panel to draw, repeatable: {', '.join(p[0] for p in TRAINING_PANELS)} "
+                         "(default: all; Fig. 5 is outcomes and validation)")
     tp.add_argument("--out", type=Path, required=True)
     rp = sub.add_parser("robustness")
     rp.add_argument("--summary", type=Path, action="append", required=True,
@@ -98,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.cmd == "training":
             if args.label and len(args.label) != len(args.logs):
                 raise CompanionError("training: give one --label per --logs")
-            path = plot_training(args.logs, args.out, args.label)
+            path = plot_training(args.logs, args.out, args.label, args.panel)
         elif args.cmd == "checkpoints":
             from policies.evaluation.checkpoints import evaluate_checkpoints, saved_actors, select
 

@@ -173,28 +173,41 @@ def read_progress(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array([num(r.get(k)) for r in rows]) for k in rows[0]}
 
 
-TRAINING_PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("episode outcomes (rolling)", ("episodes/success_rate", "episodes/collision_rate",
-                                    "episodes/altitude_exit_rate", "episodes/timeout_rate")),
-    ("validation (deterministic)", ("eval/success_rate", "eval/collision_rate", "eval/altitude_exit_rate",
-                                    "eval/timeout_rate")),
-    ("shield activations per episode", ("episodes/shield_activations",)),
-    ("shield correction per episode (m/s)", ("episodes/shield_correction",)),
-    ("episode length (steps)", ("episodes/episode_length",)),
-    ("episode return", ("rollout/ep_rew_mean",)),
+#: uav-plot training's panels: name (``--panel``), title, the progress.csv columns drawn
+TRAINING_PANELS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("outcomes", "episode outcomes (rolling)", ("episodes/success_rate", "episodes/collision_rate",
+                                                "episodes/altitude_exit_rate", "episodes/timeout_rate")),
+    ("validation", "validation (deterministic)", ("eval/success_rate", "eval/collision_rate",
+                                                  "eval/altitude_exit_rate", "eval/timeout_rate")),
+    ("shield-activations", "shield activations per episode", ("episodes/shield_activations",)),
+    ("shield-correction", "shield correction per episode (m/s)", ("episodes/shield_correction",)),
+    ("length", "episode length (steps)", ("episodes/episode_length",)),
+    ("return", "episode return", ("rollout/ep_rew_mean",)),
 )
 
 
 _KEY_STYLES = ("-", "--", ":", "-.")  # a panel's curves, in TRAINING_PANELS' order
 
 
-def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None):
-    """The figure :func:`plot_training` writes. One run: a colour per curve, each panel its own
+def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None,
+                    panels: Sequence[str] | None = None):
+    """The figure :func:`plot_training` writes: the ``panels`` named (:data:`TRAINING_PANELS`'
+    names; default all six), two to a row. One run: a colour per curve, each panel its own
     legend. Several runs (Fig. 5's comparison): a colour per run and a line style per curve
     (success solid, collision dashed, altitude exit dotted, timeout dash-dot), in one legend
     below the panels, so no legend covers a curve."""
+    known = [p[0] for p in TRAINING_PANELS]
+    chosen = list(panels) if panels else known
+    unknown = [p for p in chosen if p not in known]
+    if unknown or not chosen:
+        raise CompanionError(f"--panel {', '.join(unknown)}: not a panel; known: {', '.join(known)}")
+    table = [next(p for p in TRAINING_PANELS if p[0] == name) for name in chosen]
     plt = _pyplot()
-    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    ncols = min(len(table), 2)
+    nrows = -(-len(table) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.5 * ncols, 3 * nrows + 0.5), sharex=True, squeeze=False)
+    for ax in axes.flat[len(table):]:
+        ax.set_visible(False)
     several = len(logs) > 1
     styles: dict[str, str] = {}
     for n, path in enumerate(logs):
@@ -203,7 +216,7 @@ def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None):
         if x is None:
             raise CompanionError(f"{path} has no time/total_timesteps column")
         tag = labels[n] if labels else Path(path).parent.parent.name
-        for ax, (title, keys) in zip(axes.flat, TRAINING_PANELS, strict=True):
+        for ax, (_, title, keys) in zip(axes.flat, table, strict=False):
             for i, key in enumerate(keys):
                 y = cols.get(key)
                 if y is None:
@@ -232,14 +245,16 @@ def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None):
         for ax in axes.flat:
             if ax.lines:
                 ax.legend(fontsize=7)
-    for ax in axes[-1]:
+    for ax in axes.flat[max(len(table) - ncols, 0):len(table)]:
         ax.set_xlabel("env steps")
+        ax.xaxis.set_tick_params(labelbottom=True)
     return fig
 
 
-def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None = None) -> Path:
+def plot_training(logs: Sequence[Path], out: Path, labels: Sequence[str] | None = None,
+                  panels: Sequence[str] | None = None) -> Path:
     """Figs. 5–8 from one or more runs' ``progress.csv`` (x: env steps): :func:`training_figure`."""
-    return _save(training_figure(logs, labels), out)
+    return _save(training_figure(logs, labels, panels), out)
 
 
 def plot_checkpoints(results: Sequence[Any], out: Path, title: str = "") -> Path:

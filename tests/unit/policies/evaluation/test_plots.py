@@ -146,3 +146,29 @@ def test_several_training_runs_share_one_legend_that_covers_no_panel(tmp_path: P
         plt.close(fig)
     assert main(["training", *[a for p in logs for a in ("--logs", str(p))], "--out", str(tmp_path / "f5.png")]) == 0
     assert _is_png(tmp_path / "f5.png")
+
+
+def test_training_draws_the_panels_named_and_refuses_others(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """Fig. 5 is two panels (outcomes, validation); an unknown --panel exits 2 naming it."""
+    from policies.evaluation.plots import training_figure
+
+    csv = tmp_path / "run" / "logs" / "progress.csv"
+    csv.parent.mkdir(parents=True)
+    csv.write_text("time/total_timesteps,episodes/success_rate,eval/success_rate,rollout/ep_rew_mean\n"
+                   "19200,0.1,,-5\n38400,0.2,0.25,-3\n57600,0.4,,-1\n")
+    fig = training_figure([csv], panels=["outcomes", "validation"])
+    try:
+        shown = [ax for ax in fig.axes if ax.get_visible()]
+        assert [ax.get_title() for ax in shown] == ["episode outcomes (rolling)", "validation (deterministic)"]
+        assert [ln.get_label() for ax in shown for ln in ax.lines] == ["run: success_rate", "run: success_rate"]
+        assert all(ax.get_xlabel() == "env steps" for ax in shown)
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    assert main(["training", "--logs", str(csv), "--panel", "return", "--out", str(tmp_path / "r.png")]) == 0
+    assert _is_png(tmp_path / "r.png")
+    assert main(["training", "--logs", str(csv), "--panel", "succes", "--out", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "--panel succes" in err and "outcomes" in err and not (tmp_path / "x.png").exists()
