@@ -3,6 +3,11 @@
 and the validation episodes that left the altitude band where the run recorded them.
 
     .venv/bin/python tools/run_table.py runs/scratch-s1
+
+With several runs, one row per validation step and, per run, its training episodes' and its
+validation's goal % there (Fig. 5's comparison as numbers):
+
+    .venv/bin/python tools/run_table.py runs/scratch-held runs/abl-noguid runs/abl-nocurr
 """
 
 from __future__ import annotations
@@ -45,15 +50,36 @@ def table(run: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def comparison(runs: list[Path]) -> str:
+    """Goal % of the training episodes and of the validation, per run, at every validation step."""
+    per_run = []
+    for run in runs:
+        cols = read_progress(run / "logs" / "progress.csv")
+        steps = cols["time/total_timesteps"]
+        at = {}
+        for e in json.loads((run / "evaluations.json").read_text()):
+            k = int(abs(steps - e["steps"]).argmin())
+            near = abs(float(steps[k]) - e["steps"]) <= (float(np.median(np.diff(steps))) if len(steps) > 1 else 0)
+            train = f"{100 * cols['episodes/success_rate'][k]:.0f}" if near else "—"
+            at[int(e["steps"])] = f"{train} / {100 * e['success_rate']:.1f}"
+        per_run.append(at)
+    lines = ["| steps | " + " | ".join(f"{r.name}: training / validation goal %" for r in runs) + " |",
+             "|---|" + "---|" * len(runs)]
+    for step in sorted(set().union(*per_run)):
+        lines.append(f"| {step:,} | " + " | ".join(at.get(step, "") for at in per_run) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("run", type=Path, help="a uav-train run directory")
-    run = ap.parse_args(argv).run
-    for need in (run / "evaluations.json", run / "logs" / "progress.csv"):
-        if not need.is_file():
-            print(f"run: no such file: {need}", file=sys.stderr)
-            return 2
-    print(table(run), end="")
+    ap.add_argument("run", type=Path, nargs="+", help="a uav-train run directory; several: the comparison")
+    runs = ap.parse_args(argv).run
+    for run in runs:
+        for need in (run / "evaluations.json", run / "logs" / "progress.csv"):
+            if not need.is_file():
+                print(f"run: no such file: {need}", file=sys.stderr)
+                return 2
+    print(table(runs[0]) if len(runs) == 1 else comparison(runs), end="")
     return 0
 
 

@@ -15,7 +15,7 @@ def _tool():
 
 
 def _run(tmp_path: Path, exits: bool) -> Path:
-    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs").mkdir(parents=True)
     cols = ["time/total_timesteps", "curriculum/stage", "curriculum/beta", "episodes/success_rate",
             "episodes/collision_rate", "episodes/timeout_rate", "rollout/ep_rew_mean"]
     rows = [[19200, 0, 0.3, 0.0, 0.0, 1.0, -240.0], [38400, 1, 0.55, 0.25, 0.05, 0.7, -120.4]]
@@ -53,3 +53,18 @@ def test_validations_from_before_a_resume_have_no_training_columns(tmp_path: Pat
     lines = capsys.readouterr().out.splitlines()
     assert lines[2] == "| -19,200 | — | — | — | — | 75.0 / 0.0 / 25.0 |"
     assert lines[3] == "| 38,400 | 2a | 0.55 | 25 / 5 / 70 | -120 | 12.5 / 50.0 / 37.5 |"
+
+
+def test_several_runs_are_compared_at_every_validation_step(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    first = _run(tmp_path / "full", exits=False)
+    other = _run(tmp_path / "no-guidance", exits=False)
+    (other / "evaluations.json").write_text(json.dumps(
+        [{"steps": 19200, "success_rate": 0.5, "collision_rate": 0.0, "timeout_rate": 0.5},
+         {"steps": 38400, "success_rate": 0.625, "collision_rate": 0.0, "timeout_rate": 0.375}]))
+    assert _tool().main([str(first), str(other)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "| steps | full: training / validation goal % | no-guidance: training / validation goal % |"
+    assert lines[2:] == ["| 19,200 |  | 0 / 50.0 |", "| 38,400 | 25 / 12.5 | 25 / 62.5 |"]
+    assert _tool().main([str(first), str(tmp_path / "missing")]) == 2
+    assert "missing" in capsys.readouterr().err
