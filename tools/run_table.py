@@ -22,6 +22,14 @@ import numpy as np
 from policies.evaluation.plots import read_progress
 
 
+def training_row(steps: np.ndarray, step: int) -> int | None:
+    """The progress.csv row logged at validation ``step``, or None where the log has no row within
+    one update of it (a resumed run's validations from before the resume)."""
+    gap = float(np.median(np.diff(steps))) if len(steps) > 1 else float("inf")
+    k = int(abs(steps - step).argmin())
+    return k if abs(float(steps[k]) - step) <= gap else None
+
+
 def table(run: Path) -> str:
     evals = json.loads((run / "evaluations.json").read_text())
     cols = read_progress(run / "logs" / "progress.csv")
@@ -30,11 +38,9 @@ def table(run: Path) -> str:
     lines = ["| steps | stage | β | training: goal / collision / timeout % | return | "
              "validation: goal / collision / timeout % |" + (" validation: left the altitude band % |" if exits else ""),
              "|---|---|---|---|---|---|" + ("---|" if exits else "")]
-    # a resumed run's validations from before the resume have no training rows of their own
-    gap = float(np.median(np.diff(steps))) if len(steps) > 1 else float("inf")
     for e in evals:
-        k = int(abs(steps - e["steps"]).argmin())
-        if abs(float(steps[k]) - e["steps"]) > gap:
+        k = training_row(steps, e["steps"])
+        if k is None:
             lines.append(f"| {e['steps']:,} | — | — | — | — | {100 * e['success_rate']:.1f} / "
                          f"{100 * e['collision_rate']:.1f} / {100 * e['timeout_rate']:.1f} |"
                          + (f" {100 * e['altitude_exit_rate']:.1f} |" if exits else ""))
@@ -58,9 +64,8 @@ def comparison(runs: list[Path]) -> str:
         steps = cols["time/total_timesteps"]
         at = {}
         for e in json.loads((run / "evaluations.json").read_text()):
-            k = int(abs(steps - e["steps"]).argmin())
-            near = abs(float(steps[k]) - e["steps"]) <= (float(np.median(np.diff(steps))) if len(steps) > 1 else 0)
-            train = f"{100 * cols['episodes/success_rate'][k]:.0f}" if near else "—"
+            k = training_row(steps, e["steps"])
+            train = "—" if k is None else f"{100 * cols['episodes/success_rate'][k]:.0f}"
             at[int(e["steps"])] = f"{train} / {100 * e['success_rate']:.1f}"
         per_run.append(at)
     lines = ["| steps | " + " | ".join(f"{r.name}: training / validation goal %" for r in runs) + " |",

@@ -133,11 +133,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         print(f"uav-eval: {exc}", file=sys.stderr)
         return 2
     if "mavlink" in transports and not args.from_csv:
-        from policies.evaluation.methods import shipped_networks
-        from policies.net.netspec import VARIANTS
+        from policies.evaluation.methods import network_methods
 
-        # the companion runs goal-shield and any learned network
-        flyable = ("goal-shield", *VARIANTS, *[n for n in shipped_networks() if n not in VARIANTS])
+        flyable = ("goal-shield", *network_methods())  # the companion runs goal-shield and any learned network
         unsupported = [m for m in methods if m not in flyable]
         if unsupported:
             print(f"uav-eval: --transport mavlink flies {', '.join(flyable)}; not {', '.join(unsupported)} "

@@ -38,8 +38,9 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
         return CostToGoExpert()
     from policies.net.netspec import VARIANTS
 
-    if name in VARIANTS or name in shipped_networks():  # the shipped policy, its ablations, the PPO
-        from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner  # baseline, other shipped actors
+    networks = network_methods()
+    if name in networks:  # the shipped policy, its ablations, the PPO baseline, other shipped actors
+        from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner
 
         path = weights or WEIGHTS_DIR / f"{name}.safetensors"
         hint = "" if weights or name == "proposed" else (
@@ -49,9 +50,16 @@ def make_policy(name: str, weights: str | None = None, backend: str = DEFAULT_BA
             return PolicyRunner.load(path, expected_variant=name if name in VARIANTS else None, backend=backend)
         except PolicyLoadError as exc:
             raise PolicyLoadError(f"{exc}{hint}") from exc
-    others = [n for n in shipped_networks() if n not in VARIANTS]
     raise CompanionError(f"unknown policy {name!r}; known: goal-shield, apf, rrt-dwa, ego-planner, cost-to-go, "
-                         f"{', '.join([*VARIANTS, *others])}")
+                         f"{', '.join(networks)}")
+
+
+def network_methods() -> list[str]:
+    """The methods that are a network: every variant (shipped or not), then any other actor
+    shipped in policies/weights/ (:func:`shipped_networks`)."""
+    from policies.net.netspec import VARIANTS
+
+    return [*VARIANTS, *[n for n in shipped_networks() if n not in VARIANTS]]
 
 
 def shipped_networks() -> list[str]:

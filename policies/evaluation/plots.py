@@ -209,13 +209,13 @@ def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None,
     for ax in axes.flat[len(table):]:
         ax.set_visible(False)
     several = len(logs) > 1
+    tags = list(labels) if labels else [Path(p).parent.parent.name for p in logs]
     styles: dict[str, str] = {}
-    for n, path in enumerate(logs):
+    for n, (path, tag) in enumerate(zip(logs, tags, strict=True)):
         cols = read_progress(Path(path))
         x = cols.get("time/total_timesteps")
         if x is None:
             raise CompanionError(f"{path} has no time/total_timesteps column")
-        tag = labels[n] if labels else Path(path).parent.parent.name
         for ax, (_, title, keys) in zip(axes.flat, table, strict=False):
             for i, key in enumerate(keys):
                 y = cols.get(key)
@@ -235,8 +235,7 @@ def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None,
     if several:
         from matplotlib.lines import Line2D
 
-        runs = [Line2D([], [], color=f"C{n}", lw=2, label=labels[n] if labels else Path(p).parent.parent.name)
-                for n, p in enumerate(logs)]
+        runs = [Line2D([], [], color=f"C{n}", lw=2, label=tag) for n, tag in enumerate(tags)]
         curves = [Line2D([], [], color="0.3", ls=ls, lw=1.2, label=name) for name, ls in styles.items()]
         fig.tight_layout(rect=(0, 0.07, 1, 1))
         fig.legend(handles=runs + curves, loc="lower center", ncol=min(len(runs) + len(curves), 7), fontsize=8,
