@@ -45,6 +45,10 @@ class PretrainConfig(FrozenModel):
                                          "a teacher whose labels change slowly makes a_{t-1} the best "
                                          "predictor of a_t, and the clone then repeats itself")
     max_episode_steps: int = Field(1000, gt=0)
+    response_spread: float = Field(
+        0.0, ge=0.0, le=1.0, description="the rounds fly a vehicle whose autopilot response is drawn per episode "
+                                         "within this spread (UAVNav-v0 response_spread, docs/vehicle.md; 0 the "
+                                         "nominal vehicle); the resume directory's fine-tune config carries it")
     seed: int = Field(0, ge=0)
     torch_threads: int = Field(2, ge=1, le=64)
     state_init_gain: float = Field(
@@ -91,4 +95,6 @@ def load_pretrain_config(path: Path | None, overrides: list[str]) -> PretrainCon
 def finetune_config(cfg: PretrainConfig, path: Path | None) -> TrainConfig:
     base = {"variant": cfg.variant, "seed": cfg.seed, "n_envs": cfg.n_envs,
             "max_episode_steps": cfg.max_episode_steps}
+    if cfg.response_spread:
+        base["response_spread"] = cfg.response_spread
     return load_config(path or FINETUNE_CONFIG, [], base=base)

@@ -366,3 +366,31 @@ def test_a_missing_init_actor_is_a_clear_error(tmp_path: Path, capsys: pytest.Ca
                "--set", "validation=false"])
     assert rc == 2
     assert "policy weights missing" in capsys.readouterr().err
+
+
+def test_response_spread_reaches_the_rounds_envs_and_the_fine_tune_config(tmp_path: Path, monkeypatch) -> None:
+    """``response_spread`` flies the DAgger rounds on the randomised vehicle, and the resume
+    directory's fine-tune config keeps it, so ``uav-train --resume`` trains on the same vehicles."""
+    from policies.training import imitation
+    from policies.training.pretrain_config import finetune_config
+
+    cfg = load_pretrain_config(None, ["response_spread=0.5", "n_envs=2"])
+    train_cfg = finetune_config(cfg, None)
+    assert train_cfg.response_spread == 0.5
+    assert finetune_config(load_pretrain_config(None, []), None).response_spread == 0.0
+
+    made: list[dict] = []
+
+    class Stop(Exception):
+        pass
+
+    def make(env_id: str, **kwargs):
+        made.append(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(imitation.gym, "make", make)
+    with pytest.raises(Stop):
+        imitation.pretrain(cfg, tmp_path / "pt", train_cfg)
+    assert made[0]["response_spread"] == 0.5
+    with pytest.raises(ConfigError, match="response_spread"):
+        load_pretrain_config(None, ["response_spread=1.5"])
