@@ -87,8 +87,11 @@ class TrainConfig(FrozenModel):
     total_timesteps: int = Field(1_500_000, gt=0, description="env steps (decisions) in total")
     seed: int = Field(0, ge=0)
     n_envs: int = Field(16, ge=1, le=64, description="envs stepped per policy call")
-    vec_env: Literal["dummy", "subproc"] = Field(
-        "dummy", description="DummyVecEnv measured faster than SubprocVecEnv on 2 cores")
+    vec_env: Literal["dummy", "subproc", "grouped"] = Field(
+        "dummy", description="dummy: every env in the training process; subproc: SB3's process per env "
+                             "(measured slower than dummy on 2 cores); grouped: env_processes worker "
+                             "processes of several envs each (policies/training/vec_env.py)")
+    env_processes: int = Field(2, ge=1, le=64, description="worker processes of vec_env = \"grouped\"")
     rollout_steps: int = Field(19_200, gt=0, description="n_steps * n_envs per update (Table 2)")
     n_epochs: int = Field(
         3, ge=1, le=50, description="not in the paper; 3 fits 1 M steps in 75 min on 2 cores")

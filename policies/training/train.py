@@ -67,6 +67,7 @@ from policies.training.callbacks import (
 from policies.training.config import TrainConfig, load_config, ppo_kwargs
 from policies.training.curriculum import CurriculumCallback
 from policies.training.recurrent_buffer import use_chunked_buffer
+from policies.training.vec_env import GroupedVecEnv
 from policies.training.train_state import (
     META_FILE,
     TrainState,
@@ -166,6 +167,8 @@ def make_vec_env(cfg: TrainConfig) -> VecEnv:
     fns = [_EnvFactory(env_kwargs(cfg)) for _ in range(cfg.n_envs)]
     if cfg.vec_env == "subproc" and cfg.n_envs > 1:
         venv: VecEnv = SubprocVecEnv(fns, start_method="forkserver")
+    elif cfg.vec_env == "grouped" and cfg.n_envs > 1:
+        venv = GroupedVecEnv(fns, groups=cfg.env_processes)
     else:
         venv = DummyVecEnv(fns)
     return ScaleReward(venv, cfg.reward_scale) if cfg.reward_scale != 1.0 else venv
