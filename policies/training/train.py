@@ -67,7 +67,6 @@ from policies.training.callbacks import (
 from policies.training.config import TrainConfig, load_config, ppo_kwargs
 from policies.training.curriculum import CurriculumCallback
 from policies.training.recurrent_buffer import use_chunked_buffer
-from policies.training.vec_env import GroupedVecEnv
 from policies.training.train_state import (
     META_FILE,
     TrainState,
@@ -75,6 +74,7 @@ from policies.training.train_state import (
     read_train_state_meta,
     state_path,
 )
+from policies.training.vec_env import GroupedVecEnv
 
 __all__ = ["init_log_std", "make_vec_env", "ppo_kwargs", "resolve_config", "train"]
 

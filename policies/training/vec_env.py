@@ -24,7 +24,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
-from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import (
+    CloudpickleWrapper,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
 
 __all__ = ["EnvWorkerError", "GroupedVecEnv", "split_groups"]
 
@@ -55,7 +60,7 @@ def _worker(remote: Any, parent: Any, fns: CloudpickleWrapper) -> None:
     try:
         venv = DummyVecEnv(fns.var)
         remote.send(("ok", (venv.observation_space, venv.action_space)))
-    except Exception:  # noqa: BLE001  (the traceback goes to the training process)
+    except Exception:
         remote.send(("error", traceback.format_exc()))
         return
     while True:
@@ -66,7 +71,7 @@ def _worker(remote: Any, parent: Any, fns: CloudpickleWrapper) -> None:
         try:
             if cmd == "step":
                 venv.step_async(data)
-                result: Any = venv.step_wait() + (list(venv.reset_infos),)
+                result: Any = (*venv.step_wait(), list(venv.reset_infos))
             elif cmd == "reset":
                 venv._seeds, venv._options = list(data[0]), list(data[1])
                 result = (venv.reset(), list(venv.reset_infos))
@@ -86,7 +91,7 @@ def _worker(remote: Any, parent: Any, fns: CloudpickleWrapper) -> None:
             else:
                 raise ValueError(f"unknown command {cmd!r}")
             remote.send(("ok", result))
-        except Exception:  # noqa: BLE001
+        except Exception:
             remote.send(("error", traceback.format_exc()))
     remote.close()
 

@@ -381,15 +381,15 @@ def test_response_spread_reaches_the_rounds_envs_and_the_fine_tune_config(tmp_pa
 
     made: list[dict] = []
 
-    class Stop(Exception):
+    class StopError(Exception):
         pass
 
     def make(env_id: str, **kwargs):
         made.append(kwargs)
-        raise Stop
+        raise StopError
 
     monkeypatch.setattr(imitation.gym, "make", make)
-    with pytest.raises(Stop):
+    with pytest.raises(StopError):
         imitation.pretrain(cfg, tmp_path / "pt", train_cfg)
     assert made[0]["response_spread"] == 0.5
     with pytest.raises(ConfigError, match="response_spread"):
