@@ -111,9 +111,23 @@ class SequenceLstmPolicy(MultiInputLstmPolicy):
     ``nn.LSTM`` call is then the same computation; anything else falls back to the loop.
     """
 
+    #: dtype the update's forward pass (``evaluate_actions``) runs its matmuls, convolutions and
+    #: LSTM in under CPU autocast; None keeps float32 (``TrainConfig.update_precision``). Values,
+    #: log-probabilities and entropies come back as float32 either way, and the weights, their
+    #: gradients and Adam's state stay float32.
+    update_autocast: torch.dtype | None = None
+
     def __init__(self, *args: Any, held_noise: bool = False, **kwargs: Any) -> None:
         object.__setattr__(self, "held_noise", held_noise)  # read by _build, inside super().__init__
         super().__init__(*args, **kwargs)
+
+    def evaluate_actions(self, obs: Any, actions: torch.Tensor, lstm_states: Any,
+                         episode_starts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        if self.update_autocast is None:
+            return super().evaluate_actions(obs, actions, lstm_states, episode_starts)
+        with torch.autocast("cpu", dtype=self.update_autocast):
+            values, log_prob, entropy = super().evaluate_actions(obs, actions, lstm_states, episode_starts)
+        return values.float(), log_prob.float(), None if entropy is None else entropy.float()
 
     def _build(self, lr_schedule: Any) -> None:
         if self.held_noise:  # exploration = "held": needs use_sde (gSDE's resampling machinery)

@@ -79,7 +79,8 @@ def theoretical_peak_flop_s(threads: int) -> dict[str, Any]:
     lanes = 16 if "avx512f" in flags else (8 if "avx2" in flags else 4)
     per_cycle = 2 * lanes * 2  # two FMA ports, each lane a multiply and an add
     return {"isa": "avx512" if lanes == 16 else ("avx2" if lanes == 8 else "sse"), "mhz": mhz,
-            "flop_per_cycle": per_cycle, "peak_flop_s": per_cycle * mhz * 1e6 * threads}
+            "flop_per_cycle": per_cycle, "peak_flop_s": per_cycle * mhz * 1e6 * threads,
+            "bfloat16_instructions": sorted(flags & {"avx512_bf16", "amx_bf16"})}
 
 
 def measured_matmul_flop_s(threads: int, n: int = 2048, repeats: int = 5) -> float:
@@ -223,6 +224,8 @@ def bench_train(config: Path | None, overrides: list[str], updates: int,
         "n_epochs": cfg.n_epochs, "batch_size": cfg.batch_size, "updates": updates,
         "evaluation_every_updates": cfg.evaluation.every_updates,
         "evaluation_episodes": cfg.evaluation.n_episodes,
+        "vec_env": cfg.vec_env, "env_processes": cfg.env_processes if cfg.vec_env == "grouped" else None,
+        "update_precision": cfg.update_precision,
         "peak": theoretical_peak_flop_s(threads),
         "matmul_flop_s": measured_matmul_flop_s(threads),
     }
@@ -251,6 +254,11 @@ def train_table(result: dict[str, Any], out: Any) -> None:
     print(f"cpu: {result['cpu']}  threads={result['torch_threads']}  peak {peak['isa']} "
           f"{peak['peak_flop_s'] / 1e9:.0f} GFLOP/s  sgemm {result['matmul_flop_s'] / 1e9:.0f} GFLOP/s",
           file=out)
+    grouped = f" ({result['env_processes']} processes)" if result.get("env_processes") else ""
+    bf16 = ", ".join(peak.get("bfloat16_instructions") or []) or "none"
+    print(f"vec_env {result.get('vec_env', 'dummy')}{grouped}, update precision "
+          f"{result.get('update_precision', 'float32')} (GFLOP/s and peak count float32 operations; "
+          f"bfloat16 instructions: {bf16})", file=out)
     print(f"{'run':<6} {'steps/s':>8} {'rollout s':>9} {'update s':>9} {'eval s':>7} "
           f"{'GFLOP/s':>8} {'of peak':>7}", file=out)
     for r in result["runs"]:

@@ -157,6 +157,10 @@ class TrainConfig(FrozenModel):
                                          "(UAVNav-v0 response_spread, docs/vehicle.md): 0 the nominal vehicle, "
                                          "1 the full range; validation flies evaluation.response_spread (default 0)")
     torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
+    update_precision: Literal["float32", "bfloat16"] = Field(
+        "float32", description="bfloat16: the update's forward pass under CPU autocast (weights, gradients "
+                               "and Adam stay float32); faster only where the CPU has bfloat16 "
+                               "instructions (AVX512_BF16, AMX), slower elsewhere (docs/training.md, Throughput)")
     rollout_threads: int = Field(1, ge=1, le=64, description="intra-op threads while collecting")
     max_episode_steps: int = Field(1000, gt=0, description="decision steps before truncation")
     checkpoint_every_updates: int = Field(1, ge=1)

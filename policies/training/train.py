@@ -56,7 +56,7 @@ import simulator  # noqa: F401  (registers UAVNav-v0)
 from companion.core.config_file import config_to_toml
 from companion.core.errors import ConfigError
 from companion.core.spec import REWARD
-from policies.net.model import algorithm_class, build_model
+from policies.net.model import SequenceLstmPolicy, algorithm_class, build_model
 from policies.training.callbacks import (
     ActionSpreadCallback,
     EpisodeStatsCallback,
@@ -174,6 +174,19 @@ def make_vec_env(cfg: TrainConfig) -> VecEnv:
     return ScaleReward(venv, cfg.reward_scale) if cfg.reward_scale != 1.0 else venv
 
 
+def set_update_precision(policy: Any, precision: str) -> None:
+    """``TrainConfig.update_precision`` onto the policy (:class:`SequenceLstmPolicy`'s
+    ``update_autocast``); the feedforward variants' SB3 policy has no such switch."""
+    if precision == "float32":
+        if isinstance(policy, SequenceLstmPolicy):
+            policy.update_autocast = None
+        return
+    if not isinstance(policy, SequenceLstmPolicy):
+        raise ConfigError(f"train.update_precision: {precision!r} is for the recurrent variants; "
+                          f"this variant's policy is {type(policy).__name__}")
+    policy.update_autocast = torch.bfloat16
+
+
 def adapt_resumed(model: Any, cfg: TrainConfig, saved: dict[str, Any]) -> None:
     """Make a model loaded from a resume directory fit ``cfg`` where the saved config differs.
 
@@ -269,6 +282,11 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         init_log_std(model, cfg)
         state = TrainState()
     use_chunked_buffer(model, cfg.lstm_chunk_steps)
+    try:
+        set_update_precision(model.policy, cfg.update_precision)
+    except ConfigError:
+        venv.close()
+        raise
     sb3_logger = configure(str(run_dir / "logs"), ["tensorboard"])
     sb3_logger.output_formats.append(ResumableCSV(
         str(run_dir / "logs" / "progress.csv"), model.num_timesteps if resume is not None else None))

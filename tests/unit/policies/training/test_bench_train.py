@@ -9,7 +9,7 @@ import pytest
 
 from policies.commands.uav_bench import main
 from policies.net.netspec import NetworkSpec
-from policies.training.bench import forward_macs, update_flop
+from policies.training.bench import forward_macs, train_table, update_flop
 
 TINY = ["--set", "rollout_steps=128", "--set", "n_envs=2", "--set", "batch_size=64",
         "--set", "evaluation.every_updates=1", "--set", 'evaluation.scenarios=["a"]',
@@ -69,3 +69,15 @@ def test_bad_updates_and_config(capsys: pytest.CaptureFixture[str], tmp_path) ->
     assert "--config" in capsys.readouterr().err
     assert main(["train", "--set", "no_such=1", "--updates", "1"]) == 2
     assert "train.no_such" in capsys.readouterr().err
+
+
+def test_the_bench_records_the_vec_env_and_precision_it_ran(capsys: pytest.CaptureFixture[str]) -> None:
+    buf, table = io.StringIO(), io.StringIO()
+    assert main(["train", "--updates", "1", "--no-stock", "--json", "-", *TINY, "--set", 'vec_env="grouped"',
+                 "--set", 'update_precision="bfloat16"'], out=buf) == 0
+    result = json.loads(buf.getvalue())
+    assert (result["vec_env"], result["env_processes"], result["update_precision"]) == ("grouped", 2, "bfloat16")
+    assert isinstance(result["peak"]["bfloat16_instructions"], list)
+    assert [r["name"] for r in result["runs"]] == ["ours"] and result["runs"][0]["env_steps"] == 128
+    train_table(result, table)
+    assert "vec_env grouped (2 processes), update precision bfloat16" in table.getvalue()
