@@ -438,8 +438,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
     spec = variant_spec(cfg.variant)
     kwargs = {"scenario": cfg.scenario, "instance": None, "split": "train", "shield": train_cfg.shield,
               "shield_reward": train_cfg.shield, "frame_stack": train_cfg.frame_stack,
-              "guidance_beta": 1.0, "max_steps": cfg.max_episode_steps,
-              **({"response_spread": cfg.response_spread} if cfg.response_spread else {})}
+              "guidance_beta": 1.0, "max_steps": cfg.max_episode_steps, "response_spread": cfg.response_spread}
     envs = [gym.make("UAVNav-v0", **kwargs) for _ in range(cfg.n_envs)]
     model = build_model(spec, DummyVecEnv([lambda: gym.make("UAVNav-v0", **kwargs)]), seed=cfg.seed)
     policy = model.policy
