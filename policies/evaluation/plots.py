@@ -189,6 +189,38 @@ TRAINING_PANELS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
 _KEY_STYLES = ("-", "--", ":", "-.")  # a panel's curves, in TRAINING_PANELS' order
 
 
+def evaluations_beside(log: Path) -> Path | None:
+    """The ``evaluations.json`` of the run a ``progress.csv`` belongs to: ``<run>/evaluations.json``
+    beside ``<run>/logs/progress.csv``, or ``<name>-evaluations.json`` beside a kept
+    ``<name>-progress.csv`` (as in docs/training/)."""
+    log = Path(log)
+    found = [log.parent.parent / "evaluations.json"] if log.name == "progress.csv" else []
+    if log.name.endswith("-progress.csv"):
+        found.append(log.with_name(log.name[: -len("progress.csv")] + "evaluations.json"))
+    return next((f for f in found if f.is_file()), None)
+
+
+def validation_columns(log: Path, cols: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """x and the ``eval/*`` columns of the validation panel, each validation at the step it was
+    made: from the run's evaluations.json where there is one; otherwise progress.csv's columns,
+    each value moved back to the row before it (validation runs after an update, and SB3 writes
+    its figures into the next rollout's row, one update later)."""
+    path = evaluations_beside(log)
+    if path is not None:
+        try:
+            evals = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise CompanionError(f"{path}: {exc}") from exc
+        keys = next(p[2] for p in TRAINING_PANELS if p[0] == "validation")
+        try:
+            return (np.array([float(e["steps"]) for e in evals]),
+                    {k: np.array([float(e.get(k.split("/", 1)[1], math.nan)) for e in evals]) for k in keys})
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CompanionError(f"{path}: not a run's validations ({exc})") from exc
+    x = cols["time/total_timesteps"]
+    return x[:-1], {k: v[1:] for k, v in cols.items() if k.startswith("eval/")}
+
+
 def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None,
                     panels: Sequence[str] | None = None):
     """The figure :func:`plot_training` writes: the ``panels`` named (:data:`TRAINING_PANELS`'
@@ -216,19 +248,21 @@ def training_figure(logs: Sequence[Path], labels: Sequence[str] | None = None,
         x = cols.get("time/total_timesteps")
         if x is None:
             raise CompanionError(f"{path} has no time/total_timesteps column")
-        for ax, (_, title, keys) in zip(axes.flat, table, strict=False):
+        vx, vcols = validation_columns(Path(path), cols)
+        for ax, (panel, title, keys) in zip(axes.flat, table, strict=False):
+            px, pcols = (vx, vcols) if panel == "validation" else (x, cols)
             for i, key in enumerate(keys):
-                y = cols.get(key)
+                y = pcols.get(key)
                 if y is None:
                     continue
-                ok = np.isfinite(y)
+                ok = np.isfinite(y) & np.isfinite(px)
                 if not ok.any():
                     continue
                 name = key.split("/")[1]
                 style = dict(color=f"C{n}", ls=_KEY_STYLES[i % len(_KEY_STYLES)]) if several else {}
                 if several and len(keys) > 1:
                     styles.setdefault(name, style["ls"])
-                ax.plot(x[ok], y[ok], lw=1.2, marker="." if ok.sum() < 40 else None,
+                ax.plot(px[ok], y[ok], lw=1.2, marker="." if ok.sum() < 40 else None,
                         label=tag if several else f"{tag}: {name}", **style)
             ax.set_title(title, fontsize=9)
             ax.grid(alpha=0.3)

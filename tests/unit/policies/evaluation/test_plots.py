@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.core.errors import CompanionError
 from policies.commands.uav_plot import main
 from policies.evaluation.plots import fly_traced
 
@@ -172,3 +173,44 @@ def test_training_draws_the_panels_named_and_refuses_others(tmp_path: Path,
     assert main(["training", "--logs", str(csv), "--panel", "succes", "--out", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "--panel succes" in err and "outcomes" in err and not (tmp_path / "x.png").exists()
+
+
+def test_validation_points_sit_at_the_step_they_were_made(tmp_path: Path) -> None:
+    """SB3 writes a validation into the next rollout's progress.csv row; the panel puts it back at
+    its own step: from the run's evaluations.json where there is one, else one row earlier."""
+    from policies.evaluation.plots import training_figure
+
+    run = tmp_path / "run"
+    (run / "logs").mkdir(parents=True)
+    csv = run / "logs" / "progress.csv"
+    csv.write_text("time/total_timesteps,episodes/success_rate,eval/success_rate\n"
+                   "19200,0.1,\n38400,0.2,\n57600,0.4,0.25\n76800,0.5,\n")
+
+    def validation_xy() -> list[tuple[float, float]]:
+        fig = training_figure([csv], panels=["validation"])
+        try:
+            (line,) = fig.axes[0].lines
+            return list(zip(line.get_xdata().tolist(), line.get_ydata().tolist(), strict=True))
+        finally:
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+
+    assert validation_xy() == [(38400.0, 0.25)]  # no evaluations.json: the row before
+    (run / "evaluations.json").write_text(json.dumps([
+        {"steps": 0, "success_rate": 0.125, "per_scenario_success": {"a": 0.5}},
+        {"steps": 38400, "success_rate": 0.25}]))
+    assert validation_xy() == [(0.0, 0.125), (38400.0, 0.25)]  # the warm start's too
+    kept = tmp_path / "scratch-progress.csv"  # a run's files kept side by side, as in docs/training/
+    kept.write_text(csv.read_text())
+    (tmp_path / "scratch-evaluations.json").write_text(json.dumps([{"steps": 38400, "success_rate": 0.5}]))
+    fig = training_figure([kept], panels=["validation"])
+    try:
+        assert fig.axes[0].lines[0].get_xdata().tolist() == [38400.0]
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    (tmp_path / "scratch-evaluations.json").write_text("[{\"success_rate\": 0.5}]")
+    with pytest.raises(CompanionError, match="not a run's validations"):
+        training_figure([kept], panels=["validation"])
