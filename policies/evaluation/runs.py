@@ -13,6 +13,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -220,8 +221,20 @@ def _worker_signals() -> None:
     hands back as the chunk's failure) leaves the worker alive and waiting for its next chunk
     while the parent waits for it to exit. So the handler also arms an alarm whose default
     action ends the process: a worker that has not exited ``TERM_GRACE_S`` after SIGTERM is
-    ended by the kernel."""
+    ended by the kernel. Where such a callback swallows the unwinding outright (llvmlite's, while
+    numba compiles a kernel), Python prints it as an ignored exception with its traceback; that
+    one is the expected end of a stopped worker, so the worker's unraisable hook keeps it quiet
+    and passes every other one on."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    default_hook = sys.unraisablehook
+
+    def _quiet_unwind(unraisable: Any) -> None:
+        exc = unraisable.exc_value
+        if isinstance(exc, SystemExit) and exc.code == 128 + signal.SIGTERM:
+            return
+        default_hook(unraisable)
+
+    sys.unraisablehook = _quiet_unwind
 
     def _exit(signum: int, frame: Any) -> None:
         signal.signal(signal.SIGALRM, signal.SIG_DFL)

@@ -61,3 +61,25 @@ def test_a_worker_that_turns_sigterm_into_an_error_is_still_ended() -> None:
     assert spent is not None, "the pool waited for a worker that never exits"
     assert TERM_GRACE_S - 1 <= spent < TERM_GRACE_S + 5, spent  # ended by the grace period's alarm
     assert not multiprocessing.active_children()
+
+
+def test_a_worker_keeps_its_own_swallowed_unwinding_quiet_and_reports_any_other() -> None:
+    """A C callback that swallows the SIGTERM unwinding (llvmlite's, while numba compiles) makes
+    Python print it as an ignored exception; in a worker that one is expected and stays quiet."""
+    import subprocess
+    import sys
+
+    code = """
+import signal
+from policies.evaluation.runs import _worker_signals
+_worker_signals()
+class Unwinds:
+    def __del__(self):
+        raise SystemExit(128 + signal.SIGTERM)
+class Breaks:
+    def __del__(self):
+        raise ValueError("a real problem")
+Unwinds(); Breaks()
+"""
+    err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60).stderr
+    assert "SystemExit" not in err and "a real problem" in err and "Exception ignored" in err, err
