@@ -177,6 +177,9 @@ class TrainConfig(FrozenModel):
             raise ValueError(f"rollout_steps ({self.rollout_steps}) must be divisible by n_envs")
         if self.exploration == "held" and self.variant in FEEDFORWARD:
             raise ValueError("exploration: 'held' needs a recurrent variant (proposed, no-stack, no-shield)")
+        if self.update_precision == "bfloat16" and self.variant in FEEDFORWARD:
+            raise ValueError("update_precision: 'bfloat16' needs a recurrent variant (proposed, no-stack, "
+                             "no-shield); the feedforward variants' SB3 policy has no autocast switch")
         if self.sde_sample_freq == 0:
             raise ValueError("sde_sample_freq: 0 draws no noise; -1 (once per rollout) or a number of decisions")
         return self

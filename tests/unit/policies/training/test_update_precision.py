@@ -75,3 +75,7 @@ def test_the_feedforward_variants_refuse_bfloat16() -> None:
         set_update_precision(policy, "bfloat16")
     with pytest.raises(ConfigError, match="update_precision"):
         load_config(None, ['update_precision="float16"'])
+    for variant in ("no-lstm", "ppo"):  # refused where the config loads, before any env is built
+        with pytest.raises(ConfigError, match="update_precision: 'bfloat16' needs a recurrent variant"):
+            load_config(None, ['update_precision="bfloat16"', f'variant="{variant}"'])
+    assert load_config(None, ['update_precision="bfloat16"']).update_precision == "bfloat16"
