@@ -62,6 +62,16 @@ def quat_to_yaw(quat_xyzw: np.ndarray | tuple[float, float, float, float]) -> fl
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
+def quat_to_matrix(x: float, y: float, z: float, w: float) -> tuple[float, float, float, float, float, float,
+                                                                   float, float, float]:
+    """The rotation matrix of a unit quaternion (x, y, z, w), row-major (r00, r01, …, r22):
+    body → world. The one place it is written out; the simulator's controllers call it jitted
+    (``simulator.world.quad.quat_matrix``)."""
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w),
+            2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w),
+            2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y))
+
+
 def ned_to_heading(vec_ned: np.ndarray, yaw_ned_rad: float) -> np.ndarray:
     """NED vector → heading frame (forward, left, up) for a vehicle with NED yaw."""
     v = np.asarray(vec_ned, dtype=np.float64)
@@ -131,16 +141,7 @@ def enu_flu_to_ned_frd_attitude(
     ``angular_velocity_enu_rad_s`` is the world-frame angular velocity PyBullet reports.
     """
     x, y, z, w = (float(v) for v in quat_xyzw)
-    # body→world rotation R (FLU → ENU)
-    r00 = 1.0 - 2.0 * (y * y + z * z)
-    r01 = 2.0 * (x * y - z * w)
-    r02 = 2.0 * (x * z + y * w)
-    r10 = 2.0 * (x * y + z * w)
-    r11 = 1.0 - 2.0 * (x * x + z * z)
-    r12 = 2.0 * (y * z - x * w)
-    r20 = 2.0 * (x * z - y * w)
-    r21 = 2.0 * (y * z + x * w)
-    r22 = 1.0 - 2.0 * (x * x + y * y)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_matrix(x, y, z, w)  # body→world (FLU → ENU)
     # M = A·R·B with A = ENU→NED, B = FRD→FLU = diag(1, -1, -1): M20 = -r20, M21 = r21,
     # M22 = r22, M00 = r10, M10 = r00.
     roll = math.atan2(r21, r22)

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from simulator.world.quad import GRAVITY_M_S2, QuadParams
+from simulator.world.quad import GRAVITY_M_S2, QuadParams, quat_matrix
 
 STATE_SIZE = 15  # ∫pos_e (3), ∫rot_e (3), last rpy (3), rpy memory set, tick count, held RPM (4)
 
@@ -96,16 +96,7 @@ def _dsl_motors(pos, quat, vel, pos_ref, vel_ref, yaw_ref, state, gains, phys, d
 
     ``phys`` = [mass, g, arm, kf, km]; ``dt`` is the control period.
     """
-    qx, qy, qz, qw = quat
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qz * qw)
-    r02 = 2 * (qx * qz + qy * qw)
-    r10 = 2 * (qx * qy + qz * qw)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qx * qw)
-    r20 = 2 * (qx * qz - qy * qw)
-    r21 = 2 * (qy * qz + qx * qw)
-    r22 = 1 - 2 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(quat[0], quat[1], quat[2], quat[3])
     kf = phys[3]
     # -- position PID on forces -------------------------------------------------------
     lim, lim_z = gains[23], gains[24]
@@ -136,9 +127,9 @@ def _dsl_motors(pos, quat, vel, pos_ref, vel_ref, yaw_ref, state, gains, phys, d
     m21 = zdx * r01 + zdy * r11 + zdz * r21
     e0, e1, e2 = m21 - m12, m02 - m20, m10 - m01
     # -- Euler angles (roll about x, pitch about y, yaw about z; R = Rz Ry Rx) -----------
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    pitch = math.asin(_clip(2.0 * (qw * qy - qz * qx), -1.0, 1.0))
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    roll = math.atan2(r21, r22)
+    pitch = math.asin(_clip(-r20, -1.0, 1.0))
+    yaw = math.atan2(r10, r00)
     if state[9] == 0.0:
         state[6], state[7], state[8], state[9] = roll, pitch, yaw, 1.0
     rate0 = (roll - state[6]) / dt
@@ -180,10 +171,10 @@ def _dsl_step(pos, quat, vel, v_ref, yaw_ref, state, gains, phys, dt):  # pragma
     tbx = lx * (f0 + f1 - f2 - f3)
     tby = lx * (-f0 + f1 + f2 - f3)
     tbz = km * (-state[11] ** 2 + state[12] ** 2 - state[13] ** 2 + state[14] ** 2)
-    qx, qy, qz, qw = quat
-    twx = (1 - 2 * (qy * qy + qz * qz)) * tbx + 2 * (qx * qy - qz * qw) * tby + 2 * (qx * qz + qy * qw) * tbz
-    twy = 2 * (qx * qy + qz * qw) * tbx + (1 - 2 * (qx * qx + qz * qz)) * tby + 2 * (qy * qz - qx * qw) * tbz
-    twz = 2 * (qx * qz - qy * qw) * tbx + 2 * (qy * qz + qx * qw) * tby + (1 - 2 * (qx * qx + qy * qy)) * tbz
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(quat[0], quat[1], quat[2], quat[3])
+    twx = r00 * tbx + r01 * tby + r02 * tbz
+    twy = r10 * tbx + r11 * tby + r12 * tbz
+    twz = r20 * tbx + r21 * tby + r22 * tbz
     return f0 + f1 + f2 + f3, twx, twy, twz
 
 

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from companion.core.frames import quat_to_matrix
+
 GRAVITY_M_S2 = 9.8
 
 
@@ -110,6 +112,10 @@ def write_urdf(path: Path, params: QuadParams = QuadParams()) -> Path:
     return path
 
 
+#: :func:`companion.core.frames.quat_to_matrix` compiled for the controllers' jitted steps
+quat_matrix = njit(cache=True)(quat_to_matrix)
+
+
 @njit(cache=True)
 def _pid_step(pos, quat, vel, angvel, v_ref, yaw_ref, integ, gains, phys, dt):  # pragma: no cover - jitted
     """One control tick. Returns (thrust_n, tx, ty, tz) with torque in the world frame.
@@ -117,17 +123,7 @@ def _pid_step(pos, quat, vel, angvel, v_ref, yaw_ref, integ, gains, phys, dt):  
     ``integ`` (3,) is the velocity integrator, updated in place. ``phys`` =
     [mass, g, arm, kf, km, ixx, iyy, izz, max_w2].
     """
-    qx, qy, qz, qw = quat
-    # rotation matrix body→world
-    r00 = 1 - 2 * (qy * qy + qz * qz)
-    r01 = 2 * (qx * qy - qz * qw)
-    r02 = 2 * (qx * qz + qy * qw)
-    r10 = 2 * (qx * qy + qz * qw)
-    r11 = 1 - 2 * (qx * qx + qz * qz)
-    r12 = 2 * (qy * qz - qx * qw)
-    r20 = 2 * (qx * qz - qy * qw)
-    r21 = 2 * (qy * qz + qx * qw)
-    r22 = 1 - 2 * (qx * qx + qy * qy)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_matrix(quat[0], quat[1], quat[2], quat[3])  # body→world
     mass = phys[0]
     g = phys[1]
     # velocity PI → desired acceleration

@@ -226,3 +226,19 @@ def test_heading_to_enu_and_ned_paths_agree(v: np.ndarray, yaw_enu: float) -> No
     via_enu = frames.heading_to_enu(v, yaw_enu)
     via_ned = frames.ned_to_enu(frames.heading_to_ned(v, frames.yaw_enu_to_ned(yaw_enu)))
     np.testing.assert_allclose(via_enu, via_ned, rtol=0.0, atol=1e-12)
+
+
+def test_quat_to_matrix_is_the_rotation_the_quaternion_names() -> None:
+    # 90° about z takes body x to world y and body y to world -x
+    q = (0.0, 0.0, math.sin(math.pi / 4.0), math.cos(math.pi / 4.0))
+    r = np.array(frames.quat_to_matrix(*q)).reshape(3, 3)
+    assert r @ np.array([1.0, 0.0, 0.0]) == pytest.approx([0.0, 1.0, 0.0], abs=1e-12)
+    assert r @ np.array([0.0, 1.0, 0.0]) == pytest.approx([-1.0, 0.0, 0.0], abs=1e-12)
+    rng = np.random.default_rng(3)
+    for _ in range(50):  # any unit quaternion: orthonormal, determinant 1, q and -q the same
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        r = np.array(frames.quat_to_matrix(*quat)).reshape(3, 3)
+        assert r @ r.T == pytest.approx(np.eye(3), abs=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-12)
+        assert frames.quat_to_matrix(*(-quat)) == pytest.approx(frames.quat_to_matrix(*quat), abs=1e-15)

@@ -71,3 +71,17 @@ def test_motor_limit_follows_thrust_to_weight() -> None:
     q = QuadParams()
     # 4·kf·ω²max = 2.25·m·g
     assert 4 * q.kf * q.max_motor_speed_sq == pytest.approx(2.25 * 0.027 * 9.8)
+
+
+def test_the_controllers_rotation_is_the_frames_one_compiled() -> None:
+    import pybullet as p
+
+    from companion.core.frames import quat_to_matrix
+    from simulator.world.quad import quat_matrix
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        assert quat_matrix(*q) == quat_to_matrix(*q)  # jitted and pure: the same bits
+        assert quat_to_matrix(*q) == pytest.approx(p.getMatrixFromQuaternion(q.tolist()), abs=1e-12)
