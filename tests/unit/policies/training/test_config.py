@@ -127,3 +127,15 @@ def test_vertical_progress_gain_reaches_the_training_envs_only_when_set() -> Non
     for bad in ("vertical_progress_gain=-1", "vertical_progress_gain=nan"):
         with pytest.raises(ConfigError, match=r"train\.vertical_progress_gain"):
             load_config(overrides=[bad])
+
+
+@pytest.mark.parametrize("path", sorted(Path("policies/configs").glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_config_loads(path: Path) -> None:
+    """The recipes the docs name load with the command they are for: uav-pretrain's
+    (pretrain*.toml, critic-fit.toml), else uav-train's."""
+    from policies.training.pretrain_config import load_pretrain_config
+
+    if path.name.startswith("pretrain") or path.name == "critic-fit.toml":
+        assert load_pretrain_config(path, []).model_dump()
+    else:
+        assert load_config(path).total_timesteps > 0
