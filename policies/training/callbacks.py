@@ -187,6 +187,11 @@ class EvalCheckpointCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         self.after_update(self._update_index(), final=True)
+        # SB3 writes progress.csv's row when a rollout ends, before that rollout's update, so the
+        # last update's train/* figures and the final validation would reach no row: they get
+        # one of their own, at the run's last step
+        self.logger.record("time/total_timesteps", self.num_timesteps)
+        self.logger.dump(step=self.num_timesteps)
 
     def _on_step(self) -> bool:
         return True

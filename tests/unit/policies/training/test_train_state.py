@@ -260,7 +260,7 @@ def test_uav_train_writes_resume_dir_and_resumes_from_it(tmp_path: Path) -> None
     # the resumed run continued the training curve rather than truncating it (SB3 does)
     with (run / "logs" / "progress.csv").open() as f:
         steps = [int(float(r["time/total_timesteps"])) for r in csv.DictReader(f)]
-    assert steps == [64, 128, 192]
+    assert steps == [64, 128, 128, 192, 192]  # each run's rollouts, then its last update's row
     assert main(["--resume", str(tmp_path / "nowhere"), *flags]) == 2
 
 
@@ -443,6 +443,22 @@ def test_a_linear_learning_rate_follows_the_run_s_step_count_across_a_resume(tmp
                 for r in csv.DictReader(f) if r["train/learning_rate"]]
     # SB3 sets each update's rate from the budget left after its rollout, 1 - steps / total, the
     # total being the config's (on the resume 256, not the resumed call's remainder), and logs it
-    # in the next rollout's row: the update after step 64 of 128 (0.5 left), after 192 of 256 (0.25)
-    assert [s for s, _ in rows] == [128, 256]
-    assert [lr for _, lr in rows] == pytest.approx([1e-4 + 9e-4 * 0.5, 1e-4 + 9e-4 * 0.25])
+    # in the next rollout's row: the update after step 64 of 128 (0.5 left), after 192 of 256 (0.25);
+    # each run's last update (after step 128 of 128, 256 of 256: none left, the final rate) in the
+    # row the run ends with
+    assert [s for s, _ in rows] == [128, 128, 256, 256]
+    assert [lr for _, lr in rows] == pytest.approx([1e-4 + 9e-4 * 0.5, 1e-4, 1e-4 + 9e-4 * 0.25, 1e-4])
+
+
+def test_the_last_update_and_the_final_validation_reach_progress_csv(tmp_path: Path) -> None:
+    train(_cfg(), tmp_path / "run", progress=False)  # 128 steps: two rollouts, two updates
+    with (tmp_path / "run" / "logs" / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    # a row per rollout, then the run's last: the second update's train/* and the final validation
+    assert [int(r["time/total_timesteps"]) for r in rows] == [64, 128, 128]
+    assert rows[1]["train/value_loss"] and rows[2]["train/value_loss"]  # the first update's, then the second's
+    assert rows[1]["train/value_loss"] != rows[2]["train/value_loss"]
+    assert not rows[1]["eval/success_rate"] and float(rows[2]["eval/success_rate"]) >= 0.0
+    evals = json.loads((tmp_path / "run" / "evaluations.json").read_text())
+    assert [e["steps"] for e in evals] == [128]
+    assert float(rows[2]["eval/success_rate"]) == pytest.approx(evals[0]["success_rate"])
