@@ -24,6 +24,9 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=ship_mod.__doc__.split("\n\n", 1)[1])  # (the description is its first paragraph)
     p.add_argument("--run", type=Path, required=True, help="uav-train run directory (its best.safetensors)")
+    p.add_argument("--actor", type=Path,
+                   help="ship this actor of the run's kept ones (RUN/actors/, e.g. picked by tools/revalidate.py) "
+                        "in place of its best.safetensors")
     p.add_argument("--to", type=Path, help="default: policies/weights/<the run's variant>.safetensors")
     p.add_argument("--warm-start", type=Path, help="the uav-pretrain directory the run resumed (its rounds.json), recorded as the critic fit in the metadata (default: none, no critic_fit record)")
     p.add_argument("--command", dest="commands", action="append", default=[],
@@ -37,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     method = args.method or (FROM_SCRATCH if args.from_scratch else FINETUNED)
     try:
-        to, meta = ship(args.run, args.to, args.warm_start, args.commands, method, args.from_scratch)
+        to, meta = ship(args.run, args.to, args.warm_start, args.commands, method, args.from_scratch,
+                         args.actor)
     except PolicyLoadError as exc:
         print(f"uav-ship: {exc}", file=sys.stderr)
         return 2

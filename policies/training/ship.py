@@ -12,6 +12,8 @@ steps, config and every validation of the run, and the commands that reproduce i
         --command "uav-train --config policies/configs/finetune.toml ..."
     uav-ship --run runs/scratch-held --to policies/weights/proposed-scratch.safetensors --from-scratch \\
         --command "uav-train --config policies/configs/scratch-held.toml --out runs/scratch-held"
+    uav-ship --run runs/scratch-held --actor runs/scratch-held/actors/actor_001459200.safetensors ...
+        (an actor the run kept, picked on a larger validation set: tools/revalidate.py)
 
 The run's actor is loaded through :class:`~policies.runtime.runner.PolicyRunner` (its SHA-256, network
 and observation version checked) before anything is written, and the shipped file after.
@@ -79,20 +81,35 @@ def shipped_metadata(best: dict[str, Any], run: Path, replaced: dict[str, Any] |
     return meta
 
 
+def run_actor(run: Path, actor: Path | None) -> Path:
+    """The file to ship: ``run``'s best.safetensors, or ``actor``, which must be one the run kept
+    (``<run>/actors/``, ``evaluation.keep_actors``): an actor picked on more validation episodes
+    than the run's own (``tools/revalidate.py``) is still the run's."""
+    if actor is None:
+        return run / "best.safetensors"
+    kept = run / "actors"
+    if not actor.is_file():
+        raise PolicyLoadError(f"--actor: {actor} is not a file")
+    if actor.resolve().parent != kept.resolve():
+        raise PolicyLoadError(f"--actor: {actor} is not one of the run's kept actors ({kept}/)")
+    return actor
+
+
 def ship(run: Path, to: Path | None, warm_start: Path | None, commands: list[str],
-         method: str, from_scratch: bool = False) -> tuple[Path, dict[str, Any]]:
-    """Ship ``run``'s best actor to ``to`` (default: the shipped file of its variant); returns
-    the path and the metadata written."""
-    source = run / "best.safetensors"
+         method: str, from_scratch: bool = False, actor: Path | None = None) -> tuple[Path, dict[str, Any]]:
+    """Ship ``run``'s best actor (or the kept ``actor`` named: :func:`run_actor`) to ``to``
+    (default: the shipped file of its variant); returns the path and the metadata written."""
+    source = run_actor(run, actor)
     try:
         best = PolicyRunner.load(source).metadata  # SHA-256, network and observation version checked
     except PolicyLoadError as exc:
-        raise PolicyLoadError(f"--run: {exc}") from exc
+        raise PolicyLoadError(f"{'--actor' if actor is not None else '--run'}: {exc}") from exc
     if best.get("sha256") is None:
         raise PolicyLoadError(f"{source} has no SHA-256 in its metadata")
     to = to or WEIGHTS_DIR / f"{best['variant']}.safetensors"
     replaced = read_metadata(to) if to.exists() else None
     meta = shipped_metadata(best, run, replaced, warm_start, commands, method, from_scratch)
+    meta["training"]["ppo_actor"] = str(source)  # the run's best, or the kept actor picked
     to.parent.mkdir(parents=True, exist_ok=True)
     tmp, meta_tmp = to.with_name(to.name + ".tmp"), metadata_path(to).with_name(metadata_path(to).name + ".tmp")
     shutil.copyfile(source, tmp)

@@ -77,3 +77,28 @@ def test_a_from_scratch_run_ships_with_a_null_warm_start(tmp_path: Path) -> None
     cf = tmp_path / "cf"
     cf.mkdir()
     assert main(["--run", str(run), "--to", str(to), "--from-scratch", "--warm-start", str(cf)]) == 2
+
+
+def test_an_actor_the_run_kept_ships_in_place_of_its_best(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    run = _run(tmp_path, variant="proposed", steps=844800)
+    torch.manual_seed(7)
+    kept = run / "actors" / "actor_000768000.safetensors"
+    export_actor(ActorNet(NetworkSpec.for_variant("proposed")), kept, training_steps=768000,
+                 evaluation={"success_rate": 0.75, "steps": 768000}, extra={"config": {"lr": 3e-5}})
+    to = tmp_path / "weights" / "proposed-scratch.safetensors"
+    assert main(["--run", str(run), "--actor", str(kept), "--to", str(to), "--from-scratch"]) == 0
+    runner = PolicyRunner.load(to, expected_variant="proposed")
+    for k, v in PolicyRunner.load(kept).actor.state_dict().items():
+        assert torch.equal(runner.actor.state_dict()[k], v), k
+    t = runner.metadata["training"]
+    assert t["ppo_steps"] == 768000 and t["ppo_actor"] == str(kept)
+    assert len(t["ppo_validation"]) == 2  # the run's own validations, whichever actor ships
+    before = to.read_bytes()
+    outside = tmp_path / "elsewhere.safetensors"
+    outside.write_bytes(kept.read_bytes())
+    for bad, says in ((outside, "not one of the run's kept actors"), (run / "actors" / "nope.safetensors", "not a file")):
+        assert main(["--run", str(run), "--actor", str(bad), "--to", str(to), "--from-scratch"]) == 2
+        err = capsys.readouterr().err
+        assert "--actor" in err and says in err
+    assert to.read_bytes() == before  # nothing written
