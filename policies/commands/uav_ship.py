@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run", type=Path, required=True, help="uav-train run directory (its best.safetensors)")
     p.add_argument("--actor", type=Path,
                    help="ship this actor of the run's kept ones (RUN/actors/, e.g. picked by tools/revalidate.py) "
-                        "in place of its best.safetensors")
+                        "in place of its best.safetensors (default: RUN/best.safetensors)")
     p.add_argument("--to", type=Path, help="default: policies/weights/<the run's variant>.safetensors")
     p.add_argument("--warm-start", type=Path, help="the uav-pretrain directory the run resumed (its rounds.json), recorded as the critic fit in the metadata (default: none, no critic_fit record)")
     p.add_argument("--command", dest="commands", action="append", default=[],
