@@ -144,6 +144,33 @@ def output_dir(path: str | os.PathLike[str], flag: str) -> Path:
     return p
 
 
+class DirectoryHold:
+    """This process's hold on an output directory (an exclusive ``flock`` on the directory
+    itself, so nothing is written into it): a second command pointed at the same directory is
+    refused instead of overwriting the first one's files as both finish. Released by
+    :meth:`release`, when the object is collected (the end of the command's ``main``) or when the
+    process ends, however it ends."""
+
+    def __init__(self, path: Path, flag: str) -> None:
+        import fcntl
+
+        self.fd: int | None = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            self.release()
+            raise ConfigError(f"{flag}: {path} is being written by another command now; give this one "
+                              f"another directory or wait for that one to end") from exc
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    def __del__(self) -> None:
+        self.release()
+
+
 def host_port(text: str, lowest_port: int = 1) -> tuple[str, int] | None:
     """``HOST:PORT`` → (host, port); None unless the host is not empty and the port is a number
     in ``lowest_port``-65535 (0 lets a listening socket bind any free port). The one parser of

@@ -48,16 +48,19 @@ def check_scenarios(scenarios: list[str]) -> None:
                              f"known: {', '.join(known)}")
 
 
-def check_outputs(args: argparse.Namespace) -> None:
-    """--out, --json and --figures writable, --from-csv readable, before anything is flown."""
+def check_outputs(args: argparse.Namespace) -> cli_args.DirectoryHold | None:
+    """--out, --json and --figures writable, --from-csv readable, before anything is flown; returns
+    the hold on --out (a second uav-eval on the same --out is refused while this one runs)."""
+    hold = None
     if args.out is not None:
-        cli_args.output_dir(args.out, "--out")
+        hold = cli_args.DirectoryHold(cli_args.output_dir(args.out, "--out"), "--out")
     if args.json not in (None, "-"):
         cli_args.output_file(args.json, "--json")
     if args.figures is not None:
         cli_args.output_dir(args.figures, "--figures")
     for path in args.from_csv or []:
         cli_args.input_file(path, "--from-csv")
+    return hold
 
 
 def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
@@ -125,7 +128,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     from companion.core.errors import CompanionError
 
     try:  # every input and output is checked here, before any worker starts
-        check_outputs(args)
+        args.out_hold = check_outputs(args)  # held while args lives: to the end of main
         if not args.from_csv:
             check_scenarios(scenarios)
             load_methods(methods, args.weights, args.backend)  # a bad name or weights file fails here

@@ -175,3 +175,37 @@ def test_an_episode_that_leaves_the_band_records_the_altitude_kind() -> None:
     r = run_episode(env, Climb(), 0, 0)
     env.close()
     assert (r.outcome, r.collision_kind) == ("collision", "altitude")
+
+
+def test_a_second_uav_eval_on_the_same_out_is_refused_while_the_first_runs(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from companion.core.cli_args import DirectoryHold
+
+    csv_path = tmp_path / "episodes.csv"
+    rows = _rows()
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()))
+        w.writeheader()
+        for r in rows:
+            w.writerow(asdict(r))
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    (out_dir / "summary.md").write_text("the first run's\n")
+    # another process holds it: flock is per open file, so a hold made here stands for one
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from pathlib import Path; from companion.core.cli_args import DirectoryHold; "
+        f"h = DirectoryHold(Path({str(out_dir)!r}), '--out'); print('held', flush=True); sys.stdin.read()")],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        args = ["--from-csv", str(csv_path), "--out", str(out_dir), "--no-progress"]
+        assert main(args, out=io.StringIO()) == 2
+        err = capsys.readouterr().err
+        assert "--out" in err and "being written by another command" in err
+        assert (out_dir / "summary.md").read_text() == "the first run's\n"  # nothing overwritten
+    finally:
+        holder.communicate("")
+    assert main(args, out=io.StringIO()) == 0  # released when that process ended
+    assert (out_dir / "summary.md").read_text() != "the first run's\n"
+    hold = DirectoryHold(out_dir, "--out")  # and this one's own hold was released when main returned
+    hold.release()
