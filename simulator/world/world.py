@@ -354,6 +354,8 @@ class World:
             self.client = -1
 
     def __del__(self) -> None:  # pragma: no cover - interpreter teardown order varies
-        with contextlib.suppress(Exception):
+        try:  # noqa: SIM105 - no contextlib here: at interpreter exit it may already be gone
             self.close()
+        except Exception:
+            pass
 
