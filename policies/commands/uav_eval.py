@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                          "--backend); the rows keep the method's name, so compare backends with --out "
                          "runs of their own")
     ap.add_argument("--json", metavar="PATH", help="summary rows as JSON ('-' = stdout) (default: not written)")
-    ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md (default: none; the table goes to the terminal only)")
+    ap.add_argument("--out", type=Path, help="directory for episodes.csv, summary.json and summary.md, held while this run lasts (a second uav-eval on it is refused; default: none, the table goes to the terminal only)")
     g = ap.add_argument_group("robustness (the LiDAR faults also over MAVLink: uav-sim applies them)")
     g.add_argument("--lidar-noise", type=cli_args.non_negative_float, default=0.0, metavar="SIGMA_M",
                    help="Gaussian range noise on every return, sigma in metres")
