@@ -16,7 +16,6 @@ import csv
 import json
 import os
 import sys
-from dataclasses import asdict
 from pathlib import Path
 from typing import TextIO
 
@@ -31,6 +30,7 @@ from policies.evaluation.report import (
     read_rows,
     summarize,
     write_figures,
+    write_rows,
 )
 from policies.evaluation.runs import Row, load_methods, plan_calls, pool_map, ray_map
 from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
@@ -220,11 +220,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
         if not args.from_csv:  # a merge's episodes are its input files: summarise, do not copy them
-            with open(args.out / "episodes.csv", "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()) if rows else ["method"])
-                w.writeheader()
-                for r in rows:
-                    w.writerow(asdict(r))
+            write_rows(args.out / "episodes.csv", rows)
         (args.out / "summary.md").write_text(markdown_table(summary))
         sources = {"from_csv": [str(p) for p in args.from_csv]} if args.from_csv else {}
         (args.out / "summary.json").write_text(json.dumps({"summary": summary, "agreement": agree,
@@ -248,11 +244,7 @@ def _interrupted(rows: list[Row], total: int, out_dir: Path | None) -> int:
     if out_dir is not None and rows:
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / "episodes.partial.csv"
-        with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()))
-            w.writeheader()
-            for r in sorted(rows, key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed)):
-                w.writerow(asdict(r))
+        write_rows(path, sorted(rows, key=lambda r: (r.transport, r.method, r.scenario, r.instance, r.seed)))
         kept = f"; the finished episodes are in {path} (summarise them with --from-csv {path})"
     elif rows:
         kept = "; nothing written (no --out)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 from collections import defaultdict
+from dataclasses import asdict
 from pathlib import Path
 from typing import TextIO
 
@@ -32,6 +33,16 @@ def read_rows(paths: list[Path]) -> list[Row]:
         if len(rows) == before:
             raise ValueError(f"{path} holds no episodes")
     return rows
+
+
+def write_rows(path: Path, rows: list[Row]) -> None:
+    """``rows`` as an episodes.csv, one column per ``Row`` field (:func:`read_rows` reads it back);
+    no rows: the header line ``method`` alone."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()) if rows else ["method"])
+        w.writeheader()
+        for r in rows:
+            w.writerow(asdict(r))
 
 
 def summarize(rows: list[Row]) -> list[dict]:

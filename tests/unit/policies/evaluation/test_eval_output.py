@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from policies.commands.uav_eval import main
-from policies.evaluation.report import markdown_table, mcnemar_line, mcnemar_rows, summarize
+from policies.evaluation.report import markdown_table, mcnemar_line, mcnemar_rows, summarize, write_rows
 from policies.evaluation.runs import Row
 
 
@@ -67,12 +67,7 @@ def test_mcnemar_line_says_what_the_counts_are() -> None:
 def test_json_to_stdout_is_one_document_and_nothing_else(tmp_path: Path,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     csv_path = tmp_path / "episodes.csv"
-    rows = _rows()
-    with open(csv_path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()))
-        w.writeheader()
-        for r in rows:
-            w.writerow(asdict(r))
+    write_rows(csv_path, _rows())
     out = io.StringIO()
     assert main(["--from-csv", str(csv_path), "--json", "-", "--no-progress"], out=out) == 0
     doc = json.loads(out.getvalue())  # the whole of stdout parses
@@ -182,18 +177,13 @@ def test_a_second_uav_eval_on_the_same_out_is_refused_while_the_first_runs(
     from companion.core.cli_args import DirectoryHold
 
     csv_path = tmp_path / "episodes.csv"
-    rows = _rows()
-    with open(csv_path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(asdict(rows[0]).keys()))
-        w.writeheader()
-        for r in rows:
-            w.writerow(asdict(r))
+    write_rows(csv_path, _rows())
     out_dir = tmp_path / "out"
     out_dir.mkdir()
     (out_dir / "summary.md").write_text("the first run's\n")
-    # another process holds it: flock is per open file, so a hold made here stands for one
+    # another process holds it, as a first uav-eval still running would
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from pathlib import Path; from companion.core.cli_args import DirectoryHold; "
+        "import sys; from pathlib import Path; from companion.core.cli_args import DirectoryHold; "
         f"h = DirectoryHold(Path({str(out_dir)!r}), '--out'); print('held', flush=True); sys.stdin.read()")],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
