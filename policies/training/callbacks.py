@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 from policies.net.model import actor_from_policy
-from policies.training.config import TrainConfig
+from policies.training.config import TrainConfig, ent_coef_at
 from policies.training.export import export_actor
 from policies.training.train_state import TrainState, save_train_state, state_path
 from policies.training.validation import EvalSummary, episode_set, evaluate
@@ -122,6 +122,25 @@ class ProgressCallback(BaseCallback):
     def _on_training_end(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+class EntropyScheduleCallback(BaseCallback):
+    """Sets the model's entropy coefficient by the run's step count before each update
+    (:func:`~policies.training.config.ent_coef_at`) and logs it as ``train/ent_coef``."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+
+    def _on_training_start(self) -> None:
+        self.model.ent_coef = ent_coef_at(self.cfg, self.num_timesteps)
+
+    def _on_rollout_end(self) -> None:
+        self.model.ent_coef = ent_coef_at(self.cfg, self.num_timesteps)
+        self.logger.record("train/ent_coef", self.model.ent_coef)
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class ThreadsCallback(BaseCallback):

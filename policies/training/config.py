@@ -106,6 +106,11 @@ class TrainConfig(FrozenModel):
     gae_lambda: float = Field(0.95, ge=0.0, le=1.0)
     clip_range: float = Field(0.2, gt=0.0, lt=1.0)
     ent_coef: float = Field(0.015, ge=0.0)
+    ent_coef_final: float | None = Field(
+        None, ge=0.0,
+        description="anneal the entropy coefficient linearly from ent_coef at step 0 to this at "
+                    "total_timesteps, by the run's own step count, set before each update (a resume "
+                    "continues the same schedule); unset: constant ent_coef")
     vf_coef: float = Field(0.5, ge=0.0)
     max_grad_norm: float = Field(0.5, gt=0.0)
     target_kl: float | None = Field(
@@ -215,6 +220,15 @@ class LinearLearningRate:
 
     def __call__(self, progress_remaining: float) -> float:
         return self.end + (self.start - self.end) * progress_remaining
+
+
+def ent_coef_at(cfg: TrainConfig, step: int) -> float:
+    """The entropy coefficient of the update that follows ``step`` env steps: ``ent_coef``, or with
+    ``ent_coef_final`` set the linear schedule to it at ``total_timesteps`` (held there after)."""
+    if cfg.ent_coef_final is None:
+        return cfg.ent_coef
+    frac = min(max(step / cfg.total_timesteps, 0.0), 1.0)
+    return cfg.ent_coef + (cfg.ent_coef_final - cfg.ent_coef) * frac
 
 
 def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:

@@ -59,6 +59,7 @@ from companion.core.spec import REWARD
 from policies.net.model import SequenceLstmPolicy, algorithm_class, build_model
 from policies.training.callbacks import (
     ActionSpreadCallback,
+    EntropyScheduleCallback,
     EpisodeStatsCallback,
     EvalCheckpointCallback,
     ProgressCallback,
@@ -297,6 +298,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
     callbacks: list[Any] = [
         ThreadsCallback(cfg.rollout_threads, cfg.torch_threads),
         CurriculumCallback(cfg.curriculum, cfg.total_timesteps),
+        EntropyScheduleCallback(cfg),
         stats,
         ActionSpreadCallback(),
         EvalCheckpointCallback(cfg, run_dir, state, warm_started=resume is not None and model.num_timesteps == 0),

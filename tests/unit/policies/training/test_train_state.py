@@ -24,7 +24,7 @@ from companion.core.errors import ConfigError, PolicyLoadError
 from policies.commands.uav_train import main
 from policies.net.model import algorithm_class, build_model, observation_space, variant_spec
 from policies.runtime.runner import WEIGHTS_DIR, PolicyRunner
-from policies.training.config import TrainConfig, load_config, ppo_kwargs
+from policies.training.config import TrainConfig, ent_coef_at, load_config, ppo_kwargs
 from policies.training.train import ScaleReward, adapt_resumed, make_vec_env, train
 from policies.training.train_state import (
     TrainState,
@@ -462,3 +462,29 @@ def test_the_last_update_and_the_final_validation_reach_progress_csv(tmp_path: P
     evals = json.loads((tmp_path / "run" / "evaluations.json").read_text())
     assert [e["steps"] for e in evals] == [128]
     assert float(rows[2]["eval/success_rate"]) == pytest.approx(evals[0]["success_rate"])
+
+
+def test_an_entropy_schedule_sets_each_update_s_coefficient_by_the_run_s_step_count(tmp_path: Path) -> None:
+    sched = ("ent_coef=0.02", "ent_coef_final=0.0")
+    assert ent_coef_at(_cfg(*sched), 64) == pytest.approx(0.01)  # half of total_timesteps=128
+    assert ent_coef_at(_cfg(*sched), 1_000) == 0.0  # past the budget: held at the final value
+    assert ent_coef_at(_cfg("ent_coef=0.02"), 64) == 0.02  # unset: the constant
+    with pytest.raises(ConfigError, match="ent_coef_final"):
+        _cfg("ent_coef_final=-0.1")
+    run = tmp_path / "run"
+    seen: list[float] = []
+    model_box: list[BaseAlgorithm] = []
+    train(_cfg(*sched), run, progress=False, on_model=model_box.append)
+    seen.append(model_box[-1].ent_coef)
+    train(_cfg("total_timesteps=256", *sched), run, resume=run / "resume", progress=False,
+          on_model=model_box.append)
+    seen.append(model_box[-1].ent_coef)
+    with (run / "logs" / "progress.csv").open() as f:
+        rows = [(int(float(r["time/total_timesteps"])), float(r["train/ent_coef"]))
+                for r in csv.DictReader(f) if r.get("train/ent_coef")]
+    # set after each rollout, before its update: steps 64 and 128 of 128, then 192 and 256 of 256
+    # on the resume (the config's total), the rows of the runs' rollouts and last updates
+    by_step = dict(rows)
+    assert by_step[64] == pytest.approx(0.01) and by_step[128] == pytest.approx(0.0)
+    assert by_step[192] == pytest.approx(0.02 * 0.25) and by_step[256] == pytest.approx(0.0)
+    assert seen == [0.0, 0.0]  # the models' coefficient when their last update ran
