@@ -74,7 +74,7 @@ def fresh_model(config: Path, episodes: int, decisions: int) -> dict[str, float]
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from policies.net.model import build_model, uses_sde
+    from policies.net.model import build_model
     from policies.training.config import load_config, ppo_kwargs
     from policies.training.train import init_log_std
 
@@ -83,7 +83,7 @@ def fresh_model(config: Path, episodes: int, decisions: int) -> dict[str, float]
     spec = cfg.network_spec()
     model = build_model(spec, DummyVecEnv([_env]), seed=cfg.seed, **ppo_kwargs(cfg))
     init_log_std(model, cfg)
-    sampler = _Sampler(model.policy.eval(), cfg.sde_sample_freq if uses_sde(spec) else None)
+    sampler = _Sampler(model.policy.eval(), cfg.sde_sample_freq if spec.uses_sde else None)
     out: list[float] = []
     for k in range(episodes):
         torch.manual_seed(k)

@@ -65,11 +65,6 @@ def policy_kwargs(spec: NetworkSpec) -> dict[str, Any]:
     return kw
 
 
-def uses_sde(spec: NetworkSpec) -> bool:
-    """SB3's ``use_sde``: gSDE, and held noise (gSDE's machinery on a constant feature)."""
-    return spec.exploration in ("sde", "held")
-
-
 def algorithm_class(spec: NetworkSpec) -> type[BaseAlgorithm]:
     return RecurrentPPO if spec.lstm_hidden > 0 else PPO
 
@@ -81,7 +76,7 @@ def build_model(spec: NetworkSpec, env: VecEnv | Any, *, seed: int | None = None
     cls = algorithm_class(spec)
     policy = SequenceLstmPolicy if cls is RecurrentPPO else "MultiInputPolicy"
     return cls(policy, env, policy_kwargs=policy_kwargs(spec), seed=seed, device=device,
-               tensorboard_log=tensorboard_log, verbose=0, use_sde=uses_sde(spec), **ppo_kwargs)
+               tensorboard_log=tensorboard_log, verbose=0, use_sde=spec.uses_sde, **ppo_kwargs)
 
 
 class HeldNoiseDistribution(StateDependentNoiseDistribution):
@@ -159,7 +154,7 @@ def build_policy(spec: NetworkSpec) -> torch.nn.Module:
     policy_cls = SequenceLstmPolicy if cls is RecurrentPPO else cls.policy_aliases["MultiInputPolicy"]
     act = spaces.Box(-1.0, 1.0, (spec.action_dim,), "float32")
     return policy_cls(observation_space(spec.frames), act, lr_schedule=lambda _: 2.5e-4,
-                      use_sde=uses_sde(spec), **policy_kwargs(spec))
+                      use_sde=spec.uses_sde, **policy_kwargs(spec))
 
 
 def actor_parameter_count(policy: torch.nn.Module) -> int:

@@ -84,6 +84,11 @@ class NetworkSpec:
         return cls(**known)
 
     @property
+    def uses_sde(self) -> bool:
+        """SB3's ``use_sde``: gSDE, and held noise (gSDE's machinery on a constant feature)."""
+        return self.exploration in ("sde", "held")
+
+    @property
     def log_std_shape(self) -> tuple[int, ...]:
         """The exploration's log-std: one per action (gaussian), gSDE's weights per pi-head unit and
         action (sde), or one per action on gSDE's constant feature (held)."""

@@ -240,7 +240,7 @@ def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "learning_rate": lr, "gamma": cfg.gamma, "gae_lambda": cfg.gae_lambda,
         "clip_range": cfg.clip_range, "ent_coef": cfg.ent_coef, "vf_coef": cfg.vf_coef,
         "max_grad_norm": cfg.max_grad_norm, "target_kl": cfg.target_kl,
-        **({"sde_sample_freq": cfg.sde_sample_freq} if cfg.exploration != "gaussian" else {}),
+        **({"sde_sample_freq": cfg.sde_sample_freq} if cfg.network_spec().uses_sde else {}),
     }
 
 
