@@ -242,35 +242,16 @@ def bench_scaling(methods: list[str], scenarios: list[str], instances: int, epis
     }
 
 
-#: run in a fresh interpreter by bench_startup: what a companion or an uav-eval worker does first
-_STARTUP_CODE = """
-import json, sys, time
-t0 = time.perf_counter()
-from policies.evaluation.methods import make_policy
-t1 = time.perf_counter()
-policy = make_policy(sys.argv[1], None if sys.argv[2] == "-" else sys.argv[2], sys.argv[3])
-t2 = time.perf_counter()
-from simulator.world.env import UAVNavEnv
-env = UAVNavEnv(scenario="a", split="test", frame_stack=policy.frames == 2)
-env.reset(seed=0)
-t3 = time.perf_counter()
-from policies.commands.cli_guard import TRAINING_PACKAGES
-heavy = TRAINING_PACKAGES | {"ml_dtypes"}  # (ml_dtypes: what made importing onnx slow)
-print(json.dumps({"import_s": t1 - t0, "policy_s": t2 - t1, "env_s": t3 - t2, "total_s": t3 - t0,
-                  "backend": getattr(policy, "backend", None),
-                  "imported": sorted(m for m in heavy if m in sys.modules)}))
-"""
-
-
 def bench_startup(method: str, weights: str | None, backend: str, rounds: int) -> dict:
     """A fresh interpreter's start-up, ``rounds`` times: importing the policy code, loading
     ``method`` (building and self-checking the backend), and building and resetting the env.
     This is the serial part of every ``uav-eval`` and what a companion spends before its first
-    decision; ``imported`` lists the heavy packages it pulled in."""
+    decision; ``imported`` lists the heavy packages it pulled in
+    (:mod:`policies.evaluation.startup_probe` is what each round runs)."""
     runs = []
     for _ in range(rounds):
-        proc = subprocess.run([sys.executable, "-c", _STARTUP_CODE, method, weights or "-", backend],
-                              capture_output=True, text=True, timeout=300, check=False)
+        probe = [sys.executable, "-m", "policies.evaluation.startup_probe", method, weights or "-", backend]
+        proc = subprocess.run(probe, capture_output=True, text=True, timeout=300, check=False)
         if proc.returncode != 0:
             raise RuntimeError(f"start-up run failed: {(proc.stderr.strip().splitlines() or ['no output'])[-1]}")
         runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
