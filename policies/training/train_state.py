@@ -301,12 +301,29 @@ def _check_variant(meta: dict[str, Any], variant: str, out_dir: Path) -> None:
                           f"{meta.get('variant')!r}")
 
 
-def _check_exploration(meta: dict[str, Any], exploration: str, out_dir: Path) -> None:
-    """The exploration shapes the log-std (a vector or gSDE's matrix): a run keeps its own."""
+#: (saved, requested) explorations a resume converts between: the Gaussian's log-std (one per
+#: action) is the held noise's on its constant feature, shape (1, action_dim), and both draw each
+#: decision's action from N(mean, exp(log_std)^2), so the reshaped tensors are the same policy
+CONVERTIBLE_EXPLORATIONS = {("gaussian", "held")}
+
+
+def _check_exploration(meta: dict[str, Any], exploration: str, out_dir: Path) -> bool:
+    """The exploration shapes the log-std (a vector or gSDE's matrix): a run keeps its own, except
+    that a Gaussian one may continue with held noise of the same spread. True: convert."""
     saved = (meta.get("config") or {}).get("exploration", "gaussian")
+    if (saved, exploration) in CONVERTIBLE_EXPLORATIONS:
+        return True
     if saved != exploration:
         raise ConfigError(f"train.exploration: {exploration!r} requested but {out_dir} was trained with "
-                          f"{saved!r} (a run keeps its exploration)")
+                          f"{saved!r} (a run keeps its exploration; only gaussian -> held converts)")
+    return False
+
+
+def _held_log_std(policy: dict[str, torch.Tensor], optimizer: dict[str, torch.Tensor]) -> None:
+    """A Gaussian's log-std and its Adam moments, shape (action_dim,), as held noise's (1, action_dim)."""
+    policy["log_std"] = policy["log_std"].reshape(1, -1)
+    for key in [k for k in optimizer if k.startswith("state/log_std/") and optimizer[k].dim() == 1]:
+        optimizer[key] = optimizer[key].reshape(1, -1)
 
 
 def _policy_state_dict(out_dir: Path, meta: dict[str, Any]) -> dict[str, torch.Tensor]:
@@ -347,12 +364,16 @@ def load_train_state(out_dir: Path | str, venv: VecEnv, *, cfg: TrainConfig | No
     if cfg is None:
         cfg = load_config(None, [], base=meta.get("config") or {})
     _check_variant(meta, cfg.variant, out_dir)
-    _check_exploration(meta, cfg.exploration, out_dir)
+    convert = _check_exploration(meta, cfg.exploration, out_dir)
     if venv.num_envs != cfg.n_envs:
         raise ConfigError(f"train.n_envs: the env has {venv.num_envs} envs but the config "
                           f"says {cfg.n_envs}")
     full = _policy_state_dict(out_dir, meta)
     o_tensors = _read_tensors(out_dir, meta.get("optimizer"), "optimizer")
+    if convert:
+        _held_log_std(full, o_tensors)
+        logger.info("exploration gaussian -> held: log_std %s kept as held noise's spread",
+                    full["log_std"].flatten().tolist())
     model = build_model(cfg.network_spec(), venv, seed=cfg.seed, **ppo_kwargs(cfg))
     try:
         model.policy.load_state_dict(full, strict=True)
