@@ -247,10 +247,10 @@ def bench_startup(method: str, weights: str | None, backend: str, rounds: int) -
     ``method`` (building and self-checking the backend), and building and resetting the env.
     This is the serial part of every ``uav-eval`` and what a companion spends before its first
     decision; ``imported`` lists the heavy packages it pulled in
-    (:mod:`policies.evaluation.startup_probe` is what each round runs)."""
+    (:mod:`policies.commands.startup_probe` is what each round runs)."""
     runs = []
     for _ in range(rounds):
-        probe = [sys.executable, "-m", "policies.evaluation.startup_probe", method, weights or "-", backend]
+        probe = [sys.executable, "-m", "policies.commands.startup_probe", method, weights or "-", backend]
         proc = subprocess.run(probe, capture_output=True, text=True, timeout=300, check=False)
         if proc.returncode != 0:
             raise RuntimeError(f"start-up run failed: {(proc.stderr.strip().splitlines() or ['no output'])[-1]}")

@@ -1,11 +1,11 @@
 """What ``uav-bench startup`` runs in a fresh interpreter, once per round.
 
-    python -m policies.evaluation.startup_probe METHOD WEIGHTS|- BACKEND
+    python -m policies.commands.startup_probe METHOD WEIGHTS|- BACKEND
 
 Times importing the policy code, loading ``METHOD`` (building and self-checking the backend) and
 building and resetting the env, and prints one JSON line: the three stages, their total, the
 backend and which of the heavy training packages the start-up pulled in. The packages above this
-module (``policies``, ``policies.evaluation``) hold docstrings only, so nothing timed is imported
+module (``policies``, ``policies.commands``) hold docstrings only, so nothing timed is imported
 before the clock starts.
 """
 
