@@ -132,9 +132,6 @@ class EntropyScheduleCallback(BaseCallback):
         super().__init__()
         self.cfg = cfg
 
-    def _on_training_start(self) -> None:
-        self.model.ent_coef = ent_coef_at(self.cfg, self.num_timesteps)
-
     def _on_rollout_end(self) -> None:
         self.model.ent_coef = ent_coef_at(self.cfg, self.num_timesteps)
         self.logger.record("train/ent_coef", self.model.ent_coef)
