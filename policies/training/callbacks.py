@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from collections import deque
 from pathlib import Path
@@ -20,7 +21,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 from policies.net.model import actor_from_policy
-from policies.training.config import TrainConfig, ent_coef_at
+from policies.training.config import TrainConfig, ent_coef_at, std_cap_at
 from policies.training.export import export_actor
 from policies.training.train_state import TrainState, save_train_state, state_path
 from policies.training.validation import EvalSummary, episode_set, evaluate
@@ -135,6 +136,31 @@ class EntropyScheduleCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         self.model.ent_coef = ent_coef_at(self.cfg, self.num_timesteps)
         self.logger.record("train/ent_coef", self.model.ent_coef)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class StdCapCallback(BaseCallback):
+    """Clips every action's exploration spread to the run's ceiling before each rollout
+    (:func:`~policies.training.config.std_cap_at`; nothing without one) and logs it as
+    ``train/std_cap``. SB3 draws held noise before ``on_rollout_start``, so it is redrawn here at the
+    clipped spread; the update may raise the log-std again, and the next rollout clips it back."""
+
+    def __init__(self, cfg: TrainConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+
+    def _on_rollout_start(self) -> None:
+        cap = std_cap_at(self.cfg, self.num_timesteps)
+        if cap is None:
+            return
+        policy = self.model.policy
+        with torch.no_grad():
+            policy.log_std.clamp_(max=math.log(cap))
+        if self.model.use_sde:
+            policy.reset_noise(self.model.get_env().num_envs)
+        self.logger.record("train/std_cap", cap)
 
     def _on_step(self) -> bool:
         return True

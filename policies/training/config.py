@@ -112,6 +112,17 @@ class TrainConfig(FrozenModel):
                     "total_timesteps, by the run's own step count, set before each update (a resume "
                     "continues the same schedule); unset: constant ent_coef")
     vf_coef: float = Field(0.5, ge=0.0)
+    std_cap_start: float | None = Field(
+        None, gt=0.0, allow_inf_nan=False,
+        description="a ceiling on every action's exploration spread sigma = exp(log_std) from step "
+                    "std_cap_from on, applied before each rollout (the log-std clipped to it, the held "
+                    "noise redrawn); it falls linearly from this to std_cap_final at total_timesteps "
+                    "(exploration gaussian or held); unset: no ceiling")
+    std_cap_final: float | None = Field(
+        None, gt=0.0, allow_inf_nan=False,
+        description="the ceiling at total_timesteps (held there after); unset: std_cap_start throughout")
+    std_cap_from: int = Field(0, ge=0, description="the step the ceiling begins at (a resume may begin it at "
+                                                    "its own step)")
     max_grad_norm: float = Field(0.5, gt=0.0)
     target_kl: float | None = Field(
         None, gt=0.0, description="stop an update's epochs once the approx. KL passes this "
@@ -185,6 +196,15 @@ class TrainConfig(FrozenModel):
         if self.update_precision == "bfloat16" and self.variant in FEEDFORWARD:
             raise ValueError("update_precision: 'bfloat16' needs a recurrent variant (proposed, no-stack, "
                              "no-shield); the feedforward variants' SB3 policy has no autocast switch")
+        if self.std_cap_start is None and self.std_cap_final is not None:
+            raise ValueError("std_cap_final needs std_cap_start (the ceiling at std_cap_from)")
+        if self.std_cap_start is not None:
+            if self.exploration == "sde":
+                raise ValueError("std_cap_start: gSDE's action spread depends on the state, so a ceiling "
+                                 "on log_std is not one on the action's; exploration gaussian or held")
+            if self.std_cap_from >= self.total_timesteps:
+                raise ValueError(f"std_cap_from ({self.std_cap_from}) must be below total_timesteps "
+                                 f"({self.total_timesteps})")
         if self.sde_sample_freq == 0:
             raise ValueError("sde_sample_freq: 0 draws no noise; -1 (once per rollout) or a number of decisions")
         return self
@@ -229,6 +249,17 @@ def ent_coef_at(cfg: TrainConfig, step: int) -> float:
         return cfg.ent_coef
     frac = min(max(step / cfg.total_timesteps, 0.0), 1.0)
     return cfg.ent_coef + (cfg.ent_coef_final - cfg.ent_coef) * frac
+
+
+def std_cap_at(cfg: TrainConfig, step: int) -> float | None:
+    """The ceiling on each action's exploration spread for the rollout that begins at ``step``
+    env steps: None before ``std_cap_from`` or without ``std_cap_start``; then linear from
+    ``std_cap_start`` to ``std_cap_final`` at ``total_timesteps`` (held there after)."""
+    if cfg.std_cap_start is None or step < cfg.std_cap_from:
+        return None
+    final = cfg.std_cap_start if cfg.std_cap_final is None else cfg.std_cap_final
+    frac = min((step - cfg.std_cap_from) / (cfg.total_timesteps - cfg.std_cap_from), 1.0)
+    return cfg.std_cap_start + (final - cfg.std_cap_start) * frac
 
 
 def ppo_kwargs(cfg: TrainConfig) -> dict[str, Any]:

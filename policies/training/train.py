@@ -63,6 +63,7 @@ from policies.training.callbacks import (
     EpisodeStatsCallback,
     EvalCheckpointCallback,
     ProgressCallback,
+    StdCapCallback,
     ThreadsCallback,
 )
 from policies.training.config import TrainConfig, load_config, ppo_kwargs
@@ -299,6 +300,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: Path | None = None,
         ThreadsCallback(cfg.rollout_threads, cfg.torch_threads),
         CurriculumCallback(cfg.curriculum, cfg.total_timesteps),
         EntropyScheduleCallback(cfg),
+        StdCapCallback(cfg),
         stats,
         ActionSpreadCallback(),
         EvalCheckpointCallback(cfg, run_dir, state, warm_started=resume is not None and model.num_timesteps == 0),

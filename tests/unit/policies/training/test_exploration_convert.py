@@ -4,6 +4,7 @@ the resume reshapes the log-std and its Adam moments, and the policy it loads is
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -11,26 +12,18 @@ import torch
 from sb3_contrib.common.recurrent.type_aliases import RNNStates
 
 from companion.core.errors import ConfigError
-from policies.training.config import TrainConfig, load_config
+from policies.training.config import TrainConfig
 from policies.training.train import make_vec_env, train
 from policies.training.train_state import load_train_state, read_train_state_meta
 
-TINY = [
-    "n_envs=2", "rollout_steps=64", "batch_size=32", "n_epochs=2", "seed=0",
-    "max_episode_steps=50", "torch_threads=1", "learning_rate=0.001", "init_log_std=-1.2",
-    'curriculum.stage1_scenario="empty"', "curriculum.stage2_scenarios=[]",
-    "curriculum.stage_ends=[1.0]", 'curriculum.stage3_scenario="empty"',
-    'evaluation.scenarios=["empty"]', "evaluation.instances=[0]",
-    "evaluation.episode_seeds=[0]", "evaluation.max_steps=10", "evaluation.every_updates=100",
-]
 HELD = ('exploration="held"', "sde_sample_freq=8")
+SPREAD = "init_log_std=-1.2"
 
 
-def _cfg(*extra: str) -> TrainConfig:
-    return load_config(None, [*TINY, *extra])
+def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path, tiny_cfg: Any) -> None:
+    def _cfg(*extra: str) -> TrainConfig:
+        return tiny_cfg(SPREAD, *extra)
 
-
-def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path) -> None:
     run = tmp_path / "run"
     train(_cfg("total_timesteps=64"), run, progress=False)
     gaussian, _, _ = load_train_state(run / "resume", make_vec_env(_cfg()), cfg=_cfg())
@@ -67,7 +60,10 @@ def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path
     assert meta["num_timesteps"] == 128 and meta["config"]["exploration"] == "held"
 
 
-def test_only_gaussian_to_held_converts(tmp_path: Path) -> None:
+def test_only_gaussian_to_held_converts(tmp_path: Path, tiny_cfg: Any) -> None:
+    def _cfg(*extra: str) -> TrainConfig:
+        return tiny_cfg(SPREAD, *extra)
+
     run = tmp_path / "run"
     train(_cfg("total_timesteps=64", *HELD), run, progress=False)
     for cfg in (_cfg(), _cfg('exploration="sde"', "sde_sample_freq=8")):  # back, or to gSDE's matrix
