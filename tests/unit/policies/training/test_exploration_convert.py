@@ -4,7 +4,6 @@ the resume reshapes the log-std and its Adam moments, and the policy it loads is
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
@@ -16,11 +15,13 @@ from policies.training.config import TrainConfig
 from policies.training.train import make_vec_env, train
 from policies.training.train_state import load_train_state, read_train_state_meta
 
+from .tiny_config import tiny_cfg
+
 HELD = ('exploration="held"', "sde_sample_freq=8")
 SPREAD = "init_log_std=-1.2"
 
 
-def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path, tiny_cfg: Any) -> None:
+def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path) -> None:
     def _cfg(*extra: str) -> TrainConfig:
         return tiny_cfg(SPREAD, *extra)
 
@@ -60,7 +61,7 @@ def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path
     assert meta["num_timesteps"] == 128 and meta["config"]["exploration"] == "held"
 
 
-def test_only_gaussian_to_held_converts(tmp_path: Path, tiny_cfg: Any) -> None:
+def test_only_gaussian_to_held_converts(tmp_path: Path) -> None:
     def _cfg(*extra: str) -> TrainConfig:
         return tiny_cfg(SPREAD, *extra)
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Any
 
 import pytest
 import torch
@@ -20,11 +19,13 @@ from policies.training.config import ppo_kwargs, std_cap_at
 from policies.training.train import init_log_std, make_vec_env, train
 from policies.training.train_state import load_train_state
 
+from .tiny_config import tiny_cfg
+
 HELD = ('exploration="held"', "sde_sample_freq=8")
 CAP = ("total_timesteps=192", "std_cap_start=0.5", "std_cap_final=0.25", "std_cap_from=64")
 
 
-def test_the_ceiling_falls_linearly_from_its_first_step_and_holds_after_the_budget(tiny_cfg: Any) -> None:
+def test_the_ceiling_falls_linearly_from_its_first_step_and_holds_after_the_budget() -> None:
     cfg = tiny_cfg(*CAP)
     assert std_cap_at(cfg, 0) is None and std_cap_at(cfg, 63) is None  # before std_cap_from
     assert std_cap_at(cfg, 64) == pytest.approx(0.5)
@@ -42,12 +43,12 @@ def test_the_ceiling_falls_linearly_from_its_first_step_and_holds_after_the_budg
     (("total_timesteps=192", "std_cap_start=0.5", "std_cap_from=192"), "std_cap_from"),
     (("std_cap_start=0.5", 'exploration="sde"', "sde_sample_freq=8"), "std_cap_start"),
 ])
-def test_a_bad_ceiling_is_refused_naming_its_field(tiny_cfg: Any, extra: tuple[str, ...], field: str) -> None:
+def test_a_bad_ceiling_is_refused_naming_its_field(extra: tuple[str, ...], field: str) -> None:
     with pytest.raises(ConfigError, match=field):
         tiny_cfg(*extra)
 
 
-def test_the_callback_clips_the_log_std_and_redraws_held_noise_at_the_ceiling(tiny_cfg: Any) -> None:
+def test_the_callback_clips_the_log_std_and_redraws_held_noise_at_the_ceiling() -> None:
     cfg = tiny_cfg(*HELD, "init_log_std=2.0", "std_cap_start=0.1")  # sigma 7.4 under a ceiling of 0.1
     torch.manual_seed(0)
     model = build_model(variant_spec(cfg.variant, cfg.exploration), make_vec_env(cfg), seed=0, **ppo_kwargs(cfg))
@@ -69,7 +70,7 @@ def test_the_callback_clips_the_log_std_and_redraws_held_noise_at_the_ceiling(ti
 
 
 @pytest.mark.parametrize("exploration", [(), HELD], ids=["gaussian", "held"])
-def test_a_run_flies_each_rollout_under_the_ceiling_and_logs_it(tmp_path: Path, tiny_cfg: Any,
+def test_a_run_flies_each_rollout_under_the_ceiling_and_logs_it(tmp_path: Path,
                                                                exploration: tuple[str, ...]) -> None:
     cfg = tiny_cfg(*exploration, *CAP, "init_log_std=0.0")
     run = tmp_path / "run"

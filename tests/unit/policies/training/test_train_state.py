@@ -34,14 +34,8 @@ from policies.training.train_state import (
     state_path,
 )
 
-TINY = [
-    "n_envs=2", "rollout_steps=64", "batch_size=32", "n_epochs=2", "seed=0",
-    "max_episode_steps=50", "torch_threads=1", "learning_rate=0.001",
-    'curriculum.stage1_scenario="empty"', "curriculum.stage2_scenarios=[]",
-    "curriculum.stage_ends=[1.0]", 'curriculum.stage3_scenario="empty"',
-    'evaluation.scenarios=["empty"]', "evaluation.instances=[0]",
-    "evaluation.episode_seeds=[0]", "evaluation.max_steps=10", "evaluation.every_updates=100",
-]
+from .tiny_config import TINY
+
 STATE = TrainState(best_score=[0.5, -0.25, 3.0], best_steps=64,
                    evaluations=[{"steps": 64, "success_rate": 0.5, "per_scenario_success": {"empty": 0.5}}])
 

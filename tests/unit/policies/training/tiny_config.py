@@ -1,11 +1,8 @@
 """The tiny training config the training tests share: two envs, 64 steps a rollout, the empty
-scenario, a validation of one short episode."""
+scenario, a validation of one short episode. Imported by the tests beside it
+(``from .tiny_config import TINY, tiny_cfg``)."""
 
 from __future__ import annotations
-
-from collections.abc import Callable
-
-import pytest
 
 from policies.training.config import TrainConfig, load_config
 
@@ -19,9 +16,6 @@ TINY = [
 ]
 
 
-@pytest.fixture
-def tiny_cfg() -> Callable[..., TrainConfig]:
-    """``tiny_cfg(*overrides)``: the tiny config with ``--set``-style overrides after it."""
-    def make(*extra: str) -> TrainConfig:
-        return load_config(None, [*TINY, *extra])
-    return make
+def tiny_cfg(*extra: str) -> TrainConfig:
+    """The tiny config with ``--set``-style overrides after it."""
+    return load_config(None, [*TINY, *extra])
