@@ -83,7 +83,7 @@ def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: s
     try:
         result = run_episode(env, policy, instance, seed, on_step=record)
         ep = env.episode
-        return Trace(policy.name, result.outcome, np.array(pos), np.array(cen),
+        return Trace(method, result.outcome, np.array(pos), np.array(cen),
                      ep.obstacles.radii_m.copy(), ep.obstacles.dynamic.copy(),
                      np.asarray(ep.start_enu_m), np.asarray(ep.goal_enu_m), kept)
     finally:

@@ -29,6 +29,11 @@ def test_traced_episode_records_path_and_moving_obstacles() -> None:
     np.testing.assert_allclose(tr.positions_enu_m[0, :2], tr.start_enu_m[:2], atol=0.02)
 
 
+def test_a_trace_is_named_by_the_method_flown_not_by_its_network() -> None:
+    # proposed-scratch and proposed-response are proposed networks: the figure's legend must tell them apart
+    assert fly_traced("proposed-scratch", "empty", 0, 0).method == "proposed-scratch"
+
+
 def test_every_figure_is_written(tmp_path: Path) -> None:
     assert main(["trajectories", "--scenario", "empty", "--methods", "goal-shield,apf",
                  "--out", str(tmp_path / "t.png")]) == 0
