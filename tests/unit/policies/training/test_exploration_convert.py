@@ -21,10 +21,11 @@ HELD = ('exploration="held"', "sde_sample_freq=8")
 SPREAD = "init_log_std=-1.2"
 
 
-def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path) -> None:
-    def _cfg(*extra: str) -> TrainConfig:
-        return tiny_cfg(SPREAD, *extra)
+def _cfg(*extra: str) -> TrainConfig:
+    return tiny_cfg(SPREAD, *extra)
 
+
+def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path) -> None:
     run = tmp_path / "run"
     train(_cfg("total_timesteps=64"), run, progress=False)
     gaussian, _, _ = load_train_state(run / "resume", make_vec_env(_cfg()), cfg=_cfg())
@@ -62,9 +63,6 @@ def test_a_gaussian_run_resumes_with_held_noise_of_its_own_spread(tmp_path: Path
 
 
 def test_only_gaussian_to_held_converts(tmp_path: Path) -> None:
-    def _cfg(*extra: str) -> TrainConfig:
-        return tiny_cfg(SPREAD, *extra)
-
     run = tmp_path / "run"
     train(_cfg("total_timesteps=64", *HELD), run, progress=False)
     for cfg in (_cfg(), _cfg('exploration="sde"', "sde_sample_freq=8")):  # back, or to gSDE's matrix
