@@ -93,6 +93,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-flight-s", type=cli_args.finite_float, help="ask for Hold if the goal is not reached within this many seconds of OFFBOARD "
                         "(default: no limit)")
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
+    ap.add_argument("--shield-closing-horizon", type=cli_args.horizon_s, metavar="S",
+                    help="the shield meets each sector's range as it will be S seconds on at the rate it closed "
+                         "since the last decision (at most 2; default 0, the paper's shield; docs/design.md)")
+    ap.add_argument("--shield-repulsion", type=cli_args.fraction, metavar="R",
+                    help="inside the safety distance the shield pushes out at R x its gain (default 0, the "
+                         "paper's shield: the approach is only stopped)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600) (default: unsigned)")
     ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here (default: no logs are written)")
@@ -118,6 +124,8 @@ _FLAG_FIELDS: dict[str, tuple[str | None, str]] = {
     "weights": ("policy", "weights"),
     "policy": ("policy", "name"),
     "backend": ("policy", "backend"),
+    "shield_closing_horizon": ("policy", "shield_closing_horizon_s"),
+    "shield_repulsion": ("policy", "shield_repulsion"),
     "log_dir": ("log", "log_dir"),
     "signing_key": ("link", "signing_key"),
     "log_level": ("log", "level"),
@@ -221,6 +229,12 @@ def _main(argv: list[str] | None) -> int:
             policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
         except PolicyLoadError as exc:
             raise ConfigError(f"--weights {cfg.policy.weights or '(the shipped policy)'}: {exc}") from exc
+        from policies.runtime.runner import shield_mismatch
+
+        flown = {"shield_closing_horizon_s": cfg.policy.shield_closing_horizon_s,
+                 "shield_repulsion": cfg.policy.shield_repulsion}
+        if getattr(policy, "metadata", None) is not None and (why := shield_mismatch(policy.metadata, flown)):
+            log.warning("event=shield_mismatch %s (--shield-closing-horizon, --shield-repulsion)", why)
         from companion.core.warmup import warm_up
 
         log.info("event=kernels_warm seconds=%.3f", warm_up())

@@ -78,6 +78,14 @@ def fraction(text: str) -> float:
     return value
 
 
+def horizon_s(text: str) -> float:
+    """A finite number of seconds in [0, 2]: the shield's closing horizon (``ShieldParams``)."""
+    value = _number(text)
+    if not 0.0 <= value <= 2.0:
+        raise argparse.ArgumentTypeError(f"must lie in [0, 2] s, got {text}")
+    return value
+
+
 def _integer(text: str, minimum: int) -> int:
     try:
         value = int(text)

@@ -17,7 +17,7 @@ from numba import njit
 from companion.core import action as action_mod
 from companion.core.lidar import pool_sectors_finite
 from companion.core.observation import Observation, ObservationBuilder
-from companion.core.shield import CORRECTION_EPS, Shield, project
+from companion.core.shield import CORRECTION_EPS, Shield, closing_ranges, project
 from companion.core.spec import (
     ACTION,
     LIDAR,
@@ -59,12 +59,29 @@ class DecisionCore:
         self.shield = Shield(geometry, shield_params) if shield else None
         self._params = np.array([action_params.v_max_m_s, action_params.vertical_scale,
                                  shield_params.base_distance_m, shield_params.speed_gain_s,
-                                 shield_params.projection_gain, CORRECTION_EPS])
+                                 shield_params.projection_gain, shield_params.repulsion, CORRECTION_EPS])
+        self._closing = shield and shield_params.closing_horizon_s > 0.0
+        self._prev_pooled: np.ndarray | None = None  # the shield's previous frame (closing horizon)
         self.last: DecisionInput | None = None
 
     def reset(self) -> None:
         self.builder.reset()
         self.last = None
+        self._prev_pooled = None
+
+    def _shield_ranges(self) -> np.ndarray:
+        """The ranges the shield sees: this decision's, shortened by the closing horizon when it is
+        on and a previous decision's frame exists (the first decision of an episode has no rate)."""
+        pooled = self.last.pooled_m.reshape(-1)
+        if not self._closing:
+            return pooled
+        prev, self._prev_pooled = self._prev_pooled, pooled.copy()
+        if prev is None:
+            return pooled
+        p = self.shield.params
+        out = np.empty(pooled.size)
+        closing_ranges(pooled, prev, p.closing_horizon_s, p.decision_period_s, p.closing_limit_m_s, out)
+        return out
 
     def observe(self, ranges_m: np.ndarray, state: VehicleState, goal_ned_m: np.ndarray) -> Observation:
         """o_t from a sanitised scan (layers, rays, metres, heading frame) and the state.
@@ -87,8 +104,7 @@ class DecisionCore:
         if guidance_beta == 1.0 and self.shield is not None:  # flight, test, late training: one call
             a, v0, v = np.empty(3), np.empty(3), np.empty(3)
             total, count = _command(np.asarray(action, dtype=np.float64).reshape(3),
-                                    self.last.pooled_m.reshape(-1), self.shield.directions, self._params,
-                                    a, v0, v)
+                                    self._shield_ranges(), self.shield.directions, self._params, a, v0, v)
             self.builder.commit(self.last.pooled_m, a)
             return a, VelocityCommand(v, v0, total, count)
         a = action_mod.clip_action(action)
@@ -97,7 +113,7 @@ class DecisionCore:
         if self.shield is None:
             cmd = VelocityCommand(v0, v0.copy(), 0.0, 0)
         else:
-            res = self.shield.apply(v0, self.last.pooled_m)
+            res = self.shield.apply(v0, self._shield_ranges())  # already shortened: no previous frame
             cmd = VelocityCommand(res.velocity_m_s, v0, res.correction_m_s, res.sectors)
         self.builder.commit(self.last.pooled_m, a)
         return a, cmd
@@ -107,11 +123,11 @@ class DecisionCore:
 def _command(action: np.ndarray, pooled: np.ndarray, directions: np.ndarray, p: np.ndarray,
              a: np.ndarray, v0: np.ndarray, v: np.ndarray) -> tuple[float, int]:  # pragma: no cover
     """:meth:`DecisionCore.command` at β = 1 with the shield, in one call (the same kernels as
-    its Python path: clip, map, project; ``p`` = v_max, vertical scale, D0, k_v, α, ε): the
+    its Python path: clip, map, project; ``p`` = v_max, vertical scale, D0, k_v, α, repulsion, ε): the
     clipped action, v⁰ and the shielded velocity into ``a``, ``v0``, ``v``; returns (M_sh,
     corrections). Arrays out, scalars back: see the note above :func:`companion.core.lidar._fill`."""
     for i in range(3):
         a[i] = action_mod.clip_unit(action[i])
     v0[0], v0[1], v0[2] = action_mod.unit_to_velocity(a[0], a[1], a[2], p[0], p[1])
-    total, count, _last = project(v0, pooled, directions, p[2], p[3], p[4], p[5], v)
+    total, count, _last = project(v0, pooled, directions, p[2], p[3], p[4], p[5], p[6], v)
     return total, count

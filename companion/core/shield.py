@@ -16,6 +16,15 @@ bound, add nothing vertical.
 The loop is one numba kernel (compiled once, cached on disk): the numpy version it
 replaced spent ~0.15 ms a decision in call overhead, the kernel a few microseconds, and it
 runs in both the env step and the companion's decision.
+
+Two extensions, both off by default (``ShieldParams``; docs/design.md §7):
+
+- *closing horizon* τ: before the projection each range is shortened by τ × its closing rate,
+  ``(l_{t−1} − l_t) / Δt`` clipped to [0, ``closing_limit_m_s``] (:func:`closing_ranges`), so a
+  cylinder moving in, or a vehicle whose velocity loop has not yet shed its approach, is met
+  where it will be τ from now rather than where it is;
+- *repulsion* r: inside the safety distance the bound goes negative, q_max = r·α·(l − D), so
+  the corrected velocity leaves the obstacle at up to r·α·(D − l) instead of only stopping.
 """
 
 from __future__ import annotations
@@ -65,8 +74,10 @@ class Shield:
         d = self.threshold_m(candidate_m_s)
         return self.params.projection_gain * np.maximum(0.0, l - d)
 
-    def apply(self, candidate_m_s: np.ndarray, sector_ranges_m: np.ndarray) -> ShieldResult:
-        """Correct a heading-frame candidate velocity with pooled ranges (layers, sectors)."""
+    def apply(self, candidate_m_s: np.ndarray, sector_ranges_m: np.ndarray,
+              previous_ranges_m: np.ndarray | None = None) -> ShieldResult:
+        """Correct a heading-frame candidate velocity with pooled ranges (layers, sectors);
+        ``previous_ranges_m``, the decision before's, feeds the closing horizon (none: no rate)."""
         v = np.array(candidate_m_s, dtype=np.float64).reshape(3)
         l = np.asarray(sector_ranges_m, dtype=np.float64).reshape(-1)
         if l.size != self.directions.shape[0]:
@@ -74,30 +85,50 @@ class Shield:
                 f"sector_ranges_m has {l.size} values, expected {self.directions.shape[0]}"
             )
         p = self.params
+        if p.closing_horizon_s > 0.0 and previous_ranges_m is not None:
+            prev = np.asarray(previous_ranges_m, dtype=np.float64).reshape(-1)
+            if prev.size != l.size:
+                raise ValueError(f"previous_ranges_m has {prev.size} values, expected {l.size}")
+            eff = np.empty(l.size)
+            closing_ranges(l, prev, p.closing_horizon_s, p.decision_period_s, p.closing_limit_m_s, eff)
+            l = eff
         out = np.empty(3)
         total, count, last = project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
-                                     p.projection_gain, CORRECTION_EPS, out)
+                                     p.projection_gain, p.repulsion, CORRECTION_EPS, out)
         return ShieldResult(velocity_m_s=out, correction_m_s=total, sectors=int(count), last_sector=int(last))
 
 
 @njit(cache=True, nogil=True)
+def closing_ranges(l: np.ndarray, prev: np.ndarray, horizon_s: float, period_s: float, limit_m_s: float,
+                   out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The closing horizon of the module doc: ``out = l − horizon·clip((prev − l)/period, 0, limit)``,
+    all (n,). A NaN stays NaN (the shield treats it as a candidate, see :func:`project`)."""
+    for i in range(l.shape[0]):
+        rate = (prev[i] - l[i]) / period_s
+        if rate > limit_m_s:
+            rate = limit_m_s
+        out[i] = l[i] - horizon_s * rate if rate > 0.0 else l[i]
+
+
+@njit(cache=True, nogil=True)
 def project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float, gain_s: float,
-            alpha: float, eps: float, out: np.ndarray) -> tuple[float, int, int]:  # pragma: no cover - compiled
+            alpha: float, repulsion: float, eps: float, out: np.ndarray) -> tuple[float, int, int]:  # pragma: no cover
     """The sequential projection of the module doc on ``v`` (3,), ranges ``l`` (n,) and unit
     sector directions (n, 3): the corrected v into ``out`` (3,; may be ``v`` itself); returns
-    (M_sh, corrections, last corrected sector). Arrays out, scalars back: see the note above
-    :func:`companion.core.lidar._fill`."""
+    (M_sh, corrections, last corrected sector). ``repulsion`` 0 is the paper's bound.
+    Arrays out, scalars back: see the note above :func:`companion.core.lidar._fill`."""
     vx, vy, vz = v[0], v[1], v[2]
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
     d = base_m + gain_s * speed
     total = 0.0
     count = 0
     last = -1
-    # A correction never lengthens v (|v - e·n|² = |v|² - e·(q + q_max) with e > 0), so
-    # q = vᵀn <= speed all along and a sector whose q_max exceeds it cannot correct: only
-    # the near sectors (usually a handful of the 360) need sorting. Visiting order among
-    # them, and so the result, is the full sort's.
-    limit = speed * (1.0 + 1e-9) + eps
+    # Without repulsion a correction never lengthens v (|v - e·n|² = |v|² - e·(q + q_max) with
+    # e > 0), so q = vᵀn <= speed all along and a sector whose q_max exceeds it cannot correct:
+    # only the near sectors (usually a handful of the 360) need sorting. Visiting order among
+    # them, and so the result, is the full sort's. A repulsive correction may lengthen v, so
+    # then every sector is a candidate.
+    limit = speed * (1.0 + 1e-9) + eps if repulsion == 0.0 else math.inf
     near = np.empty(l.shape[0], dtype=np.int64)
     n_near = 0
     for i in range(l.shape[0]):
@@ -108,9 +139,15 @@ def project(v: np.ndarray, l: np.ndarray, directions: np.ndarray, base_m: float,
     for i in near[np.argsort(l[near], kind="mergesort")]:  # nearest first; ties keep index order
         nx, ny, nz = directions[i, 0], directions[i, 1], directions[i, 2]
         q = nx * vx + ny * vy + nz * vz
-        q_max = alpha * max(0.0, l[i] - d)
-        # q_max >= 0, so q > q_max already implies q > 0; eps keeps rounding noise (q and
-        # q_max equal to the last bit) from counting as a correction
+        gap = l[i] - d
+        if gap > 0.0:
+            q_max = alpha * gap
+        elif gap <= 0.0:
+            q_max = repulsion * alpha * gap
+        else:  # a NaN range: bound 0, the approach stopped, as max(0, NaN) gives
+            q_max = 0.0
+        # without repulsion q_max >= 0, so q > q_max already implies q > 0; eps keeps rounding
+        # noise (q and q_max equal to the last bit) from counting as a correction
         if q > q_max + eps:
             excess = q - q_max
             vx -= excess * nx

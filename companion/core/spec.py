@@ -96,6 +96,32 @@ class ShieldParams:
     base_distance_m: float = 0.16
     speed_gain_s: float = 0.12
     projection_gain: float = 1.8
+    #: not the paper's: each sector's range is shortened by this horizon × the rate at which it
+    #: closed since the previous decision, so an obstacle moving in, or a vehicle still carrying
+    #: speed toward it, is met as where it will be (0: off, the paper's shield; docs/design.md §7)
+    closing_horizon_s: float = 0.0
+    #: a closing rate above this (m/s) is a sector's nearest return changing hands, not motion
+    closing_limit_m_s: float = 2.0
+    #: not the paper's: inside D, q_max = repulsion × α × (l − D) < 0, so the shield pushes the
+    #: vehicle out instead of only stopping its approach (0: off, the paper's shield)
+    repulsion: float = 0.0
+    #: the time between decisions the closing rate is measured over
+    decision_period_s: float = 1.0 / 30.0
+
+    def __post_init__(self) -> None:
+        for name in ("base_distance_m", "speed_gain_s", "projection_gain", "closing_horizon_s", "repulsion"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"shield.{name}: must be finite and >= 0, got {value!r}")
+        for name in ("closing_limit_m_s", "decision_period_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"shield.{name}: must be finite and > 0, got {value!r}")
+
+    @property
+    def paper(self) -> bool:
+        """True when neither extension is on: the paper's shield, bit for bit."""
+        return self.closing_horizon_s == 0.0 and self.repulsion == 0.0
 
 
 @dataclass(frozen=True)

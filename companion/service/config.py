@@ -9,6 +9,7 @@ its bounds.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Literal
 
@@ -18,6 +19,7 @@ from companion.core.cli_args import LOG_LEVELS, mavlink_url
 from companion.core.config_file import FrozenModel, load_config
 from companion.core.errors import ConfigError
 from companion.core.mission import Geofence
+from companion.core.spec import SHIELD, ShieldParams
 from companion.service.lidar_guard import parse_source, parse_udp_url
 from policies.runtime.backends import BACKENDS, DEFAULT_BACKEND
 
@@ -179,6 +181,26 @@ class PolicyConfig(FrozenModel):
                               "trades ≤1e-3 action error; auto = the first of those that agrees")
     threads: int = Field(1, ge=1, le=64, description="inference threads (1 = lowest jitter at batch 1)")
     shield: bool = True
+    shield_closing_horizon_s: float = Field(
+        0.0, ge=0.0, le=2.0, allow_inf_nan=False,
+        description="the shield meets each sector's range as it will be this many seconds on at the rate it "
+                    "closed since the last decision (not the paper's: 0, off; docs/design.md §7)")
+    shield_repulsion: float = Field(
+        0.0, ge=0.0, le=1.0, allow_inf_nan=False,
+        description="inside the safety distance the shield pushes out at this fraction of its gain (not the "
+                    "paper's: 0, off)")
+
+    def shield_params(self) -> ShieldParams:
+        """The shield the companion flies: the paper's, with the extensions as configured."""
+        return dataclasses.replace(SHIELD, closing_horizon_s=self.shield_closing_horizon_s,
+                                   repulsion=self.shield_repulsion)
+
+    @model_validator(mode="after")
+    def _shield_extensions(self) -> PolicyConfig:
+        if not self.shield and (self.shield_closing_horizon_s or self.shield_repulsion):
+            raise ValueError("shield_closing_horizon_s, shield_repulsion (--shield-closing-horizon, "
+                             "--shield-repulsion): the companion flies without the shield (--no-shield); drop them")
+        return self
 
     @model_validator(mode="after")
     def _used_by_the_policy(self) -> PolicyConfig:

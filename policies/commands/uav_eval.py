@@ -103,6 +103,14 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                         "simulator.world.perturb.RESPONSE_RANGES (velocity-loop gains, command delay; 0 = the "
                         "nominal vehicle, 1 = the full ranges; docs/vehicle.md); cascaded controller, "
                         "in-process only")
+    g = ap.add_argument_group("the shield's extensions (not the paper's; docs/design.md §7), for every method "
+                              "the env's shield flies, in-process and through the companion")
+    g.add_argument("--shield-closing-horizon", type=cli_args.horizon_s, default=0.0, metavar="S",
+                   help="meet each sector's range as it will be S seconds on at the rate it closed since the "
+                        "last decision (at most 2; default 0, the paper's shield)")
+    g.add_argument("--shield-repulsion", type=cli_args.fraction, default=0.0, metavar="R",
+                   help="inside the safety distance push out at R x the shield's gain (default 0, the paper's "
+                        "shield: the approach is only stopped)")
     ap.add_argument("--controller", choices=["cascaded", "dsl-pid"], default="cascaded",
                     help="the vehicle's velocity controller (docs/vehicle.md), in-process and in uav-sim; "
                          "rows under dsl-pid are labelled METHOD@dsl-pid")
@@ -127,11 +135,12 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             return 2
     from companion.core.errors import CompanionError
 
+    built: dict = {}
     try:  # every input and output is checked here, before any worker starts
         args.out_hold = check_outputs(args)  # held while args lives: to the end of main
         if not args.from_csv:
             check_scenarios(scenarios)
-            load_methods(methods, args.weights, args.backend)  # a bad name or weights file fails here
+            built = load_methods(methods, args.weights, args.backend)  # a bad name or weights file fails here
     except CompanionError as exc:
         print(f"uav-eval: {exc}", file=sys.stderr)
         return 2
@@ -146,7 +155,9 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
                                  ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms),
-                                 ("response_spread", args.response_spread))
+                                 ("response_spread", args.response_spread),
+                                 ("shield_closing_horizon_s", args.shield_closing_horizon),
+                                 ("shield_repulsion", args.shield_repulsion))
                if v}
     if args.controller != "cascaded":
         perturb["controller"] = args.controller
@@ -158,6 +169,17 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         print("uav-eval: --response-spread applies to --transport inprocess and --controller cascaded only "
               "(it sets the cascaded controller's velocity-loop gains in the env)", file=sys.stderr)
         return 2
+    if ("shield_closing_horizon_s" in perturb or "shield_repulsion" in perturb) and "no-shield" in methods:
+        print("uav-eval: --shield-closing-horizon, --shield-repulsion: the no-shield method flies without the "
+              "shield; evaluate it in a run of its own", file=sys.stderr)
+        return 2
+    from policies.runtime.runner import SHIELD_EXTENSIONS, shield_mismatch
+
+    flown = {k: perturb.get(k, 0.0) for k in SHIELD_EXTENSIONS}
+    for m, policy in built.items():
+        if getattr(policy, "metadata", None) is not None and (why := shield_mismatch(policy.metadata, flown)):
+            print(f"uav-eval: warning: --methods {m}: {why} (--shield-closing-horizon, --shield-repulsion)",
+                  file=sys.stderr)
     try:
         from simulator.world.env import EnvConfig
 
@@ -205,7 +227,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     summary = summarize(rows)
     condition = {"lidar_noise_m": args.lidar_noise, "lidar_dropout": args.lidar_dropout,
                  "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms,
-                 "response_spread": args.response_spread, "controller": args.controller}
+                 "response_spread": args.response_spread, "controller": args.controller,
+                 "shield_closing_horizon_s": args.shield_closing_horizon, "shield_repulsion": args.shield_repulsion}
     for srow in summary:
         srow.update(condition)
     report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone

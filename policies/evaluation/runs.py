@@ -136,6 +136,8 @@ def decision_latency_ms(log_dir: Path) -> float:
 #: uav-eval's LiDAR perturbations as uav-sim flags (the same faults, simulator.world.perturb)
 _SIM_FAULT_FLAGS = {"lidar_noise_m": "--lidar-noise", "lidar_dropout": "--lidar-dropout",
                     "lidar_invalid": "--lidar-invalid"}
+#: the shield's extensions as companion flags (over MAVLink the companion's shield flies)
+_SHIELD_FLAGS = {"shield_closing_horizon_s": "--shield-closing-horizon", "shield_repulsion": "--shield-repulsion"}
 
 
 def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], weights: str | None,
@@ -144,6 +146,8 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
 
     rows = []
     policy, weights, extra = companion_flags(method, weights, backend)
+    extra = [*extra, *(a for key, flag in _SHIELD_FLAGS.items() if (perturb or {}).get(key)
+                       for a in (flag, repr(float(perturb[key]))))]
     sim_flags = [a for key, flag in _SIM_FAULT_FLAGS.items() if (perturb or {}).get(key)
                  for a in (flag, repr(float(perturb[key])))]
     if (perturb or {}).get("controller"):
@@ -162,20 +166,22 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
     return rows
 
 
-def load_methods(methods: list[str], weights: str | None, backend: str = DEFAULT_BACKEND) -> None:
+def load_methods(methods: list[str], weights: str | None, backend: str = DEFAULT_BACKEND) -> dict[str, Any]:
     """Build every method's policy once, before any worker starts: a bad name or weights file
     fails here as a CompanionError naming the method (``--methods NAME: ...``), and workers
-    forked afterwards inherit the imports."""
+    forked afterwards inherit the imports. Returns the policies by method."""
     from companion.core.errors import CompanionError, PolicyLoadError
     from policies.evaluation.methods import make_policy
 
+    built: dict[str, Any] = {}
     for m in methods:
         try:
-            make_policy(m, weights, backend)
+            built[m] = make_policy(m, weights, backend)
         except PolicyLoadError as exc:  # the file given by --weights, when there is one
             raise CompanionError(f"--methods {m}{'' if weights is None else ' --weights'}: {exc}") from exc
         except CompanionError as exc:
             raise CompanionError(f"--methods {m}: {exc}") from exc
+    return built
 
 
 def plan_calls(transports: list[str], methods: list[str], scenarios: list[str], instances: int, episodes: int,

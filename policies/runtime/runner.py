@@ -93,6 +93,34 @@ BACKEND_TOLERANCE: dict[str, float] = {"sparse-int8": 1e-2}
 _SPARSE_PRECISION = {"sparse": "fp32", "sparse-int16": "int16", "sparse-int8": "int8"}
 
 
+#: TrainConfig's (and UAVNav-v0's) names of the shield's extensions (docs/design.md §7)
+SHIELD_EXTENSIONS = ("shield_closing_horizon_s", "shield_repulsion")
+
+
+def trained_shield(metadata: dict[str, Any] | None) -> dict[str, float]:
+    """The shield extensions an actor was trained with, from its run's config in its metadata (a
+    run's ``config``, a shipped file's ``training.ppo_config``). Those at 0, and every one of a file
+    written before they existed, are left out: ``{}`` is the paper's shield."""
+    meta = metadata or {}
+    cfg = meta.get("config") or (meta.get("training") or {}).get("ppo_config") or {}
+    return {k: float(cfg[k]) for k in SHIELD_EXTENSIONS
+            if isinstance(cfg.get(k), (int, float)) and not isinstance(cfg.get(k), bool) and cfg[k]}
+
+
+def shield_mismatch(metadata: dict[str, Any] | None, flown: dict[str, float]) -> str | None:
+    """A sentence naming how the shield flown (its extensions, 0 left out) differs from the one the
+    actor was trained with, or None when they agree."""
+    trained = trained_shield(metadata)
+    flown = {k: float(v) for k, v in flown.items() if v}
+    if trained == flown:
+        return None
+    return f"the actor was trained with {_shield_words(trained)} and flies with {_shield_words(flown)}"
+
+
+def _shield_words(extensions: dict[str, float]) -> str:
+    return ", ".join(f"{k} = {v:g}" for k, v in sorted(extensions.items())) or "the paper's shield"
+
+
 class PolicyRunner:
     """Stateful actor: ``reset()`` at episode (flight) start, then ``act(obs)`` per decision.
 

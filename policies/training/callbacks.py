@@ -271,7 +271,8 @@ class EvalCheckpointCallback(BaseCallback):
             summary = evaluate(actor, self.episodes, shield=self.cfg.shield,
                                frame_stack=self.cfg.frame_stack,
                                max_steps=self.cfg.evaluation.max_steps,
-                               response_spread=self.cfg.evaluation.response_spread)
+                               response_spread=self.cfg.evaluation.response_spread,
+                               shield_kwargs=self.cfg.shield_kwargs())
         finally:
             torch.set_num_threads(threads)
         dt = time.perf_counter() - t0

@@ -172,6 +172,14 @@ class TrainConfig(FrozenModel):
         0.0, ge=0.0, le=1.0, description="the training envs' autopilot response randomisation "
                                          "(UAVNav-v0 response_spread, docs/vehicle.md): 0 the nominal vehicle, "
                                          "1 the full range; validation flies evaluation.response_spread (default 0)")
+    shield_closing_horizon_s: float = Field(
+        0.0, ge=0.0, le=2.0, allow_inf_nan=False,
+        description="the shield's closing horizon on the training and validation envs (UAVNav-v0 "
+                    "shield_closing_horizon_s; not the paper's: 0, off; docs/design.md §7)")
+    shield_repulsion: float = Field(
+        0.0, ge=0.0, le=1.0, allow_inf_nan=False,
+        description="the shield's repulsion inside the safety distance on the training and validation envs "
+                    "(UAVNav-v0 shield_repulsion; not the paper's: 0, off; docs/design.md §7)")
     torch_threads: int = Field(2, ge=1, le=64, description="intra-op threads for the update")
     update_precision: Literal["float32", "bfloat16"] = Field(
         "float32", description="bfloat16: the update's forward pass under CPU autocast (weights, gradients "
@@ -207,7 +215,16 @@ class TrainConfig(FrozenModel):
                                  f"({self.total_timesteps})")
         if self.sde_sample_freq == 0:
             raise ValueError("sde_sample_freq: 0 draws no noise; -1 (once per rollout) or a number of decisions")
+        if not self.shield and (self.shield_closing_horizon_s or self.shield_repulsion):
+            raise ValueError("shield_closing_horizon_s, shield_repulsion: the no-shield variant trains without "
+                             "the shield; drop them")
         return self
+
+    def shield_kwargs(self) -> dict[str, float]:
+        """The shield's extensions as UAVNav-v0 keywords: only those switched on, so a run with
+        neither builds its envs exactly as before they existed."""
+        return {k: v for k, v in (("shield_closing_horizon_s", self.shield_closing_horizon_s),
+                                  ("shield_repulsion", self.shield_repulsion)) if v}
 
     def network_spec(self) -> NetworkSpec:
         """The network this config trains: the variant's, with the config's exploration."""

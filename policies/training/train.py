@@ -95,6 +95,7 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         "guidance_beta": cfg.curriculum.beta_start,
         "max_steps": cfg.max_episode_steps,
         **({"response_spread": cfg.response_spread} if cfg.response_spread else {}),
+        **cfg.shield_kwargs(),
         **({"collision_reward": cfg.collision_reward} if cfg.collision_reward != REWARD.collision_reward else {}),
         **({"altitude_reward_gain": cfg.altitude_reward_gain} if cfg.altitude_reward_gain else {}),
         **({"vertical_progress_gain": cfg.vertical_progress_gain} if cfg.vertical_progress_gain else {}),

@@ -104,9 +104,10 @@ def run_episode(actor: ActorNet, env: gym.Env, instance: int, episode_seed: int)
 
 def evaluate(actor: ActorNet, episodes: Iterable[tuple[str, int, int]], *, shield: bool = True,
              frame_stack: bool = True, max_steps: int = 1000, split: str = "validation",
-             response_spread: float = 0.0) -> EvalSummary:
+             response_spread: float = 0.0, shield_kwargs: dict[str, float] | None = None) -> EvalSummary:
     """Fly every episode once, deterministically (β = 1, no goal guidance), on the nominal
-    vehicle or with the autopilot's response drawn per episode within ``response_spread``."""
+    vehicle or with the autopilot's response drawn per episode within ``response_spread``;
+    ``shield_kwargs``: the shield's extensions as UAVNav-v0 takes them (the run's own)."""
     actor = actor.eval()
     results: list[EpisodeResult] = []
     env: gym.Env | None = None
@@ -115,7 +116,7 @@ def evaluate(actor: ActorNet, episodes: Iterable[tuple[str, int, int]], *, shiel
             if env is None:
                 env = gym.make("UAVNav-v0", scenario=scenario, instance=instance, split=split,
                                shield=shield, frame_stack=frame_stack, guidance_beta=1.0,
-                               max_steps=max_steps, response_spread=response_spread)
+                               max_steps=max_steps, response_spread=response_spread, **(shield_kwargs or {}))
             env.unwrapped.set_scenario(scenario, instance)
             ret, info = run_episode(actor, env, instance, seed)
             results.append(EpisodeResult(

@@ -26,7 +26,7 @@ from companion.core import reward as rw
 from companion.core.errors import ConfigError
 from companion.core.lidar import condition_scan, quantize_mm
 from companion.core.pipeline import DecisionCore
-from companion.core.spec import LIDAR, OBSERVATION, REWARD, RewardParams
+from companion.core.spec import LIDAR, OBSERVATION, REWARD, SHIELD, RewardParams, ShieldParams
 from simulator.world.episode import Outcome, episode_outcome
 from simulator.world.errors import SamplingError
 from simulator.world.lidar import AnalyticLidar
@@ -61,6 +61,14 @@ class EnvConfig(BaseModel):
     split: Literal["train", "validation", "test"] = "train"
     shield: bool = True
     shield_reward: bool = True
+    shield_closing_horizon_s: float = Field(
+        SHIELD.closing_horizon_s, ge=0.0, le=2.0, allow_inf_nan=False,
+        description="the shield meets each sector's range as it will be this many seconds on at the rate it "
+                    "closed since the last decision (not the paper's: 0, off; docs/design.md §7)")
+    shield_repulsion: float = Field(
+        SHIELD.repulsion, ge=0.0, le=1.0, allow_inf_nan=False,
+        description="inside the safety distance the shield pushes out at this fraction of its gain (not the "
+                    "paper's: 0, off, only the approach is stopped; docs/design.md §7)")
     frame_stack: bool = True
     guidance_beta: float = Field(1.0, ge=0.0, le=1.0)
     max_steps: int = Field(1000, gt=0)
@@ -131,6 +139,19 @@ class EnvConfig(BaseModel):
                              f"gains; controller is {self.controller!r}")
         return self
 
+    @model_validator(mode="after")
+    def _shield_extensions(self) -> EnvConfig:
+        if not self.shield and (self.shield_closing_horizon_s or self.shield_repulsion):
+            raise ValueError("shield_closing_horizon_s, shield_repulsion: the env flies without the shield "
+                             "(shield = false); drop them")
+        return self
+
+    def shield_params(self) -> ShieldParams:
+        """The shield this env's decisions run: the paper's, with the two extensions as configured and
+        the closing rate measured over one decision period."""
+        return dataclasses.replace(SHIELD, closing_horizon_s=self.shield_closing_horizon_s,
+                                   repulsion=self.shield_repulsion, decision_period_s=1.0 / self.decision_hz)
+
     def response_perturbation(self) -> ResponsePerturbation:
         return ResponsePerturbation(self.response_spread, tuple(
             (k, *getattr(self, f"response_{k}")) for k in RESPONSE_RANGES))
@@ -162,7 +183,8 @@ class UAVNavEnv(gym.Env):
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,
                            mirror_obstacles=cfg.mirror_obstacles or gui, controller=cfg.controller)
         self.lidar = AnalyticLidar(LIDAR, arena.fence_half_m, arena.fence_height_m)
-        self.core = DecisionCore(frame_stack=cfg.frame_stack, shield=cfg.shield)
+        self.core = DecisionCore(frame_stack=cfg.frame_stack, shield=cfg.shield,
+                                 shield_params=cfg.shield_params())
         frames_n = 2 if cfg.frame_stack else 1
         self.observation_space = spaces.Dict(
             {

@@ -73,6 +73,10 @@ CASES: list[tuple[str, Callable, list[str], str]] = [
     ("companion", C, [*GOAL, "--connect", "bogus:127.0.0.1:14540"], "--connect"),
     ("companion", C, [*GOAL, "--connect", "/dev/ttyACM0,fast"], "--connect"),
     ("companion", C, [*GOAL, "--lidar-source", "1.2.3"], "--lidar-source"),
+    # companion: the shield's extensions
+    ("companion", C, [*GOAL, "--shield-closing-horizon", "3"], "--shield-closing-horizon"),
+    ("companion", C, [*GOAL, "--shield-repulsion", "nan"], "--shield-repulsion"),
+    ("companion", C, [*GOAL, "--no-shield", "--shield-repulsion", "0.5"], "--shield-repulsion"),
     ("companion", C, [*GOAL, "--log-level", "LOUD"], "--log-level"),
     # companion: paths
     ("companion", C, [*GOAL, *QUIET, "--log-dir", "{file}"], "--log-dir"),

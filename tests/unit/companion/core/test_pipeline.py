@@ -283,3 +283,41 @@ def test_fused_command_equals_the_composed_functions_bit_for_bit() -> None:
         assert isinstance(cmd.shield_sectors, int)
         corrected += res.sectors > 0
     assert corrected > 100  # the shield acted on many of them
+
+
+def test_the_closing_horizon_measures_its_rate_between_decisions_and_forgets_it_at_reset() -> None:
+    # A cylinder ahead closes 0.02 m in one decision (0.6 m/s). The flight path (β = 1, one kernel)
+    # and the guided one (β < 1, Shield.apply) both meet it 0.5 s on, i.e. 0.30 m nearer; the
+    # observation keeps the ranges as measured.
+    from companion.core.spec import ShieldParams
+
+    params = ShieldParams(closing_horizon_s=0.5)
+    goal = np.array([0.0, 5.0, -2.0])  # 5 m ahead of an east-facing vehicle
+    scans = []
+    for r in (0.64, 0.62):
+        scan = open_scan()
+        scan[MID, 0:3] = r  # the rays of the middle layer's first sector (straight ahead)
+        scans.append(scan)
+    action = np.array([0.8, 0.0, 0.0])
+    for beta in (1.0, 0.999999):
+        core = DecisionCore(shield_params=params)
+        core.observe(scans[0], hover_state(), goal)
+        _, first = core.command(action, beta)
+        plain = DecisionCore()
+        plain.observe(scans[0], hover_state(), goal)
+        np.testing.assert_allclose(first.velocity_heading_m_s, plain.command(action, beta)[1].velocity_heading_m_s,
+                                   atol=1e-12)  # no previous frame: no rate
+        obs = core.observe(scans[1], hover_state(), goal)
+        _, second = core.command(action, beta)
+        v0 = fuse_guidance(action_to_velocity(action), core.last.goal_rel_m, beta)
+        want = Shield().apply(v0, core.last.pooled_m - 0.30 * (core.last.pooled_m < 1.0))
+        np.testing.assert_allclose(second.velocity_heading_m_s, want.velocity_m_s, atol=1e-9)
+        assert second.velocity_heading_m_s[0] < 0.8 * 0.6 - 1e-3  # slowed
+        assert obs.lidar[0, MID, 0] == np.float32(0.62 / 5.0)
+        core.reset()
+        core.observe(scans[1], hover_state(), goal)
+        _, after_reset = core.command(action, beta)
+        plain = DecisionCore()
+        plain.observe(scans[1], hover_state(), goal)
+        np.testing.assert_allclose(after_reset.velocity_heading_m_s,
+                                   plain.command(action, beta)[1].velocity_heading_m_s, atol=1e-12)

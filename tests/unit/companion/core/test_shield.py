@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from companion.core.lidar import sector_directions
-from companion.core.shield import Shield
-from companion.core.spec import LidarGeometry
+from companion.core.shield import Shield, closing_ranges
+from companion.core.spec import LidarGeometry, ShieldParams
 
 MID0 = 2 * 72  # middle layer, sector 0 (azimuth 5/3 deg)
 RING8 = LidarGeometry(layer_pitch_deg=(0.0,), rays_per_layer=8, sectors_per_layer=8)
@@ -254,3 +254,108 @@ def test_no_correction_when_every_range_clears_the_bound(v0: np.ndarray, frac: n
     res = SHIELD.apply(v0, l)
     np.testing.assert_array_equal(res.velocity_m_s, v0)
     assert res.sectors == 0 and res.correction_m_s == 0.0
+
+
+# ---------------------------------------------------------------- extensions: closing horizon, repulsion
+
+
+def _ahead(range_m: float) -> np.ndarray:
+    """Open ranges with the middle layer's sector 0 (straight ahead, within 1.7°) at ``range_m``."""
+    l = open_ranges()
+    l[2, 0] = range_m
+    return l
+
+
+def test_with_both_extensions_off_a_previous_frame_changes_nothing() -> None:
+    v0 = np.array([0.5, 0.1, 0.0])
+    now, before = _ahead(0.45), _ahead(0.60)
+    plain = SHIELD.apply(v0, now)
+    again = SHIELD.apply(v0, now, before)
+    np.testing.assert_array_equal(again.velocity_m_s, plain.velocity_m_s)
+    assert (again.correction_m_s, again.sectors) == (plain.correction_m_s, plain.sectors)
+
+
+def test_the_closing_horizon_meets_a_sector_where_it_will_be() -> None:
+    # closed 0.02 m in one 1/30 s decision: 0.6 m/s; 0.5 s on it is 0.30 m nearer
+    shield = Shield(params=ShieldParams(closing_horizon_s=0.5))
+    v0 = np.array([0.5, 0.0, 0.0])
+    got = shield.apply(v0, _ahead(0.62), _ahead(0.64))
+    want = SHIELD.apply(v0, _ahead(0.62 - 0.5 * 0.6))
+    np.testing.assert_allclose(got.velocity_m_s, want.velocity_m_s, atol=1e-12)
+    assert got.sectors == want.sectors >= 1
+    assert got.velocity_m_s[0] < SHIELD.apply(v0, _ahead(0.62)).velocity_m_s[0]
+
+
+def test_an_opening_sector_and_a_first_frame_are_met_as_they_are() -> None:
+    shield = Shield(params=ShieldParams(closing_horizon_s=0.5))
+    v0 = np.array([0.5, 0.0, 0.0])
+    plain = SHIELD.apply(v0, _ahead(0.45)).velocity_m_s
+    np.testing.assert_array_equal(shield.apply(v0, _ahead(0.45), _ahead(0.40)).velocity_m_s, plain)
+    np.testing.assert_array_equal(shield.apply(v0, _ahead(0.45)).velocity_m_s, plain)
+
+
+def test_a_jump_in_a_sector_counts_at_the_closing_limit() -> None:
+    # 3 m in one decision is another return taking the sector, not 90 m/s: the rate is cut to 2 m/s
+    out = np.empty(360)
+    now, before = _ahead(1.5).reshape(-1), _ahead(4.5).reshape(-1)
+    closing_ranges(now, before, 0.25, 1.0 / 30.0, 2.0, out)
+    assert out[MID0] == pytest.approx(1.5 - 0.25 * 2.0, abs=1e-12)
+    np.testing.assert_array_equal(np.delete(out, MID0), np.delete(now, MID0))
+
+
+def test_repulsion_pushes_out_from_inside_the_safety_distance() -> None:
+    # hovering (v0 = 0: D = 0.16) 0.06 m inside D: q_max = 0.5 * 1.8 * (0.10 - 0.16) = -0.054 m/s
+    v0 = np.zeros(3)
+    pushed = Shield(params=ShieldParams(repulsion=0.5)).apply(v0, _ahead(0.10))
+    n = DIRS[MID0]
+    assert float(pushed.velocity_m_s @ n) == pytest.approx(-0.054, abs=1e-12)
+    assert pushed.correction_m_s == pytest.approx(0.054, abs=1e-12)
+    # the paper's shield only stops the approach: a hover stays a hover
+    np.testing.assert_array_equal(SHIELD.apply(v0, _ahead(0.10)).velocity_m_s, v0)
+
+
+def test_repulsion_visits_every_sector_a_push_may_reach() -> None:
+    # the push toward −x lengthens v; the sector behind, far enough for the paper's shortcut to skip
+    # it at the candidate's speed, must still bound the pushed velocity
+    l = _ahead(0.05)
+    l[2, 36] = 0.20  # behind (azimuth ~181.7°)
+    got = Shield(params=ShieldParams(repulsion=1.0)).apply(np.array([0.0, 0.0, 0.0]), l)
+    v_ref, total, count, _last, _m = reference_shield_repulsive(np.zeros(3), l, DIRS, 1.0)
+    np.testing.assert_allclose(got.velocity_m_s, v_ref, atol=1e-12)
+    assert (got.sectors, got.correction_m_s) == (count, pytest.approx(total, abs=1e-12))
+
+
+def reference_shield_repulsive(v0: np.ndarray, ranges: np.ndarray, dirs: np.ndarray,
+                               repulsion: float) -> tuple[np.ndarray, float, int, int, int]:
+    """:func:`reference_shield` with the repulsive bound below D, over every sector."""
+    v = np.array(v0, dtype=np.float64)
+    d = 0.16 + 0.12 * math.sqrt(float(v @ v))
+    flat = ranges.reshape(-1)
+    gap = flat - d
+    q_max = np.where(gap > 0.0, 1.8 * gap, repulsion * 1.8 * gap)
+    total, count, last = 0.0, 0, -1
+    for i in sorted(range(dirs.shape[0]), key=lambda k: (flat[k], k)):
+        q = float(dirs[i] @ v)
+        if q > q_max[i] + EPS:
+            v = v - (q - q_max[i]) * dirs[i]
+            total += abs(q - q_max[i])
+            count += 1
+            last = i
+    return v, total, count, last, 0
+
+
+def test_a_nan_range_stops_the_approach_and_pushes_nothing_under_repulsion() -> None:
+    shield = Shield(params=ShieldParams(repulsion=1.0, closing_horizon_s=0.5))
+    l = _ahead(float("nan"))
+    got = shield.apply(np.array([0.5, 0.0, 0.0]), l, _ahead(0.3))
+    assert float(got.velocity_m_s @ DIRS[MID0]) == pytest.approx(0.0, abs=1e-12)
+    still = shield.apply(np.zeros(3), l)
+    np.testing.assert_array_equal(still.velocity_m_s, np.zeros(3))
+
+
+@pytest.mark.parametrize("field, value", [("closing_horizon_s", -0.1), ("closing_horizon_s", float("nan")),
+                                          ("repulsion", float("inf")), ("closing_limit_m_s", 0.0),
+                                          ("decision_period_s", -1.0), ("projection_gain", -1.8)])
+def test_bad_shield_parameters_are_refused_naming_the_field(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=f"shield.{field}"):
+        ShieldParams(**{field: value})

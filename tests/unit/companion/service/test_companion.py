@@ -300,3 +300,11 @@ def test_setup_commands_go_out_on_a_frame_before_its_answer() -> None:
     for i in commands[:3]:
         stamp_us = sent[i][2]
         assert stamp_us is not None and sent[i + 1] == ("setpoint", stamp_us // 1000, None), sent[i - 1:i + 2]
+
+
+def test_the_companion_decides_with_the_configured_shield() -> None:
+    cfg = CompanionConfig.load(overrides={"mission": {"goal_ned_m": (2.0, 0.0, -2.0)},
+                                          "policy": {"shield_closing_horizon_s": 0.5, "shield_repulsion": 0.25}})
+    comp = Companion(cfg, Vehicle(), Lidar(), Forward())  # type: ignore[arg-type]
+    assert comp.core.shield.params == cfg.policy.shield_params()
+    assert (comp.core.shield.params.closing_horizon_s, comp.core.shield.params.repulsion) == (0.5, 0.25)

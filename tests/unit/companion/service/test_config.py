@@ -60,3 +60,17 @@ def test_cli_missing_weights_is_a_clear_error(tmp_path: Path, capsys) -> None:
 def test_missing_config_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no such file"):
         CompanionConfig.load(tmp_path / "missing.toml")
+
+
+def test_the_shield_extensions_build_the_shields_parameters() -> None:
+    from companion.core.spec import SHIELD
+
+    cfg = CompanionConfig.load(overrides={"policy": {"shield_closing_horizon_s": 0.5, "shield_repulsion": 0.25}})
+    p = cfg.policy.shield_params()
+    assert (p.closing_horizon_s, p.repulsion, p.decision_period_s) == (0.5, 0.25, SHIELD.decision_period_s)
+    assert CompanionConfig().policy.shield_params() == SHIELD
+
+
+def test_shield_extensions_without_the_shield_are_refused() -> None:
+    with pytest.raises(ConfigError, match="--shield-repulsion"):
+        CompanionConfig.load(overrides={"policy": {"shield": False, "shield_repulsion": 0.5}})

@@ -1,0 +1,99 @@
+"""The shield's extensions (docs/design.md §7) reach every place a shield flies: the env, the
+training and validation envs, uav-eval in-process and over MAVLink (as companion flags), and the
+companion's own decision core."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from companion.core.spec import SHIELD
+from policies.commands import uav_eval
+from policies.evaluation import runs
+from policies.training.config import TrainConfig
+from policies.training.train import env_kwargs
+from simulator.world.env import UAVNavEnv
+
+
+def test_the_env_builds_its_shield_from_its_config() -> None:
+    env = UAVNavEnv(scenario="d", split="test", shield_closing_horizon_s=0.5, shield_repulsion=0.25,
+                    decision_hz=30)
+    p = env.core.shield.params
+    assert (p.closing_horizon_s, p.repulsion, p.decision_period_s) == (0.5, 0.25, 1.0 / 30.0)
+    assert (p.base_distance_m, p.speed_gain_s, p.projection_gain) == (
+        SHIELD.base_distance_m, SHIELD.speed_gain_s, SHIELD.projection_gain)
+    assert UAVNavEnv(scenario="d", split="test").core.shield.params == SHIELD
+    env.close()
+
+
+def test_the_env_refuses_extensions_without_a_shield() -> None:
+    with pytest.raises(ValueError, match="shield_repulsion"):
+        UAVNavEnv(scenario="d", shield=False, shield_repulsion=0.5)
+
+
+def test_training_envs_get_the_extensions_only_when_they_are_on() -> None:
+    assert not {"shield_closing_horizon_s", "shield_repulsion"} & set(env_kwargs(TrainConfig()))
+    cfg = TrainConfig(shield_closing_horizon_s=0.5)
+    assert cfg.shield_kwargs() == {"shield_closing_horizon_s": 0.5}
+    assert env_kwargs(cfg)["shield_closing_horizon_s"] == 0.5
+
+
+def _flown(tmp_path: Path, name: str, *flags: str) -> tuple[dict, list[str]]:
+    out = tmp_path / name
+    rc = uav_eval.main(["--methods", "goal-shield", "--scenarios", "d", "--instances", "1", "--episodes", "2",
+                        "--workers", "1", "--no-progress", "--out", str(out), *flags])
+    assert rc == 0
+    return json.loads((out / "summary.json").read_text()), (out / "episodes.csv").read_text().splitlines()
+
+
+def test_uav_eval_flies_the_extended_shield_in_process_and_records_it(tmp_path: Path) -> None:
+    plain, plain_rows = _flown(tmp_path, "plain")
+    ext, ext_rows = _flown(tmp_path, "ext", "--shield-closing-horizon", "0.5", "--shield-repulsion", "0.5")
+    assert all(r["shield_closing_horizon_s"] == 0.5 and r["shield_repulsion"] == 0.5 for r in ext["summary"])
+    assert all(r["shield_closing_horizon_s"] == 0.0 for r in plain["summary"])
+    # the same two episodes, flown by the same rule: the shield's corrections differ
+    assert plain_rows[1:] != ext_rows[1:]
+
+
+def test_over_mavlink_the_extensions_become_companion_flags(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: dict[str, list[str]] = {}
+
+    from types import SimpleNamespace
+
+    def fake_fly(*args, extra_companion=None, extra_sim=None, **kwargs):
+        seen["companion"] = list(extra_companion or [])
+        return SimpleNamespace(sim={"outcome": "goal", "path_length_m": 1.0, "decisions": 3})
+
+    import simulator.flight
+
+    monkeypatch.setattr(simulator.flight, "fly", fake_fly)
+    runs._mavlink_chunk("goal-shield", "d", 0, [0], None, {"shield_closing_horizon_s": 0.5})
+    assert seen["companion"][-2:] == ["--shield-closing-horizon", "0.5"]
+    runs._mavlink_chunk("goal-shield", "d", 0, [0], None, {})
+    assert "--shield-closing-horizon" not in seen["companion"]
+
+
+def test_a_shield_other_than_the_trained_one_is_named() -> None:
+    from policies.runtime.runner import shield_mismatch, trained_shield
+
+    run_meta = {"config": {"shield_closing_horizon_s": 0.5, "shield_repulsion": 0.0}}
+    shipped_meta = {"training": {"ppo_config": {"shield_closing_horizon_s": 0.5}}}
+    assert trained_shield(run_meta) == trained_shield(shipped_meta) == {"shield_closing_horizon_s": 0.5}
+    assert trained_shield({}) == trained_shield({"config": {"shield_repulsion": True}}) == {}
+    assert shield_mismatch(run_meta, {"shield_closing_horizon_s": 0.5, "shield_repulsion": 0.0}) is None
+    why = shield_mismatch(run_meta, {"shield_closing_horizon_s": 0.0})
+    assert why == ("the actor was trained with shield_closing_horizon_s = 0.5 and flies with the paper's shield")
+    assert shield_mismatch({}, {}) is None
+
+
+def test_uav_eval_warns_when_a_network_flies_a_shield_it_was_not_trained_with(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = uav_eval.main(["--methods", "proposed", "--scenarios", "a", "--instances", "1", "--episodes", "1",
+                        "--workers", "1", "--no-progress", "--out", str(tmp_path / "o"),
+                        "--shield-closing-horizon", "0.25"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    assert ("--methods proposed: the actor was trained with the paper's shield and flies with "
+            "shield_closing_horizon_s = 0.25") in err
