@@ -95,10 +95,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-shield", action="store_true", help="fly without the safety shield (ablation only)")
     ap.add_argument("--shield-closing-horizon", type=cli_args.horizon_s, metavar="S",
                     help="the shield meets each sector's range as it will be S seconds on at the rate it closed "
-                         "since the last decision (at most 2; default 0, the paper's shield; docs/design.md)")
+                         "since the last decision (at most 2; 0 off; docs/design.md) (default, with "
+                         "--shield-repulsion unset too: the shield the weights were trained with, for the "
+                         "shipped ones the paper's)")
     ap.add_argument("--shield-repulsion", type=cli_args.fraction, metavar="R",
-                    help="inside the safety distance the shield pushes out at R x its gain (default 0, the "
-                         "paper's shield: the approach is only stopped)")
+                    help="inside the safety distance the shield pushes out at R x its gain (0 off: the approach "
+                         "is only stopped) (default: as --shield-closing-horizon's)")
     ap.add_argument("--signing-key", type=Path, metavar="FILE",
                     help="MAVLink 2 signing key (32 raw bytes or 64 hex digits; chmod 600) (default: unsigned)")
     ap.add_argument("--log-dir", type=Path, help="write flight.tlog and decisions.jsonl here (default: no logs are written)")
@@ -229,11 +231,12 @@ def _main(argv: list[str] | None) -> int:
             policy = load_policy(cfg.policy.name, cfg.policy.weights, cfg.policy.backend, cfg.policy.threads)
         except PolicyLoadError as exc:
             raise ConfigError(f"--weights {cfg.policy.weights or '(the shipped policy)'}: {exc}") from exc
-        from policies.runtime.runner import shield_mismatch
+        from policies.runtime.runner import shield_mismatch, trained_shield
 
-        flown = {"shield_closing_horizon_s": cfg.policy.shield_closing_horizon_s,
-                 "shield_repulsion": cfg.policy.shield_repulsion}
-        if getattr(policy, "metadata", None) is not None and (why := shield_mismatch(policy.metadata, flown)):
+        meta = getattr(policy, "metadata", None)
+        flown = cfg.policy.shield_params(trained_shield(meta))
+        if meta is not None and (why := shield_mismatch(meta, {"shield_closing_horizon_s": flown.closing_horizon_s,
+                                                               "shield_repulsion": flown.repulsion})):
             log.warning("event=shield_mismatch %s (--shield-closing-horizon, --shield-repulsion)", why)
         from companion.core.warmup import warm_up
 

@@ -181,19 +181,27 @@ class PolicyConfig(FrozenModel):
                               "trades ≤1e-3 action error; auto = the first of those that agrees")
     threads: int = Field(1, ge=1, le=64, description="inference threads (1 = lowest jitter at batch 1)")
     shield: bool = True
-    shield_closing_horizon_s: float = Field(
-        0.0, ge=0.0, le=2.0, allow_inf_nan=False,
+    shield_closing_horizon_s: float | None = Field(
+        None, ge=0.0, le=2.0, allow_inf_nan=False,
         description="the shield meets each sector's range as it will be this many seconds on at the rate it "
-                    "closed since the last decision (not the paper's: 0, off; docs/design.md §7)")
-    shield_repulsion: float = Field(
-        0.0, ge=0.0, le=1.0, allow_inf_nan=False,
+                    "closed since the last decision (not the paper's: 0, off; docs/design.md §7); unset, with "
+                    "shield_repulsion unset too: the shield the weights were trained with")
+    shield_repulsion: float | None = Field(
+        None, ge=0.0, le=1.0, allow_inf_nan=False,
         description="inside the safety distance the shield pushes out at this fraction of its gain (not the "
-                    "paper's: 0, off)")
+                    "paper's: 0, off); unset, with shield_closing_horizon_s unset too: the trained shield's")
 
-    def shield_params(self) -> ShieldParams:
-        """The shield the companion flies: the paper's, with the extensions as configured."""
-        return dataclasses.replace(SHIELD, closing_horizon_s=self.shield_closing_horizon_s,
-                                   repulsion=self.shield_repulsion)
+    def shield_params(self, trained: dict[str, float] | None = None) -> ShieldParams:
+        """The shield the companion flies: the paper's with the extensions as configured, or, when
+        neither is set, as the weights were trained (``trained``: their run's
+        ``shield_closing_horizon_s`` / ``shield_repulsion``; none: the paper's shield)."""
+        given = self.shield_closing_horizon_s is not None or self.shield_repulsion is not None
+        if given:
+            horizon, repulsion = self.shield_closing_horizon_s or 0.0, self.shield_repulsion or 0.0
+        else:
+            horizon = (trained or {}).get("shield_closing_horizon_s", 0.0)
+            repulsion = (trained or {}).get("shield_repulsion", 0.0)
+        return dataclasses.replace(SHIELD, closing_horizon_s=horizon, repulsion=repulsion)
 
     @model_validator(mode="after")
     def _shield_extensions(self) -> PolicyConfig:

@@ -54,6 +54,7 @@ from companion.service.setup import (
     SetupSequencer,
     StartOffboard,
 )
+from policies.runtime.runner import trained_shield
 
 log = logging.getLogger(__name__)
 
@@ -108,7 +109,8 @@ class Companion:
         self.decisions = decisions
         # a policy trained without frame stacking (the ablation) says so with frames == 1
         self.core = DecisionCore(frame_stack=policy.frames == 2, shield=config.policy.shield,
-                                 shield_params=config.policy.shield_params())
+                                 shield_params=config.policy.shield_params(
+                                     trained_shield(getattr(policy, "metadata", None))))
         self.step = DecideStep(self.core, policy, max_gap_frames=config.lidar.max_gap_frames)
         goal = config.mission.goal_ned_m
         self.goal_ned = None if goal is None else np.asarray(goal, dtype=np.float64)

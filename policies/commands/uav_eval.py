@@ -105,12 +105,13 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
                         "in-process only")
     g = ap.add_argument_group("the shield's extensions (not the paper's; docs/design.md §7), for every method "
                               "the env's shield flies, in-process and through the companion")
-    g.add_argument("--shield-closing-horizon", type=cli_args.horizon_s, default=0.0, metavar="S",
+    g.add_argument("--shield-closing-horizon", type=cli_args.horizon_s, default=None, metavar="S",
                    help="meet each sector's range as it will be S seconds on at the rate it closed since the "
-                        "last decision (at most 2; default 0, the paper's shield)")
-    g.add_argument("--shield-repulsion", type=cli_args.fraction, default=0.0, metavar="R",
-                   help="inside the safety distance push out at R x the shield's gain (default 0, the paper's "
-                        "shield: the approach is only stopped)")
+                        "last decision (at most 2; 0 off) (default, with --shield-repulsion unset too: each "
+                        "network flies the shield it was trained with, every other method the paper's)")
+    g.add_argument("--shield-repulsion", type=cli_args.fraction, default=None, metavar="R",
+                   help="inside the safety distance push out at R x the shield's gain (0 off: the approach is "
+                        "only stopped) (default: as --shield-closing-horizon's)")
     ap.add_argument("--controller", choices=["cascaded", "dsl-pid"], default="cascaded",
                     help="the vehicle's velocity controller (docs/vehicle.md), in-process and in uav-sim; "
                          "rows under dsl-pid are labelled METHOD@dsl-pid")
@@ -155,9 +156,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             return 2
     perturb = {k: v for k, v in (("lidar_noise_m", args.lidar_noise), ("lidar_dropout", args.lidar_dropout),
                                  ("lidar_invalid", args.lidar_invalid), ("control_delay_ms", args.control_delay_ms),
-                                 ("response_spread", args.response_spread),
-                                 ("shield_closing_horizon_s", args.shield_closing_horizon),
-                                 ("shield_repulsion", args.shield_repulsion))
+                                 ("response_spread", args.response_spread))
                if v}
     if args.controller != "cascaded":
         perturb["controller"] = args.controller
@@ -169,15 +168,21 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         print("uav-eval: --response-spread applies to --transport inprocess and --controller cascaded only "
               "(it sets the cascaded controller's velocity-loop gains in the env)", file=sys.stderr)
         return 2
-    if ("shield_closing_horizon_s" in perturb or "shield_repulsion" in perturb) and "no-shield" in methods:
+    from policies.runtime.runner import SHIELD_EXTENSIONS, shield_mismatch, trained_shield
+
+    given = (args.shield_closing_horizon, args.shield_repulsion)
+    if any(given) and "no-shield" in methods:
         print("uav-eval: --shield-closing-horizon, --shield-repulsion: the no-shield method flies without the "
               "shield; evaluate it in a run of its own", file=sys.stderr)
         return 2
-    from policies.runtime.runner import SHIELD_EXTENSIONS, shield_mismatch
-
-    flown = {k: perturb.get(k, 0.0) for k in SHIELD_EXTENSIONS}
-    for m, policy in built.items():
-        if getattr(policy, "metadata", None) is not None and (why := shield_mismatch(policy.metadata, flown)):
+    shields: dict[str, dict[str, float]] = {}  # per method, the extensions it flies (those on)
+    for m in methods:
+        meta = getattr(built.get(m), "metadata", None)
+        if given == (None, None):
+            shields[m] = trained_shield(meta)
+            continue
+        shields[m] = {k: float(v) for k, v in zip(SHIELD_EXTENSIONS, given, strict=True) if v}
+        if meta is not None and (why := shield_mismatch(meta, shields[m])):
             print(f"uav-eval: warning: --methods {m}: {why} (--shield-closing-horizon, --shield-repulsion)",
                   file=sys.stderr)
     try:
@@ -191,7 +196,7 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     calls: list[tuple] = []
     if not args.from_csv:
         calls = plan_calls(transports, methods, scenarios, args.instances, args.episodes, args.workers,
-                           args.weights, perturb, args.backend)
+                           args.weights, perturb, args.backend, shields)
     else:
         try:
             rows = read_rows(args.from_csv)
@@ -228,9 +233,12 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     condition = {"lidar_noise_m": args.lidar_noise, "lidar_dropout": args.lidar_dropout,
                  "lidar_invalid": args.lidar_invalid, "control_delay_ms": args.control_delay_ms,
                  "response_spread": args.response_spread, "controller": args.controller,
-                 "shield_closing_horizon_s": args.shield_closing_horizon, "shield_repulsion": args.shield_repulsion}
+                 **{k: float(v or 0.0) for k, v in zip(SHIELD_EXTENSIONS, given, strict=True)}}
     for srow in summary:
         srow.update(condition)
+        flown = shields.get(str(srow.get("method", "")).split("@")[0])
+        if flown is not None:  # the shield this method flew (its trained one unless the flags set it)
+            srow.update({k: flown.get(k, 0.0) for k in SHIELD_EXTENSIONS})
     report = sys.stderr if args.json == "-" else out  # stdout then carries the JSON document alone
     print_table(summary, report)
     agree = agreement(rows) if len({r.transport for r in rows}) > 1 else []

@@ -146,8 +146,10 @@ def _mavlink_chunk(method: str, scenario: str, instance: int, seeds: list[int], 
 
     rows = []
     policy, weights, extra = companion_flags(method, weights, backend)
-    extra = [*extra, *(a for key, flag in _SHIELD_FLAGS.items() if (perturb or {}).get(key)
-                       for a in (flag, repr(float(perturb[key]))))]
+    # both always, 0 included: the companion then flies the shield the in-process env would, not the one
+    # the weights were trained with
+    extra = [*extra, *(a for key, flag in _SHIELD_FLAGS.items()
+                       for a in (flag, repr(float((perturb or {}).get(key, 0.0)))))]
     sim_flags = [a for key, flag in _SIM_FAULT_FLAGS.items() if (perturb or {}).get(key)
                  for a in (flag, repr(float(perturb[key])))]
     if (perturb or {}).get("controller"):
@@ -186,11 +188,12 @@ def load_methods(methods: list[str], weights: str | None, backend: str = DEFAULT
 
 def plan_calls(transports: list[str], methods: list[str], scenarios: list[str], instances: int, episodes: int,
                workers: int, weights: str | None = None, perturb: dict | None = None,
-               backend: str = DEFAULT_BACKEND) -> list[tuple]:
+               backend: str = DEFAULT_BACKEND, method_perturb: dict[str, dict] | None = None) -> list[tuple]:
     """The chunk calls of one evaluation, in order: ``(fn, method, scenario, instance, seeds,
     weights, perturb, backend)`` covering seeds 0..episodes-1 of every transport × method ×
     scenario × instance, sized by guided self-scheduling (``CHUNK_SHARE``, ``MAX_CHUNK``); a chunk never spans
-    two of those groups. Which worker runs a chunk does not change its rows."""
+    two of those groups. Which worker runs a chunk does not change its rows. ``method_perturb``:
+    per method, keys laid over ``perturb`` (the shield each method flies)."""
     groups = [(t, m, sc, i) for t in transports for m in methods for sc in scenarios for i in range(instances)]
     remaining = len(groups) * episodes
     calls = []
@@ -199,7 +202,8 @@ def plan_calls(transports: list[str], methods: list[str], scenarios: list[str], 
         while seed < episodes:
             size = min(episodes - seed, MAX_CHUNK, max(1, -(-remaining // (CHUNK_SHARE * max(1, workers)))))
             calls.append((_inprocess_chunk if t == "inprocess" else _mavlink_chunk, m, sc, i,
-                          list(range(seed, seed + size)), weights, perturb or {}, backend))
+                          list(range(seed, seed + size)), weights,
+                          {**(perturb or {}), **(method_perturb or {}).get(m, {})}, backend))
             seed += size
             remaining -= size
     return calls

@@ -308,3 +308,12 @@ def test_the_companion_decides_with_the_configured_shield() -> None:
     comp = Companion(cfg, Vehicle(), Lidar(), Forward())  # type: ignore[arg-type]
     assert comp.core.shield.params == cfg.policy.shield_params()
     assert (comp.core.shield.params.closing_horizon_s, comp.core.shield.params.repulsion) == (0.5, 0.25)
+
+
+def test_unset_the_companion_decides_with_the_shield_the_weights_were_trained_with() -> None:
+    class Trained(Forward):
+        metadata = {"config": {"shield_closing_horizon_s": 0.25, "shield_repulsion": 1.0}}  # noqa: RUF012
+
+    cfg = CompanionConfig.load(overrides={"mission": {"goal_ned_m": (2.0, 0.0, -2.0)}})
+    comp = Companion(cfg, Vehicle(), Lidar(), Trained())  # type: ignore[arg-type]
+    assert (comp.core.shield.params.closing_horizon_s, comp.core.shield.params.repulsion) == (0.25, 1.0)

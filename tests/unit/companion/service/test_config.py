@@ -74,3 +74,13 @@ def test_the_shield_extensions_build_the_shields_parameters() -> None:
 def test_shield_extensions_without_the_shield_are_refused() -> None:
     with pytest.raises(ConfigError, match="--shield-repulsion"):
         CompanionConfig.load(overrides={"policy": {"shield": False, "shield_repulsion": 0.5}})
+
+
+def test_unset_the_shield_is_the_one_the_weights_were_trained_with() -> None:
+    trained = {"shield_closing_horizon_s": 0.25, "shield_repulsion": 1.0}
+    p = CompanionConfig().policy.shield_params(trained)
+    assert (p.closing_horizon_s, p.repulsion) == (0.25, 1.0)
+    set_one = CompanionConfig.load(overrides={"policy": {"shield_closing_horizon_s": 0.5}}).policy
+    assert (set_one.shield_params(trained).closing_horizon_s, set_one.shield_params(trained).repulsion) == (0.5, 0.0)
+    paper = CompanionConfig.load(overrides={"policy": {"shield_repulsion": 0.0}}).policy.shield_params(trained)
+    assert (paper.closing_horizon_s, paper.repulsion) == (0.0, 0.0)

@@ -70,9 +70,9 @@ def test_over_mavlink_the_extensions_become_companion_flags(monkeypatch: pytest.
 
     monkeypatch.setattr(simulator.flight, "fly", fake_fly)
     runs._mavlink_chunk("goal-shield", "d", 0, [0], None, {"shield_closing_horizon_s": 0.5})
-    assert seen["companion"][-2:] == ["--shield-closing-horizon", "0.5"]
-    runs._mavlink_chunk("goal-shield", "d", 0, [0], None, {})
-    assert "--shield-closing-horizon" not in seen["companion"]
+    assert seen["companion"][-4:] == ["--shield-closing-horizon", "0.5", "--shield-repulsion", "0.0"]
+    runs._mavlink_chunk("goal-shield", "d", 0, [0], None, {})  # the paper's shield, said so
+    assert seen["companion"][-4:] == ["--shield-closing-horizon", "0.0", "--shield-repulsion", "0.0"]
 
 
 def test_a_shield_other_than_the_trained_one_is_named() -> None:
@@ -97,3 +97,35 @@ def test_uav_eval_warns_when_a_network_flies_a_shield_it_was_not_trained_with(
     err = capsys.readouterr().err
     assert ("--methods proposed: the actor was trained with the paper's shield and flies with "
             "shield_closing_horizon_s = 0.25") in err
+
+
+def _trained_with_extensions(tmp_path: Path) -> Path:
+    """The shipped actor with its metadata saying its run trained with τ = 0.25 s, r = 1."""
+    import shutil
+
+    from policies.runtime.runner import WEIGHTS_DIR
+
+    w = tmp_path / "extended.safetensors"
+    shutil.copy(WEIGHTS_DIR / "proposed.safetensors", w)
+    meta = json.loads((WEIGHTS_DIR / "proposed.json").read_text())
+    meta["config"] = {"shield_closing_horizon_s": 0.25, "shield_repulsion": 1.0}
+    meta.pop("training", None)
+    (tmp_path / "extended.json").write_text(json.dumps(meta))
+    return w
+
+
+def test_a_network_flies_the_shield_it_was_trained_with_unless_told(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    w = _trained_with_extensions(tmp_path)
+    base = ["--methods", "proposed,goal-shield", "--weights", str(w), "--scenarios", "d", "--instances", "1",
+            "--episodes", "1", "--workers", "1", "--no-progress"]
+    assert uav_eval.main([*base, "--out", str(tmp_path / "own")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    rows = {r["method"]: r for r in json.loads((tmp_path / "own" / "summary.json").read_text())["summary"]}
+    assert (rows["proposed"]["shield_closing_horizon_s"], rows["proposed"]["shield_repulsion"]) == (0.25, 1.0)
+    assert (rows["goal-shield"]["shield_closing_horizon_s"], rows["goal-shield"]["shield_repulsion"]) == (0.0, 0.0)
+    assert uav_eval.main([*base, "--shield-closing-horizon", "0", "--out", str(tmp_path / "paper")]) == 0
+    assert "trained with shield_closing_horizon_s = 0.25, shield_repulsion = 1 and flies with the paper's" in \
+        capsys.readouterr().err
+    rows = {r["method"]: r for r in json.loads((tmp_path / "paper" / "summary.json").read_text())["summary"]}
+    assert (rows["proposed"]["shield_closing_horizon_s"], rows["proposed"]["shield_repulsion"]) == (0.0, 0.0)
