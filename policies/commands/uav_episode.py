@@ -57,8 +57,12 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
             raise CompanionError(f"--scenario: unknown scenario {args.scenario!r}; known: {', '.join(scenario_names())}")
         if args.gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             raise CompanionError("--gui: no display (DISPLAY is not set); PyBullet's GUI needs an X server")
+        from policies.runtime.runner import trained_shield
+
+        # a network flies the shield it was trained with (docs/design.md §7)
+        shield_kw = {} if args.no_shield else trained_shield(getattr(policy, "metadata", None))
         env = UAVNavEnv(scenario=args.scenario, split=args.split, shield=not args.no_shield,
-                        gui=args.gui, frame_stack=frame_stack)
+                        gui=args.gui, frame_stack=frame_stack, **shield_kw)
     except CompanionError as exc:
         print(f"uav-episode: {exc}", file=sys.stderr)
         return 2

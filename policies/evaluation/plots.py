@@ -66,10 +66,13 @@ def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: s
     """Fly one fixed episode in-process with ``method``, recording what the figures need."""
     from policies.evaluation.methods import make_policy
     from policies.evaluation.rollout import run_episode
+    from policies.runtime.runner import trained_shield
     from simulator.world.env import UAVNavEnv
 
     policy = make_policy(method, weights)
-    env = UAVNavEnv(scenario=scenario, split=split, frame_stack=policy.frames == 2)
+    # a network flies the shield it was trained with, as in uav-eval (docs/design.md §7)
+    env = UAVNavEnv(scenario=scenario, split=split, frame_stack=policy.frames == 2,
+                    **trained_shield(getattr(policy, "metadata", None)))
     pos: list[np.ndarray] = []
     cen: list[np.ndarray] = []
     kept: list[dict[str, np.ndarray]] = []

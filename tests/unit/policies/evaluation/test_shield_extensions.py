@@ -129,3 +129,25 @@ def test_a_network_flies_the_shield_it_was_trained_with_unless_told(
         capsys.readouterr().err
     rows = {r["method"]: r for r in json.loads((tmp_path / "paper" / "summary.json").read_text())["summary"]}
     assert (rows["proposed"]["shield_closing_horizon_s"], rows["proposed"]["shield_repulsion"]) == (0.0, 0.0)
+
+
+def test_the_figures_and_uav_episode_fly_a_network_with_its_trained_shield(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import simulator.world.env as env_mod
+    from policies.commands import uav_episode
+    from policies.evaluation.plots import fly_traced
+
+    seen: list[dict] = []
+    real = env_mod.UAVNavEnv
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(env_mod, "UAVNavEnv", spy)
+    monkeypatch.setattr(uav_episode, "UAVNavEnv", spy)
+    w = str(_trained_with_extensions(tmp_path))
+    fly_traced("proposed", "a", 0, 0, weights=w)
+    assert uav_episode.main(["--policy", "proposed", "--weights", w, "--scenario", "a", "--episode-seed", "0"]) == 0
+    assert len(seen) == 2
+    assert all((k["shield_closing_horizon_s"], k["shield_repulsion"]) == (0.25, 1.0) for k in seen)
