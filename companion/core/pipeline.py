@@ -17,7 +17,7 @@ from numba import njit
 from companion.core import action as action_mod
 from companion.core.lidar import pool_sectors_finite
 from companion.core.observation import Observation, ObservationBuilder
-from companion.core.shield import CORRECTION_EPS, Shield, closing_ranges, project
+from companion.core.shield import CORRECTION_EPS, Shield, project
 from companion.core.spec import (
     ACTION,
     LIDAR,
@@ -76,12 +76,7 @@ class DecisionCore:
         if not self._closing:
             return pooled
         prev, self._prev_pooled = self._prev_pooled, pooled.copy()
-        if prev is None:
-            return pooled
-        p = self.shield.params
-        out = np.empty(pooled.size)
-        closing_ranges(pooled, prev, p.closing_horizon_s, p.decision_period_s, p.closing_limit_m_s, out)
-        return out
+        return pooled if prev is None else self.shield.ranges_ahead(pooled, prev)
 
     def observe(self, ranges_m: np.ndarray, state: VehicleState, goal_ned_m: np.ndarray) -> Observation:
         """o_t from a sanitised scan (layers, rays, metres, heading frame) and the state.

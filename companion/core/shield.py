@@ -74,6 +74,20 @@ class Shield:
         d = self.threshold_m(candidate_m_s)
         return self.params.projection_gain * np.maximum(0.0, l - d)
 
+    def ranges_ahead(self, sector_ranges_m: np.ndarray, previous_ranges_m: np.ndarray) -> np.ndarray:
+        """The ranges the projection meets, flat (n,): ``sector_ranges_m`` shortened by the closing
+        horizon from their rate since ``previous_ranges_m`` (the same ranges when it is off)."""
+        l = np.asarray(sector_ranges_m, dtype=np.float64).reshape(-1)
+        p = self.params
+        if p.closing_horizon_s == 0.0:
+            return l
+        prev = np.asarray(previous_ranges_m, dtype=np.float64).reshape(-1)
+        if prev.size != l.size:
+            raise ValueError(f"previous_ranges_m has {prev.size} values, expected {l.size}")
+        out = np.empty(l.size)
+        closing_ranges(l, prev, p.closing_horizon_s, p.decision_period_s, p.closing_limit_m_s, out)
+        return out
+
     def apply(self, candidate_m_s: np.ndarray, sector_ranges_m: np.ndarray,
               previous_ranges_m: np.ndarray | None = None) -> ShieldResult:
         """Correct a heading-frame candidate velocity with pooled ranges (layers, sectors);
@@ -85,13 +99,8 @@ class Shield:
                 f"sector_ranges_m has {l.size} values, expected {self.directions.shape[0]}"
             )
         p = self.params
-        if p.closing_horizon_s > 0.0 and previous_ranges_m is not None:
-            prev = np.asarray(previous_ranges_m, dtype=np.float64).reshape(-1)
-            if prev.size != l.size:
-                raise ValueError(f"previous_ranges_m has {prev.size} values, expected {l.size}")
-            eff = np.empty(l.size)
-            closing_ranges(l, prev, p.closing_horizon_s, p.decision_period_s, p.closing_limit_m_s, eff)
-            l = eff
+        if previous_ranges_m is not None:
+            l = self.ranges_ahead(l, previous_ranges_m)
         out = np.empty(3)
         total, count, last = project(v, l, self.directions, p.base_distance_m, p.speed_gain_s,
                                      p.projection_gain, p.repulsion, CORRECTION_EPS, out)

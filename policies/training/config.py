@@ -223,8 +223,9 @@ class TrainConfig(FrozenModel):
     def shield_kwargs(self) -> dict[str, float]:
         """The shield's extensions as UAVNav-v0 keywords: only those switched on, so a run with
         neither builds its envs exactly as before they existed."""
-        return {k: v for k, v in (("shield_closing_horizon_s", self.shield_closing_horizon_s),
-                                  ("shield_repulsion", self.shield_repulsion)) if v}
+        from policies.runtime.runner import SHIELD_EXTENSIONS
+
+        return {k: getattr(self, k) for k in SHIELD_EXTENSIONS if getattr(self, k)}
 
     def network_spec(self) -> NetworkSpec:
         """The network this config trains: the variant's, with the config's exploration."""
