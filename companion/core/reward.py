@@ -135,12 +135,17 @@ def step_reward(
     outcome: str | None,
     goal_vertical_m: float = 0.0,
     prev_goal_vertical_m: float = 0.0,
+    detour_m: float = 0.0,
+    prev_detour_m: float = 0.0,
     p: RewardParams = REWARD,
 ) -> RewardTerms:
-    """All terms of one decision step."""
+    """All terms of one decision step. ``detour_m`` / ``prev_detour_m`` (0 unless the env's
+    ``detour_progress`` is on) lengthen the distance the progress term differences by the detour
+    around the static cylinders (:mod:`simulator.world.geodesic`); the near-goal hover test keeps
+    the straight-line distance."""
     speed = math.hypot(*np.asarray(velocity_m_s, dtype=np.float64).reshape(3).tolist())
     return RewardTerms(
-        progress=progress(prev_distance_m, distance_m, p),
+        progress=progress(prev_distance_m + prev_detour_m, distance_m + detour_m, p),
         obstacle=obstacle(effective_clearance_m(sector_ranges_m, prev_sector_ranges_m, p), p),
         stability=stability(velocity_m_s, prev_velocity_m_s, p),
         shield=shield(shield_correction_m_s, p),

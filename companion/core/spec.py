@@ -153,6 +153,14 @@ class RewardParams:
     #: not the paper's: vertical_progress_gain·(|Δz_{t−1}| − |Δz_t|) per decision, the progress term
     #: on the height error alone (0: off; docs/training.md, "Vertical progress")
     vertical_progress_gain: float = 0.0
+    #: not the paper's, training-only: with UAVNav-v0 ``detour_progress`` the progress term differences
+    #: the distance plus the detour around the static cylinders (:mod:`simulator.world.geodesic`),
+    #: whose way keeps this far from them: the shield's safety distance at v_max, so a gap the shield
+    #: lets through only below full speed counts as closed (docs/training.md, "A detour the reward pays for")
+    detour_clearance_m: float = ShieldParams.base_distance_m + ShieldParams.speed_gain_s * ActionParams.v_max_m_s
+    #: a grid cell closer than that costs 1 + this per metre (finite: steep, but with an answer inside)
+    detour_blocked_cost: float = 10.0
+    detour_cell_m: float = 0.05
     decision_period_s: float = 1.0 / 30.0
 
 

@@ -36,6 +36,7 @@ from numba import njit
 from companion.core.frames import enu_to_heading, heading_to_enu
 from companion.core.spec import ACTION
 from policies.baselines.common import altitude_action, goal_relative_m, velocity_action
+from simulator.world.geodesic import cost_to_go
 
 
 @njit(cache=True, nogil=True)
@@ -80,84 +81,6 @@ def _cost_grid(fence_clearance: np.ndarray, origin: float, cell: float, px: floa
                 f = 1.0 - c[i, j] / soft_m
                 w += soft_cost * f * f
             cost[i, j] = w
-
-
-@njit(cache=True, nogil=True)
-def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int,
-                g: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Dijkstra from cell (gi, gj) over 8 neighbours into ``g`` (n, n); an edge costs its length
-    (cells) × the mean of its two cells' costs. It stops once cell (si, sj) is settled: every
-    cell with a lower cost to go — all that a descent from (si, sj) can visit — is final by then."""
-    n = cost.shape[0]
-    g[:, :] = np.inf
-    done = np.zeros((n, n), dtype=np.bool_)
-    # binary heap of (key, flat index)
-    cap = 8 * n * n + 1
-    hk = np.empty(cap)
-    hv = np.empty(cap, dtype=np.int64)
-    size = 0
-    g[gi, gj] = 0.0
-    hk[0] = 0.0
-    hv[0] = gi * n + gj
-    size = 1
-    di = (-1, -1, -1, 0, 0, 1, 1, 1)
-    dj = (-1, 0, 1, -1, 1, -1, 0, 1)
-    while size > 0:
-        key = hk[0]
-        idx = hv[0]
-        size -= 1
-        if size > 0:  # sift the last element down from the root
-            lk = hk[size]
-            lv = hv[size]
-            p = 0
-            while True:
-                c = 2 * p + 1
-                if c >= size:
-                    break
-                if c + 1 < size and hk[c + 1] < hk[c]:
-                    c += 1
-                if hk[c] >= lk:
-                    break
-                hk[p] = hk[c]
-                hv[p] = hv[c]
-                p = c
-            hk[p] = lk
-            hv[p] = lv
-        i = idx // n
-        j = idx % n
-        if done[i, j] or key > g[i, j]:
-            continue
-        done[i, j] = True
-        if i == si and j == sj:
-            break
-        for e in range(8):
-            a = i + di[e]
-            b = j + dj[e]
-            if a < 0 or b < 0 or a >= n or b >= n or done[a, b]:
-                continue
-            length = 1.4142135623730951 if di[e] != 0 and dj[e] != 0 else 1.0
-            nk = key + length * 0.5 * (cost[i, j] + cost[a, b])
-            if nk < g[a, b]:
-                g[a, b] = nk
-                c = size  # sift up
-                size += 1
-                while c > 0:
-                    p = (c - 1) // 2
-                    if hk[p] <= nk:
-                        break
-                    hk[c] = hk[p]
-                    hv[c] = hv[p]
-                    c = p
-                hk[c] = nk
-                hv[c] = a * n + b
-
-
-def cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int) -> np.ndarray:
-    """:func:`_cost_to_go` into a new (n, n) array: the cost to go from every settled cell to
-    (gi, gj), inf elsewhere; (si, sj) = (-1, -1) settles them all."""
-    g = np.empty(cost.shape)
-    _cost_to_go(np.ascontiguousarray(cost, dtype=np.float64), gi, gj, si, sj, g)
-    return g
 
 
 @njit(cache=True, nogil=True)

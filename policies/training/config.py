@@ -139,6 +139,10 @@ class TrainConfig(FrozenModel):
         REWARD.vertical_progress_gain, ge=0.0, le=1000.0, allow_inf_nan=False,
         description="the training envs' per-decision reward gain x the fall of |goal height - vehicle height|, "
                     "per metre (UAVNav-v0 vertical_progress_gain; not in the paper: 0, off); validation keeps 0")
+    detour_progress: bool = Field(
+        False, description="the training envs' progress term pays for the fall of the distance plus the detour "
+                           "around the static cylinders (UAVNav-v0 detour_progress; not in the paper: off); "
+                           "validation keeps the paper's")
     reward_scale: float = Field(
         1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
                                  "under a different scale rescales the critic's value head")

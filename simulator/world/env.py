@@ -29,6 +29,7 @@ from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, SHIELD, RewardParams, ShieldParams
 from simulator.world.episode import Outcome, episode_outcome
 from simulator.world.errors import SamplingError
+from simulator.world.geodesic import DetourField
 from simulator.world.lidar import AnalyticLidar
 from simulator.world.perturb import (
     NOMINAL_RESPONSE,
@@ -90,6 +91,11 @@ class EnvConfig(BaseModel):
                                                       "|goal height - vehicle height|), per metre (not in the "
                                                       "paper: 0, off, by default; docs/training.md, "
                                                       "\"Vertical progress\")")
+    detour_progress: bool = Field(False, description="the progress term pays for the fall of the distance plus "
+                                                     "the detour around the static cylinders, not the straight-"
+                                                     "line distance alone (not in the paper: off by default; "
+                                                     "training-only, privileged; docs/training.md, \"A detour "
+                                                     "the reward pays for\")")
     timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
     # robustness evaluation (the paper's future work): perturb what the policy sees and does
@@ -196,6 +202,7 @@ class UAVNavEnv(gym.Env):
         self._layouts: dict[tuple[str, int], StaticLayout] = {}
         self.timings: dict[str, float] = dict.fromkeys(("physics", "lidar", "observation", "shield", "reward"), 0.0)
         self.episode: Episode | None = None
+        self._detour: DetourField | None = None
         self._lidar_faults = LidarPerturbation(cfg.lidar_noise_m, cfg.lidar_dropout, cfg.lidar_invalid)
         self._perturbed = self._lidar_faults.active
         self._base_delay_ticks = round(cfg.control_delay_ms * 1e-3 * cfg.physics_hz)
@@ -284,6 +291,7 @@ class UAVNavEnv(gym.Env):
         self._band = (arena.altitude_band_min_m, arena.altitude_band_max_m)
         self._goal_radius = arena.goal_radius_m
         self._reset_counters()
+        self._detour = self._detour_field(ep, arena) if self.config.detour_progress else None
         self.core.reset()
         self._prev_action = np.zeros(3)
         self._noise_rng = LidarPerturbation.rng(episode_seed, instance)
@@ -300,6 +308,18 @@ class UAVNavEnv(gym.Env):
         if self._response.active:
             info["response"] = self.response.as_dict()
         return obs, info
+
+    def _detour_field(self, ep: Episode, arena) -> DetourField:
+        """This episode's detour around its static cylinders (``detour_progress``)."""
+        static = ~ep.obstacles.dynamic
+        p = self.reward_params
+        return DetourField(ep.obstacles.centres_m[static], ep.obstacles.radii_m[static], ep.goal_enu_m[:2],
+                           fence_half_m=arena.fence_half_m, clearance_m=p.detour_clearance_m,
+                           blocked_cost=p.detour_blocked_cost, cell_m=p.detour_cell_m)
+
+    def detour_m(self) -> float:
+        """The detour at the vehicle's last observed position; 0 without ``detour_progress``."""
+        return self._detour.detour_m(self._position) if self._detour is not None else 0.0
 
     def _draw_response(self, episode_seed: int, instance: int) -> None:
         """This episode's velocity-loop gains and command delay, from its own seeds."""
@@ -345,6 +365,7 @@ class UAVNavEnv(gym.Env):
         timing = self.config.timing
         prev = self.core.last
         prev_action = self._prev_action
+        prev_detour = self.detour_m()
         t0 = perf_counter() if timing else 0.0
         a, cmd = self.core.command(action, self.guidance_beta)
         if timing:
@@ -388,6 +409,8 @@ class UAVNavEnv(gym.Env):
             outcome=outcome if terminated else None,
             goal_vertical_m=float(cur.goal_rel_m[2]),
             prev_goal_vertical_m=float(prev.goal_rel_m[2]),
+            detour_m=self.detour_m(),
+            prev_detour_m=prev_detour,
             p=self.reward_params,
         )
         self._prev_action = a
