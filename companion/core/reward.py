@@ -141,7 +141,7 @@ def step_reward(
 ) -> RewardTerms:
     """All terms of one decision step. ``detour_m`` / ``prev_detour_m`` (0 unless the env's
     ``detour_progress`` is on) lengthen the distance the progress term differences by the detour
-    around the static cylinders (:mod:`simulator.world.geodesic`); the near-goal hover test keeps
+    around the static cylinders (:mod:`companion.core.geodesic`); the near-goal hover test keeps
     the straight-line distance."""
     speed = math.hypot(*np.asarray(velocity_m_s, dtype=np.float64).reshape(3).tolist())
     return RewardTerms(

@@ -154,7 +154,7 @@ class RewardParams:
     #: on the height error alone (0: off; docs/training.md, "Vertical progress")
     vertical_progress_gain: float = 0.0
     #: not the paper's, training-only: with UAVNav-v0 ``detour_progress`` the progress term differences
-    #: the distance plus the detour around the static cylinders (:mod:`simulator.world.geodesic`),
+    #: the distance plus the detour around the static cylinders (:mod:`companion.core.geodesic`),
     #: whose way keeps this far from them: the shield's safety distance at v_max, so a gap the shield
     #: lets through only below full speed counts as closed (docs/training.md, "A detour the reward pays for")
     detour_clearance_m: float = ShieldParams.base_distance_m + ShieldParams.speed_gain_s * ActionParams.v_max_m_s

@@ -34,9 +34,9 @@ import numpy as np
 from numba import njit
 
 from companion.core.frames import enu_to_heading, heading_to_enu
+from companion.core.geodesic import cost_to_go
 from companion.core.spec import ACTION
 from policies.baselines.common import altitude_action, goal_relative_m, velocity_action
-from simulator.world.geodesic import cost_to_go
 
 
 @njit(cache=True, nogil=True)

@@ -24,12 +24,12 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from companion.core import frames
 from companion.core import reward as rw
 from companion.core.errors import ConfigError
+from companion.core.geodesic import DetourField
 from companion.core.lidar import condition_scan, quantize_mm
 from companion.core.pipeline import DecisionCore
 from companion.core.spec import LIDAR, OBSERVATION, REWARD, SHIELD, RewardParams, ShieldParams
 from simulator.world.episode import Outcome, episode_outcome
 from simulator.world.errors import SamplingError
-from simulator.world.geodesic import DetourField
 from simulator.world.lidar import AnalyticLidar
 from simulator.world.perturb import (
     NOMINAL_RESPONSE,

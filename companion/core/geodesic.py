@@ -13,10 +13,11 @@ and privileged (the true layout): the policy never sees it, as it never sees the
 The way is found on a grid of ``cell_m`` over the fenced arena. A cell costs 1 per metre, or
 ``1 + blocked_cost`` per metre where it is closer than ``clearance_m`` to a static cylinder or the
 fence (finite, so the field has an answer inside such a cell too, and rises steeply but
-continuously into it). Dijkstra over 8 neighbours from the goal's cell gives the cost to go g(x);
-on a grid without obstacles the same search gives the octile distance o(x), so the **detour**
-g(x) − o(x) is exactly 0 wherever a shortest grid path is unobstructed, and the grid's own
-anisotropy (the octile metric is up to 8 % longer than the Euclidean) cancels out of it. Between
+continuously into it). Dijkstra over 16 neighbours (the knight's moves too) from the goal's cell
+gives the cost to go g(x); on a grid without obstacles the same search gives the lattice distance
+o(x) (:func:`lattice_distance`), so the **detour** g(x) − o(x) is exactly 0 wherever a shortest grid
+path is unobstructed, and what is left of the grid's anisotropy (the 16-neighbour metric is up to
+2.7 % longer than the Euclidean, 8 neighbours' up to 8.2 %) largely cancels out of it. Between
 cell centres the detour is interpolated bilinearly. Moving cylinders are left out: where they
 will be is the obstacle term's and the shield's business.
 
@@ -33,16 +34,17 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
-def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int,
+def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int, neighbours: int,
                 g: np.ndarray) -> None:  # pragma: no cover - compiled
-    """Dijkstra from cell (gi, gj) over 8 neighbours into ``g`` (n, n); an edge costs its length
-    (cells) × the mean of its two cells' costs. It stops once cell (si, sj) is settled: every
-    cell with a lower cost to go — all that a descent from (si, sj) can visit — is final by then."""
+    """Dijkstra from cell (gi, gj) over 8 neighbours (or 16, with the knight's moves: ``neighbours``)
+    into ``g`` (n, n); an edge costs its length (cells) × the mean of its two cells' costs. It stops
+    once cell (si, sj) is settled: every cell with a lower cost to go — all that a descent from
+    (si, sj) can visit — is final by then."""
     n = cost.shape[0]
     g[:, :] = np.inf
     done = np.zeros((n, n), dtype=np.bool_)
     # binary heap of (key, flat index)
-    cap = 8 * n * n + 1
+    cap = neighbours * n * n + 1
     hk = np.empty(cap)
     hv = np.empty(cap, dtype=np.int64)
     size = 0
@@ -50,8 +52,8 @@ def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int,
     hk[0] = 0.0
     hv[0] = gi * n + gj
     size = 1
-    di = (-1, -1, -1, 0, 0, 1, 1, 1)
-    dj = (-1, 0, 1, -1, 1, -1, 0, 1)
+    di = (-1, -1, -1, 0, 0, 1, 1, 1, -2, -2, -1, -1, 1, 1, 2, 2)
+    dj = (-1, 0, 1, -1, 1, -1, 0, 1, -1, 1, -2, 2, -2, 2, -1, 1)
     while size > 0:
         key = hk[0]
         idx = hv[0]
@@ -80,12 +82,16 @@ def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int,
         done[i, j] = True
         if i == si and j == sj:
             break
-        for e in range(8):
+        for e in range(neighbours):
             a = i + di[e]
             b = j + dj[e]
             if a < 0 or b < 0 or a >= n or b >= n or done[a, b]:
                 continue
-            length = 1.4142135623730951 if di[e] != 0 and dj[e] != 0 else 1.0
+            length = 1.0
+            if e >= 8:
+                length = 2.23606797749979
+            elif di[e] != 0 and dj[e] != 0:
+                length = 1.4142135623730951
             nk = key + length * 0.5 * (cost[i, j] + cost[a, b])
             if nk < g[a, b]:
                 g[a, b] = nk
@@ -102,12 +108,27 @@ def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int,
                 hv[c] = a * n + b
 
 
-def cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int) -> np.ndarray:
+def cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int, neighbours: int = 8) -> np.ndarray:
     """:func:`_cost_to_go` into a new (n, n) array: the cost to go from every settled cell to
     (gi, gj), inf elsewhere; (si, sj) = (-1, -1) settles them all."""
+    if neighbours not in (8, 16):
+        raise ValueError(f"cost_to_go.neighbours: 8 or 16, got {neighbours!r}")
     g = np.empty(cost.shape)
-    _cost_to_go(np.ascontiguousarray(cost, dtype=np.float64), gi, gj, si, sj, g)
+    _cost_to_go(np.ascontiguousarray(cost, dtype=np.float64), gi, gj, si, sj, neighbours, g)
     return g
+
+
+def lattice_distance(n: int, gi: int, gj: int) -> np.ndarray:
+    """(n, n): the 16-neighbour search's cost to go to cell (gi, gj) on a grid without obstacles,
+    in cells. The shortest walk of steps (1, 0), (1, 1) and (2, 1) to an offset (u, v), u ≥ v ≥ 0,
+    takes the two steps whose directions bracket it: v knight's steps and u − 2v straight ones
+    where v ≤ u / 2, else u − v knight's steps and 2v − u diagonal ones."""
+    di = np.abs(np.arange(n) - gi)[:, None].astype(np.float64)
+    dj = np.abs(np.arange(n) - gj)[None, :].astype(np.float64)
+    u = np.maximum(di, dj)
+    v = np.minimum(di, dj)
+    return np.where(2.0 * v <= u, v * math.sqrt(5.0) + (u - 2.0 * v),
+                    (u - v) * math.sqrt(5.0) + (2.0 * v - u) * math.sqrt(2.0))
 
 
 class DetourField:
@@ -136,12 +157,9 @@ class DetourField:
             np.minimum(clearance, surface, out=clearance)
         cost = np.where(clearance < clearance_m, 1.0 + blocked_cost, 1.0)
         gi, gj = (int(k) for k in np.clip(np.rint((goal - self.origin_m) / cell_m), 0, n - 1))
-        g = cost_to_go(cost, gi, gj, -1, -1)
-        di = np.abs(np.arange(n) - gi)[:, None].astype(np.float64)
-        dj = np.abs(np.arange(n) - gj)[None, :].astype(np.float64)
-        octile = np.maximum(di, dj) + (math.sqrt(2.0) - 1.0) * np.minimum(di, dj)
+        g = cost_to_go(cost, gi, gj, -1, -1, neighbours=16)
         #: (n, n) detour of each cell centre, metres (>= 0 up to rounding)
-        self.grid_m = np.maximum(g - octile, 0.0) * cell_m
+        self.grid_m = np.maximum(g - lattice_distance(n, gi, gj), 0.0) * cell_m
 
     def detour_m(self, xy_m: np.ndarray) -> float:
         """The detour at ENU ``xy_m`` (bilinear between cell centres; clamped to the grid)."""
