@@ -129,6 +129,22 @@ def test_vertical_progress_gain_reaches_the_training_envs_only_when_set() -> Non
             load_config(overrides=[bad])
 
 
+def test_detour_progress_reaches_the_training_envs_only_when_set() -> None:
+    import gymnasium as gym
+
+    from policies.training.train import env_kwargs
+
+    assert "detour_progress" not in env_kwargs(TrainConfig())  # the paper's progress term
+    cfg = load_config(Path("policies/configs/scratch-detour.toml"))
+    env = gym.make("UAVNav-v0", **env_kwargs(cfg))
+    assert env.unwrapped.config.detour_progress is True
+    env.reset(seed=0)
+    assert env.unwrapped.detour_m() >= 0.0
+    env.close()
+    with pytest.raises(ConfigError, match=r"train\.detour_progress"):
+        load_config(overrides=["detour_progress=maybe"])
+
+
 @pytest.mark.parametrize("path", sorted(Path("policies/configs").glob("*.toml")), ids=lambda p: p.name)
 def test_every_shipped_config_loads(path: Path) -> None:
     """The recipes the docs name load with the command they are for: uav-pretrain's
