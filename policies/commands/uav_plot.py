@@ -49,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     sub.choices["lidar"].add_argument("--step", type=int, default=60, help="decision step to show")
     sub.choices["trajectories"].add_argument("--methods", default="proposed,goal-shield,apf,rrt-dwa",
                                              help="comma-separated uav-eval methods, one path each")
+    sub.choices["trajectories"].add_argument(
+        "--detour", action="store_true",
+        help="shade the episode's detour around its static cylinders (the training-only detour_progress "
+             "term, companion/core/geodesic.py) under the paths")
     tp = sub.add_parser("training")
     tp.add_argument("--logs", type=Path, action="append", required=True, help="progress.csv (repeatable)")
     tp.add_argument("--label", action="append", help="legend label per --logs (default: each run's folder name)")
@@ -96,7 +100,8 @@ def main(argv: list[str] | None = None) -> int:
             traces = [_flown("--methods", m, args.scenario, args.instance, args.seed, split=args.split,
                              weights=args.weights) for m in methods]
             path = plot_trajectories(traces, args.out,
-                                     f"scenario {args.scenario}, instance {args.instance}, seed {args.seed}")
+                                     f"scenario {args.scenario}, instance {args.instance}, seed {args.seed}",
+                                     detour=args.detour)
             for tr in traces:
                 print(f"{tr.method}: {tr.outcome}, {len(tr.positions_enu_m) - 1} steps")
         elif args.cmd == "training":

@@ -59,6 +59,7 @@ class Trace:
     start_enu_m: np.ndarray
     goal_enu_m: np.ndarray
     observations: list[dict[str, np.ndarray]] = field(default_factory=list)
+    fence_half_m: float = 5.0
 
 
 def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: str = "test",
@@ -88,7 +89,8 @@ def fly_traced(method: str, scenario: str, instance: int, seed: int, *, split: s
         ep = env.episode
         return Trace(method, result.outcome, np.array(pos), np.array(cen),
                      ep.obstacles.radii_m.copy(), ep.obstacles.dynamic.copy(),
-                     np.asarray(ep.start_enu_m), np.asarray(ep.goal_enu_m), kept)
+                     np.asarray(ep.start_enu_m), np.asarray(ep.goal_enu_m), kept,
+                     float(env.world.arena.fence_half_m))
     finally:
         env.close()
 
@@ -116,11 +118,31 @@ def plot_lidar(obs: dict[str, np.ndarray], out: Path, title: str = "") -> Path:
     return _save(fig, out)
 
 
-def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "") -> Path:
-    """Paper Fig. 11: top view, one line per method, collisions marked."""
+def detour_grid(trace: Trace):
+    """The detour field of ``trace``'s episode (its static cylinders and goal, the env's
+    ``detour_progress`` parameters): a :class:`companion.core.geodesic.DetourField`."""
+    from companion.core.geodesic import DetourField
+    from companion.core.spec import REWARD
+
+    static = ~trace.dynamic
+    return DetourField(trace.obstacle_centres_m[0][static], trace.radii_m[static], trace.goal_enu_m[:2],
+                       fence_half_m=trace.fence_half_m, clearance_m=REWARD.detour_clearance_m,
+                       blocked_cost=REWARD.detour_blocked_cost, cell_m=REWARD.detour_cell_m)
+
+
+def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "", detour: bool = False) -> Path:
+    """Paper Fig. 11: top view, one line per method, collisions marked; with ``detour``, the
+    episode's detour around its static cylinders shaded under them (:func:`detour_grid`)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8.6, 6.4))
     t0 = traces[0]
+    if detour:
+        field = detour_grid(t0)
+        half = field.cell_m / 2.0
+        lo, hi = field.origin_m - half, field.origin_m + (field.n - 1) * field.cell_m + half
+        im = ax.imshow(field.grid_m.T, origin="lower", extent=(lo, hi, lo, hi), cmap="magma_r",
+                       vmin=0.0, vmax=4.0, alpha=0.55, interpolation="bilinear")
+        fig.colorbar(im, ax=ax, orientation="horizontal", shrink=0.6, pad=0.1, label="detour to the goal (m), to 4 m")
     for i, r in enumerate(t0.radii_m):
         if t0.dynamic[i]:
             path = t0.obstacle_centres_m[:, i, :]

@@ -52,6 +52,18 @@ def test_every_figure_is_written(tmp_path: Path) -> None:
         assert _is_png(tmp_path / f"{name}.png"), name
 
 
+def test_trajectories_shade_the_episodes_detour(tmp_path: Path) -> None:
+    from policies.evaluation.plots import detour_grid
+
+    tr = fly_traced("goal-shield", "b", 1, 3)
+    field = detour_grid(tr)
+    assert field.detour_m(tr.goal_enu_m[:2]) == pytest.approx(0.0, abs=1e-9)
+    assert field.detour_m(tr.start_enu_m[:2]) > 0.5  # b's instance 1: the way round its cluster
+    assert main(["trajectories", "--scenario", "b", "--instance", "1", "--seed", "3", "--methods", "goal-shield",
+                 "--detour", "--out", str(tmp_path / "d.png")]) == 0
+    assert _is_png(tmp_path / "d.png")
+
+
 @pytest.mark.parametrize("content", ["", "{not json"])
 def test_unreadable_inputs_exit_2_with_a_message(tmp_path: Path, content: str,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
