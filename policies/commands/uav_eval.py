@@ -112,6 +112,10 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     g.add_argument("--shield-repulsion", type=cli_args.fraction, default=None, metavar="R",
                    help="inside the safety distance push out at R x the shield's gain (0 off: the approach is "
                         "only stopped) (default: as --shield-closing-horizon's)")
+    ap.add_argument("--sampled", action="store_true",
+                    help="fly each network's stochastic policy, as its training rollouts did (its Gaussian, "
+                         "the noise held as it was trained), not its mean; seeded per episode; in-process "
+                         "only; rows are labelled METHOD~sampled")
     ap.add_argument("--controller", choices=["cascaded", "dsl-pid"], default="cascaded",
                     help="the vehicle's velocity controller (docs/vehicle.md), in-process and in uav-sim; "
                          "rows under dsl-pid are labelled METHOD@dsl-pid")
@@ -164,6 +168,20 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
         print("uav-eval: --control-delay-ms applies to --transport inprocess only (over MAVLink the link's own "
               "delay applies); the LiDAR faults apply to both", file=sys.stderr)
         return 2
+    if args.sampled and not args.from_csv:
+        from policies.evaluation.methods import network_methods
+
+        if "mavlink" in transports:
+            print("uav-eval: --sampled applies to --transport inprocess only (the companion flies the mean)",
+                  file=sys.stderr)
+            return 2
+        others = [m for m in methods if m not in network_methods()]
+        gsde = [m for m in methods if m not in others and built[m].spec.exploration == "sde"]
+        if others or gsde:
+            print(f"uav-eval: --sampled samples a network's Gaussian; not {', '.join(others + gsde)} "
+                  f"({'baselines have none' if others else 'gSDE actors: the spread depends on the state'})",
+                  file=sys.stderr)
+            return 2
     if "response_spread" in perturb and ("mavlink" in transports or args.controller != "cascaded"):
         print("uav-eval: --response-spread applies to --transport inprocess and --controller cascaded only "
               "(it sets the cascaded controller's velocity-loop gains in the env)", file=sys.stderr)
@@ -192,6 +210,8 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
     except Exception as exc:  # pydantic names the bad value
         print(f"uav-eval: bad perturbation: {exc}", file=sys.stderr)
         return 2
+    if args.sampled:
+        perturb["sampled"] = True  # the policy's, not the env's: the chunks take it out
     rows: list[Row] = []
     calls: list[tuple] = []
     if not args.from_csv:

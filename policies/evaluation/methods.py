@@ -5,6 +5,9 @@ or a baseline — as a policy for the in-process env (``uav-episode``, ``uav-eva
 from __future__ import annotations
 
 import logging
+import zlib
+
+import numpy as np
 
 from companion.core.errors import CompanionError, PolicyLoadError
 from companion.core.policy import Policy
@@ -70,3 +73,46 @@ def shipped_networks() -> list[str]:
 
     return sorted(p.name.removesuffix(".safetensors") for p in WEIGHTS_DIR.glob("*.safetensors")
                   if p.with_suffix(".json").is_file())
+
+
+#: the suffix of a sampled network's rows (``uav-eval --sampled``): ``proposed-scratch~sampled``
+SAMPLED_SUFFIX = "~sampled"
+
+
+class SampledPolicy:
+    """A network's stochastic policy, as its training rollouts flew it: each decision
+    a = clip(μ + σ ⊙ ε, −1, 1), μ the runner's (deterministic) action, σ = exp(log_std) from the
+    weights, ε ~ N(0, I) drawn at the episode's start and again every ``hold`` decisions: the
+    run's ``sde_sample_freq`` for held exploration (its metadata), else every decision. The draws
+    are seeded by (scenario, instance, episode seed), so a row is reproducible and every episode
+    has its own. The shield, in the env, sees the sampled action, as in training."""
+
+    def __init__(self, runner) -> None:
+        self.runner = runner
+        self.metadata = runner.metadata
+        self.spec = runner.spec
+        self.frames = runner.frames
+        self.name = f"{runner.name}{SAMPLED_SUFFIX}"
+        self.sigma = np.exp(np.asarray(runner.weights.tensors["log_std"], dtype=np.float64)).reshape(-1)[-3:]
+        ppo = ((self.metadata.get("training") or {}).get("ppo_config") or {})
+        held = self.spec.exploration == "held"
+        self.hold = max(1, int(ppo.get("sde_sample_freq") or 1)) if held else 1
+        self._rng = np.random.default_rng(0)
+        self._eps = np.zeros(3)
+        self._k = 0
+
+    def reset(self) -> None:
+        self.runner.reset()
+        self._k = 0
+
+    def begin_episode(self, episode) -> None:
+        code = zlib.crc32(str(episode.scenario).encode())
+        self._rng = np.random.default_rng([code, int(episode.instance), int(episode.seed)])
+        self._k = 0
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        mean = self.runner.act(obs)
+        if self._k % self.hold == 0:
+            self._eps = self._rng.standard_normal(3)
+        self._k += 1
+        return np.clip(mean + self.sigma * self._eps, -1.0, 1.0).astype(np.float32)

@@ -70,21 +70,24 @@ def _inprocess_chunk(method: str, scenario: str, instance: int, seeds: list[int]
                      weights: str | None, perturb: dict | None = None,
                      backend: str = DEFAULT_BACKEND) -> list[Row]:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    from policies.evaluation.methods import make_policy
+    from policies.evaluation.methods import SAMPLED_SUFFIX, SampledPolicy, make_policy
     from policies.evaluation.rollout import run_episode
     from policies.runtime.runner import limit_torch_threads
     from simulator.world.env import UAVNavEnv
 
+    extra = dict(perturb or {})
+    sampled = bool(extra.pop("sampled", False))  # uav-eval --sampled: the policy's, not the env's
     policy = _cached(("policy", method, weights, backend), lambda: make_policy(method, weights, backend))
+    if sampled:
+        policy = _cached(("sampled", method, weights, backend), lambda: SampledPolicy(policy))
     limit_torch_threads(1)  # only the torch backend imports torch
     frame_stack = policy.frames == 2
     spec = getattr(policy, "spec", None)
     shield = spec is None or spec.variant != "no-shield"  # the ablation flies (and trained) without it
-    extra = perturb or {}
     env = _cached(("env", scenario, frame_stack, shield, tuple(sorted(extra.items()))),
                   lambda: UAVNavEnv(scenario=scenario, split="test", frame_stack=frame_stack, shield=shield,
                                     **extra))
-    label = row_label(method, extra)
+    label = row_label(f"{method}{SAMPLED_SUFFIX}" if sampled else method, extra)
     rows = []
     for seed in seeds:
         r = run_episode(env, policy, instance, seed)
