@@ -32,6 +32,8 @@ import math
 import numpy as np
 from numba import njit
 
+from companion.core.spec import REWARD, RewardParams
+
 
 @njit(cache=True, nogil=True)
 def _cost_to_go(cost: np.ndarray, gi: int, gj: int, si: int, sj: int, neighbours: int,
@@ -160,6 +162,16 @@ class DetourField:
         g = cost_to_go(cost, gi, gj, -1, -1, neighbours=16)
         #: (n, n) detour of each cell centre, metres (>= 0 up to rounding)
         self.grid_m = np.maximum(g - lattice_distance(n, gi, gj), 0.0) * cell_m
+
+    @classmethod
+    def around_static(cls, centres_m: np.ndarray, radii_m: np.ndarray, dynamic: np.ndarray, goal_xy_m: np.ndarray,
+                      fence_half_m: float, p: RewardParams = REWARD) -> DetourField:
+        """The field of one episode: around those of its cylinders that are not ``dynamic``, with
+        the reward's detour parameters (``RewardParams.detour_*``) — what the env's
+        ``detour_progress`` differences and ``uav-plot trajectories --detour`` draws."""
+        static = ~np.asarray(dynamic, dtype=bool)
+        return cls(np.asarray(centres_m)[static], np.asarray(radii_m)[static], goal_xy_m, fence_half_m=fence_half_m,
+                   clearance_m=p.detour_clearance_m, blocked_cost=p.detour_blocked_cost, cell_m=p.detour_cell_m)
 
     def detour_m(self, xy_m: np.ndarray) -> float:
         """The detour at ENU ``xy_m`` (bilinear between cell centres; clamped to the grid)."""

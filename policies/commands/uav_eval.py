@@ -169,19 +169,18 @@ def main(argv: list[str] | None = None, out: TextIO | None = None) -> int:
               "delay applies); the LiDAR faults apply to both", file=sys.stderr)
         return 2
     if args.sampled and not args.from_csv:
-        from policies.evaluation.methods import network_methods
+        from policies.evaluation.methods import SampledPolicy
 
         if "mavlink" in transports:
             print("uav-eval: --sampled applies to --transport inprocess only (the companion flies the mean)",
                   file=sys.stderr)
             return 2
-        others = [m for m in methods if m not in network_methods()]
-        gsde = [m for m in methods if m not in others and built[m].spec.exploration == "sde"]
-        if others or gsde:
-            print(f"uav-eval: --sampled samples a network's Gaussian; not {', '.join(others + gsde)} "
-                  f"({'baselines have none' if others else 'gSDE actors: the spread depends on the state'})",
-                  file=sys.stderr)
-            return 2
+        for m in methods:
+            try:
+                SampledPolicy(built[m])
+            except CompanionError as exc:
+                print(f"uav-eval: --sampled: --methods {m}: {exc}", file=sys.stderr)
+                return 2
     if "response_spread" in perturb and ("mavlink" in transports or args.controller != "cascaded"):
         print("uav-eval: --response-spread applies to --transport inprocess and --controller cascaded only "
               "(it sets the cascaded controller's velocity-loop gains in the env)", file=sys.stderr)

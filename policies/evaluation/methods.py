@@ -85,15 +85,21 @@ class SampledPolicy:
     weights, ε ~ N(0, I) drawn at the episode's start and again every ``hold`` decisions: the
     run's ``sde_sample_freq`` for held exploration (its metadata), else every decision. The draws
     are seeded by (scenario, instance, episode seed), so a row is reproducible and every episode
-    has its own. The shield, in the env, sees the sampled action, as in training."""
+    has its own. The shield, in the env, sees the sampled action, as in training. A baseline (no
+    Gaussian) or a gSDE actor (its spread depends on the state) is refused with a CompanionError."""
 
     def __init__(self, runner) -> None:
+        spec = getattr(runner, "spec", None)
+        if spec is None:
+            raise CompanionError("it samples a network's Gaussian; a baseline has none")
+        if spec.exploration == "sde":
+            raise CompanionError("gSDE actors are not sampled here: their spread depends on the state")
         self.runner = runner
         self.metadata = runner.metadata
         self.spec = runner.spec
         self.frames = runner.frames
         self.name = f"{runner.name}{SAMPLED_SUFFIX}"
-        self.sigma = np.exp(np.asarray(runner.weights.tensors["log_std"], dtype=np.float64)).reshape(-1)[-3:]
+        self.sigma = np.exp(np.asarray(runner.weights.tensors["log_std"], dtype=np.float64)).reshape(-1)
         ppo = ((self.metadata.get("training") or {}).get("ppo_config") or {})
         held = self.spec.exploration == "held"
         self.hold = max(1, int(ppo.get("sde_sample_freq") or 1)) if held else 1
@@ -108,7 +114,6 @@ class SampledPolicy:
     def begin_episode(self, episode) -> None:
         code = zlib.crc32(str(episode.scenario).encode())
         self._rng = np.random.default_rng([code, int(episode.instance), int(episode.seed)])
-        self._k = 0
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         mean = self.runner.act(obs)

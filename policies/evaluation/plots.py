@@ -122,12 +122,9 @@ def detour_grid(trace: Trace):
     """The detour field of ``trace``'s episode (its static cylinders and goal, the env's
     ``detour_progress`` parameters): a :class:`companion.core.geodesic.DetourField`."""
     from companion.core.geodesic import DetourField
-    from companion.core.spec import REWARD
 
-    static = ~trace.dynamic
-    return DetourField(trace.obstacle_centres_m[0][static], trace.radii_m[static], trace.goal_enu_m[:2],
-                       fence_half_m=trace.fence_half_m, clearance_m=REWARD.detour_clearance_m,
-                       blocked_cost=REWARD.detour_blocked_cost, cell_m=REWARD.detour_cell_m)
+    return DetourField.around_static(trace.obstacle_centres_m[0], trace.radii_m, trace.dynamic,
+                                     trace.goal_enu_m[:2], trace.fence_half_m)
 
 
 def plot_trajectories(traces: Sequence[Trace], out: Path, title: str = "", detour: bool = False) -> Path:

@@ -291,7 +291,9 @@ class UAVNavEnv(gym.Env):
         self._band = (arena.altitude_band_min_m, arena.altitude_band_max_m)
         self._goal_radius = arena.goal_radius_m
         self._reset_counters()
-        self._detour = self._detour_field(ep, arena) if self.config.detour_progress else None
+        self._detour = (DetourField.around_static(ep.obstacles.centres_m, ep.obstacles.radii_m, ep.obstacles.dynamic,
+                                                  ep.goal_enu_m[:2], arena.fence_half_m, self.reward_params)
+                        if self.config.detour_progress else None)
         self.core.reset()
         self._prev_action = np.zeros(3)
         self._noise_rng = LidarPerturbation.rng(episode_seed, instance)
@@ -308,14 +310,6 @@ class UAVNavEnv(gym.Env):
         if self._response.active:
             info["response"] = self.response.as_dict()
         return obs, info
-
-    def _detour_field(self, ep: Episode, arena) -> DetourField:
-        """This episode's detour around its static cylinders (``detour_progress``)."""
-        static = ~ep.obstacles.dynamic
-        p = self.reward_params
-        return DetourField(ep.obstacles.centres_m[static], ep.obstacles.radii_m[static], ep.goal_enu_m[:2],
-                           fence_half_m=arena.fence_half_m, clearance_m=p.detour_clearance_m,
-                           blocked_cost=p.detour_blocked_cost, cell_m=p.detour_cell_m)
 
     def detour_m(self) -> float:
         """The detour at the vehicle's last observed position; 0 without ``detour_progress``."""
