@@ -143,6 +143,10 @@ class TrainConfig(FrozenModel):
         False, description="the training envs' progress term pays for the fall of the distance plus the detour "
                            "around the static cylinders (UAVNav-v0 detour_progress; not in the paper: off); "
                            "validation keeps the paper's")
+    detour_clearance_m: float = Field(
+        REWARD.detour_clearance_m, ge=0.0, le=1.0, allow_inf_nan=False,
+        description="with detour_progress, how far the way around keeps from the static cylinders (UAVNav-v0 "
+                    "detour_clearance_m; default the shield's safety distance at v_max, 0.232 m)")
     reward_scale: float = Field(
         1.0, gt=0.0, description="PPO learns from reward x this (episode logs stay raw); resuming "
                                  "under a different scale rescales the critic's value head")

@@ -99,7 +99,7 @@ def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
         **({"collision_reward": cfg.collision_reward} if cfg.collision_reward != REWARD.collision_reward else {}),
         **({"altitude_reward_gain": cfg.altitude_reward_gain} if cfg.altitude_reward_gain else {}),
         **({"vertical_progress_gain": cfg.vertical_progress_gain} if cfg.vertical_progress_gain else {}),
-        **({"detour_progress": True} if cfg.detour_progress else {}),
+        **({"detour_progress": True, "detour_clearance_m": cfg.detour_clearance_m} if cfg.detour_progress else {}),
     }
 
 

@@ -96,6 +96,12 @@ class EnvConfig(BaseModel):
                                                      "line distance alone (not in the paper: off by default; "
                                                      "training-only, privileged; docs/training.md, \"A detour "
                                                      "the reward pays for\")")
+    detour_clearance_m: float = Field(REWARD.detour_clearance_m, ge=0.0, le=1.0, allow_inf_nan=False,
+                                      description="with detour_progress, how far the way around keeps from the "
+                                                  "static cylinders; a gap narrower than twice this counts as "
+                                                  "closed (default: the shield's safety distance at v_max, "
+                                                  "0.232 m; its base distance, 0.16 m, opens every gap the "
+                                                  "shield lets through at some speed)")
     timing: bool = Field(False, description="accumulate per-stage seconds in env.timings")
     random_instances: int = Field(10_000, gt=0, description="instance range when instance is None")
     # robustness evaluation (the paper's future work): perturb what the policy sees and does
@@ -183,7 +189,7 @@ class UAVNavEnv(gym.Env):
         self.guidance_beta = cfg.guidance_beta
         self.reward_params: RewardParams = dataclasses.replace(
             REWARD, collision_reward=cfg.collision_reward, altitude_gain=cfg.altitude_reward_gain,
-            vertical_progress_gain=cfg.vertical_progress_gain)
+            vertical_progress_gain=cfg.vertical_progress_gain, detour_clearance_m=cfg.detour_clearance_m)
         arena = self._arena()
         gui = cfg.gui
         self.world = World(arena=arena, physics_hz=cfg.physics_hz, gui=gui,

@@ -10,6 +10,7 @@ import pytest
 
 from companion.core.config_file import config_to_toml
 from companion.core.errors import ConfigError
+from companion.core.spec import REWARD
 from policies.commands.uav_train import main
 from policies.training.config import TrainConfig, load_config
 from policies.training.curriculum import stage_at
@@ -143,6 +144,31 @@ def test_detour_progress_reaches_the_training_envs_only_when_set() -> None:
     env.close()
     with pytest.raises(ConfigError, match=r"train\.detour_progress"):
         load_config(overrides=["detour_progress=maybe"])
+
+
+def test_detour_clearance_reaches_the_envs_reward_and_opens_gaps() -> None:
+    """A smaller clearance opens the gaps of b's instance 1 that the shield passes only slowly,
+    so its start's detour shrinks; the clearance travels only with ``detour_progress``."""
+    import gymnasium as gym
+
+    from policies.training.train import env_kwargs
+
+    assert "detour_clearance_m" not in env_kwargs(TrainConfig(detour_clearance_m=0.16))
+    detours = {}
+    for clearance in (None, 0.16):
+        overrides = ["detour_progress=true"] + ([f"detour_clearance_m={clearance}"] if clearance else [])
+        cfg = load_config(overrides=overrides)
+        kwargs = env_kwargs(cfg) | {"scenario": "b", "instance": 1, "split": "test"}
+        env = gym.make("UAVNav-v0", **kwargs)
+        assert env.unwrapped.reward_params.detour_clearance_m == cfg.detour_clearance_m
+        env.reset(seed=3)
+        detours[clearance] = env.unwrapped.detour_m()
+        env.close()
+    assert REWARD.detour_clearance_m == pytest.approx(0.232)
+    assert 0.0 <= detours[0.16] < detours[None]
+    for bad in ("detour_clearance_m=-0.1", "detour_clearance_m=nan"):
+        with pytest.raises(ConfigError, match=r"train\.detour_clearance_m"):
+            load_config(overrides=[bad])
 
 
 @pytest.mark.parametrize("path", sorted(Path("policies/configs").glob("*.toml")), ids=lambda p: p.name)

@@ -196,7 +196,9 @@ def test_guidance_beta_blends_toward_goal() -> None:
      ({"collision_reward": float("nan")}, "env.collision_reward"),
      ({"vertical_progress_gain": -1.0}, "env.vertical_progress_gain"),
      ({"vertical_progress_gain": float("inf")}, "env.vertical_progress_gain"),
-     ({"detour_progress": "maybe"}, "env.detour_progress")],
+     ({"detour_progress": "maybe"}, "env.detour_progress"),
+     ({"detour_clearance_m": -0.1}, "env.detour_clearance_m"),
+     ({"detour_clearance_m": float("nan")}, "env.detour_clearance_m")],
 )
 def test_bad_config_fails_at_construction_naming_the_field(kwargs: dict, field: str) -> None:
     with pytest.raises(ConfigError, match=field):
