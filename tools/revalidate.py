@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     episodes = [(s, i, k) for s in args.scenarios.split(",") for i in args.instances for k in args.seeds]
     opts = {"shield": cfg.shield, "frame_stack": cfg.frame_stack, "max_steps": cfg.evaluation.max_steps,
-            "response_spread": cfg.evaluation.response_spread}
+            "response_spread": cfg.evaluation.response_spread, "shield_kwargs": cfg.shield_kwargs()}
     tasks = [(str(a), episodes, opts) for a in actors]
     if args.workers == 1:
         rows = [_fly(t) for t in tasks]

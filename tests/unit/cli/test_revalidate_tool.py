@@ -54,3 +54,22 @@ def test_ranges_and_missing_runs_are_clear_errors(tmp_path: Path, capsys: pytest
     run = _run(tmp_path / "r")
     assert tool.main([str(run), "--from-steps", "99999999"]) == 2
     assert "no kept actors" in capsys.readouterr().err
+
+
+def test_a_run_with_the_extended_shield_is_revalidated_with_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The kept actors fly the shield their run's validation flew, extensions included."""
+    run = _run(tmp_path)
+    cfg = load_config(None, ["evaluation.keep_actors=true", "shield_closing_horizon_s=0.25", "shield_repulsion=1"])
+    (run / "config.json").write_text(cfg.model_dump_json())
+    tool = load_tool("revalidate")
+    seen: list[dict] = []
+    real = tool.evaluate
+
+    def spy(actor, episodes, **opts):  # the real evaluate, recording its options
+        seen.append(opts)
+        return real(actor, episodes, **opts)
+
+    monkeypatch.setattr(tool, "evaluate", spy)
+    assert tool.main([str(run), "--scenarios", "empty", "--instances", "0", "--seeds", "0",
+                      "--from-steps", "20000", "--workers", "1"]) == 0
+    assert seen and seen[0]["shield_kwargs"] == {"shield_closing_horizon_s": 0.25, "shield_repulsion": 1.0}
