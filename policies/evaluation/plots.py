@@ -226,7 +226,9 @@ def validation_columns(log: Path, cols: dict[str, np.ndarray]) -> tuple[np.ndarr
     """x and the ``eval/*`` columns of the validation panel, each validation at the step it was
     made: from the run's evaluations.json where there is one; otherwise progress.csv's columns,
     each value moved back to the row before it (validation runs after an update, and SB3 writes
-    its figures into the next rollout's row, one update later)."""
+    its figures into the next rollout's row, one update later). A resumed run's evaluations.json
+    carries the validations of the run it resumed; those before its own log's first update (the
+    resume point) are left out, so the curve covers the steps this run trained."""
     path = evaluations_beside(log)
     if path is not None:
         try:
@@ -234,7 +236,12 @@ def validation_columns(log: Path, cols: dict[str, np.ndarray]) -> tuple[np.ndarr
         except (OSError, ValueError) as exc:
             raise CompanionError(f"{path}: {exc}") from exc
         keys = next(p[2] for p in TRAINING_PANELS if p[0] == "validation")
+        x = cols.get("time/total_timesteps")
+        start = -math.inf
+        if x is not None and len(x) and np.isfinite(x[0]):
+            start = float(x[0]) - (float(x[1] - x[0]) if len(x) > 1 and np.isfinite(x[1]) else 0.0)
         try:
+            evals = [e for e in evals if float(e["steps"]) >= start]
             return (np.array([float(e["steps"]) for e in evals]),
                     {k: np.array([float(e.get(k.split("/", 1)[1], math.nan)) for e in evals]) for k in keys})
         except (KeyError, TypeError, ValueError) as exc:

@@ -228,6 +228,18 @@ def test_validation_points_sit_at_the_step_they_were_made(tmp_path: Path) -> Non
         import matplotlib.pyplot as plt
 
         plt.close(fig)
+    resumed = tmp_path / "resumed-progress.csv"  # continued from 38,400 steps: its log starts one update on
+    resumed.write_text("time/total_timesteps,episodes/success_rate\n57600,0.5\n76800,0.6\n")
+    (tmp_path / "resumed-evaluations.json").write_text(json.dumps([
+        {"steps": 19200, "success_rate": 0.1}, {"steps": 38400, "success_rate": 0.25},
+        {"steps": 76800, "success_rate": 0.75}]))
+    fig = training_figure([resumed], panels=["validation"])
+    try:  # the history it resumed is left out; the resume point stays, where the curve starts
+        assert fig.axes[0].lines[0].get_xdata().tolist() == [38400.0, 76800.0]
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
     (tmp_path / "scratch-evaluations.json").write_text("[{\"success_rate\": 0.5}]")
     with pytest.raises(CompanionError, match="not a run's validations"):
         training_figure([kept], panels=["validation"])
