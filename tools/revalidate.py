@@ -78,8 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         print("revalidate: --workers must be at least 1", file=sys.stderr)
         return 2
     episodes = [(s, i, k) for s in args.scenarios.split(",") for i in args.instances for k in args.seeds]
-    opts = {"shield": cfg.shield, "frame_stack": cfg.frame_stack, "max_steps": cfg.evaluation.max_steps,
-            "response_spread": cfg.evaluation.response_spread, "shield_kwargs": cfg.shield_kwargs()}
+    opts = cfg.validation_options()
     tasks = [(str(a), episodes, opts) for a in actors]
     if args.workers == 1:
         rows = [_fly(t) for t in tasks]

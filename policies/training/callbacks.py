@@ -268,11 +268,7 @@ class EvalCheckpointCallback(BaseCallback):
         t0 = time.perf_counter()
         try:
             actor = actor_from_policy(self.model.policy, self.cfg.network_spec())
-            summary = evaluate(actor, self.episodes, shield=self.cfg.shield,
-                               frame_stack=self.cfg.frame_stack,
-                               max_steps=self.cfg.evaluation.max_steps,
-                               response_spread=self.cfg.evaluation.response_spread,
-                               shield_kwargs=self.cfg.shield_kwargs())
+            summary = evaluate(actor, self.episodes, **self.cfg.validation_options())
         finally:
             torch.set_num_threads(threads)
         dt = time.perf_counter() - t0

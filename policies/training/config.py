@@ -235,6 +235,13 @@ class TrainConfig(FrozenModel):
 
         return {k: getattr(self, k) for k in SHIELD_EXTENSIONS if getattr(self, k)}
 
+    def validation_options(self) -> dict[str, Any]:
+        """The keywords of :func:`policies.training.validation.evaluate` that fly a run's validation
+        as the run does (its shield and extensions, frames, episode length, vehicle spread): one place
+        for the run's own validation and for re-flying its kept actors (tools/revalidate.py)."""
+        return {"shield": self.shield, "frame_stack": self.frame_stack, "max_steps": self.evaluation.max_steps,
+                "response_spread": self.evaluation.response_spread, "shield_kwargs": self.shield_kwargs()}
+
     def network_spec(self) -> NetworkSpec:
         """The network this config trains: the variant's, with the config's exploration."""
         return NetworkSpec.for_variant(self.variant, self.exploration)
