@@ -481,9 +481,7 @@ def pretrain(cfg: PretrainConfig, out: Path, train_cfg: TrainConfig) -> list[dic
             actor = actor_from_policy(policy, spec)
             if cfg.validation:
                 print(f"uav-pretrain: {stage} flying the validation episodes", file=sys.stderr, flush=True)
-                ev = train_cfg.evaluation
-                summary = evaluate(actor, episode_set(ev), shield=train_cfg.shield, frame_stack=train_cfg.frame_stack,
-                                   max_steps=ev.max_steps, response_spread=ev.response_spread)
+                summary = evaluate(actor, episode_set(train_cfg.evaluation), **train_cfg.validation_options())
                 record["validation"] = summary.as_dict()
             rounds.append(record)
             (out / "rounds.json").write_text(json.dumps(rounds, indent=1) + "\n")
